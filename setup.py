@@ -27,7 +27,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
-        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.csv"))),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.csv") + glob("config/*.xml"))),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
     ],
     python_requires=">=3.10",

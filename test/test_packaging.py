@@ -102,6 +102,7 @@ def test_colcon_build_installs_what_ros2_run_needs(colcon_install):
     shipped = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
     assert shipped, "no config files shipped"
     assert sorted(p.name for p in (share / "config").glob("*.yaml")) == shipped
+    assert (share / "config" / "fastdds_profile.xml").is_file(), "the nodes' Fast DDS profile is not installed"
     for exe in EXECUTABLES:
         path = prefix / "lib" / "valvetrain_twin" / exe
         assert path.is_file(), f"{path} missing: `ros2 run valvetrain_twin {exe}` would fail"

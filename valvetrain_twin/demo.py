@@ -446,9 +446,10 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from .ros.common import Shutdown
+    from .ros.common import Shutdown, use_twin_dds_profile
 
     stop = Shutdown().install()
+    use_twin_dds_profile()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     children: list[_Child] = []
     listener = None

@@ -13,6 +13,8 @@ Stable API (monitor_node and recorder_node use it; keep these signatures):
   (``EventsExecutor.spin()`` busy-loops at 100 % CPU without running callbacks in rclpy 9.1.2).
 * :func:`declare` — declare one parameter with a ``ParameterDescriptor`` (description, range,
   read-only), typed from its default (an empty list needs ``array_type``).
+* :func:`use_twin_dds_profile` — point Fast DDS at ``config/fastdds_profile.xml`` (8 MiB
+  shared-memory segment) before ``rclpy.init``, unless a profile file is already chosen.
 * :class:`Shutdown` + :func:`run_node` — ``main()`` of a node: init without rclpy's signal handlers,
   SIGINT/SIGTERM set a flag, the loop ends, the node is destroyed and ``rclpy`` shut down; a
   :class:`~valvetrain_twin.errors.TwinError` raised while building the node is logged on one line
@@ -45,8 +47,45 @@ from ..errors import ConfigError, InputError, TwinError
 __all__ = [
     "qos_profile", "pack_block", "unpack_block", "stamp_to_sec", "sec_to_stamp", "diag_status",
     "diag_array", "json_msg", "parse_json_msg", "make_executor", "spin_until", "Shutdown", "run_node",
-    "LEVELS", "declare", "level_name",
+    "LEVELS", "declare", "level_name", "use_twin_dds_profile", "DDS_PROFILE_FILE",
 ]
+
+# ------------------------------------------------------------------------------------ middleware
+
+#: the twin's Fast DDS participant profile (shipped in config/, installed to share/valvetrain_twin/config)
+DDS_PROFILE_FILE = "fastdds_profile.xml"
+_PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def use_twin_dds_profile(environ=None) -> str | None:
+    """Make Fast DDS load the twin's participant profile; return its path (None: left alone).
+
+    Sets ``FASTDDS_DEFAULT_PROFILES_FILE`` to ``config/fastdds_profile.xml`` in ``environ``
+    (default ``os.environ``, read by Fast DDS when this process creates its first participant, i.e.
+    call it before ``rclpy.init``; child processes inherit it). The profile keeps Fast DDS's
+    transports (shared memory + UDPv4) with an 8 MiB shared-memory segment instead of 512 KiB:
+    large sample blocks (fine spacing or high speed) otherwise stall at the segment (see the XML
+    file's header for the measurement). Left alone when the user already names a profile file
+    (``FASTDDS_DEFAULT_PROFILES_FILE`` / ``FASTRTPS_DEFAULT_PROFILES_FILE``, even empty), when
+    ``RMW_IMPLEMENTATION`` is not a Fast DDS one, or when the file is missing.
+    """
+    import os
+
+    env = os.environ if environ is None else environ
+    if any(v in env for v in _PROFILE_VARS):
+        return None
+    rmw = env.get("RMW_IMPLEMENTATION", "")
+    if rmw and "fastrtps" not in rmw and "fastdds" not in rmw:
+        return None
+    try:
+        from ..config import default_config_path
+
+        path = str(default_config_path(DDS_PROFILE_FILE))
+    except ConfigError:
+        return None
+    env["FASTDDS_DEFAULT_PROFILES_FILE"] = path
+    return path
+
 
 # --------------------------------------------------------------------------------------------- QoS
 
@@ -373,6 +412,7 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: st
     from rclpy.signals import SignalHandlerOptions
 
     stop = Shutdown().install()
+    use_twin_dds_profile()
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None

@@ -1,0 +1,36 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  Fast DDS participant profile of valvetrain_twin (loaded by every twin node through
+  FASTDDS_DEFAULT_PROFILES_FILE unless that variable is already set; see
+  valvetrain_twin.ros.common.use_twin_dds_profile and docs/interfaces.md).
+
+  The one change from Fast DDS's built-in transports (shared memory + UDPv4) is the shared-memory
+  segment: 8 MiB instead of 512 KiB. A sample block of 3214 samples x 14 channels is 360 kB, so the
+  default segment holds one block: at 1 kHz with two readers (monitor and recorder) delivery then
+  stalls (measured with bare rclpy, 1 kHz, two subscribers: p99 16 ms at 360 kB, 200 ms and losses
+  at 720 kB; with 8 MiB: p99 0.85 ms and 0.93 ms). UDPv4 stays for discovery and other hosts.
+-->
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>valvetrain_twin_shm</transport_id>
+        <type>SHM</type>
+        <segment_size>8388608</segment_size>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>valvetrain_twin_udp4</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="valvetrain_twin" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>valvetrain_twin_shm</transport_id>
+          <transport_id>valvetrain_twin_udp4</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
