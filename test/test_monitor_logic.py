@@ -221,8 +221,8 @@ def test_omega_param_overrides_derived():
 
 
 # --------------------------------------------------------------------------------- Ω from spectrum
-def _bench_with_vibration(Om, zeta=0.03, A=400.0, n_cycles=10, omega=W_CAM):
-    rec = syn.recording(n_cycles, omega)
+def _bench_with_vibration(Om, zeta=0.03, A=400.0, n_cycles=10, omega=W_CAM, spacing_deg=0.5):
+    rec = syn.recording(n_cycles, omega, spacing_deg=spacing_deg)
     t = rec[:, CI["time"]]
     th = rec[:, CI["cam_angle"]]
     acc = rec[:, CI["valve_acceleration"]]
@@ -254,6 +254,31 @@ def test_omega_estimated_from_acceleration_spectrum():
     Om_used, src = mon.omega_source()
     assert src == "estimate" and Om_used == pytest.approx(wd, rel=5e-3)
     assert mon.cycles.last["omega_ratio"] == pytest.approx(wd / W_CAM, rel=5e-3)
+
+
+def test_omega_estimate_at_fine_spacing_is_decimated_and_agrees():
+    """At 0.01° (36 000 samples per revolution) the estimator averages groups of q = 12 samples
+    as the blocks arrive: its window holds ≤ 5760 points per revolution, and Ω agrees with the
+    estimate over every sample (and with the true damped frequency)."""
+    from valvetrain_twin.monitor.detectors import ESTIMATE_MAX_POINTS_PER_REV
+
+    Om = 2 * math.pi * 470.0
+    rec, wd = _bench_with_vibration(Om, n_cycles=9, spacing_deg=0.01)
+    th, w = rec[:, CI["cam_angle"]], rec[:, CI["cam_speed"]]
+    full = estimate_omega_spectrum(th[:36000 * 8], w[:36000 * 8], rec[:36000 * 8, CI["valve_acceleration"]],
+                                   rec[:36000 * 8, CI["kinematic_lift"]])
+    assert full is not None and full[0] == pytest.approx(wd, rel=5e-3)
+    mon = StreamMonitor(MonitorConfig.from_params({"estimate_window_cycles": 8}), clock=None)
+    held = 0
+    for blk in syn.split_random(rec, np.random.default_rng(3), max_block=5000):
+        mon.feed(blk)
+        held = max(held, sum(len(p[0]) for p in mon.cycles._buf))
+    assert mon.cycles._dec_q == 12
+    assert held <= 8 * ESTIMATE_MAX_POINTS_PER_REV
+    Om_used, src = mon.omega_source()
+    assert src == "estimate"
+    assert Om_used == pytest.approx(full[0], rel=1e-3)
+    assert Om_used == pytest.approx(wd, rel=5e-3)
 
 
 # ------------------------------------------------------------------------ streaming = batch

@@ -415,6 +415,11 @@ def estimate_omega_spectrum(theta: np.ndarray, omega: np.ndarray, acceleration: 
     return order * float(np.mean(omega)), order
 
 
+#: above this many samples per cam revolution (spacing finer than 0.0625°) the Ω estimator's data are
+#: averaged over whole groups of samples down to between half of it and it (see CycleTracker._buffer)
+ESTIMATE_MAX_POINTS_PER_REV = 5760
+
+
 class CycleTracker:
     """Per cam revolution: mean ω, Ω/ω, δ_d, resonance bands (with hysteresis) and the Ω estimate."""
 
@@ -442,6 +447,9 @@ class CycleTracker:
         self.low_ratio = False
         self._buf: list[tuple[np.ndarray, ...]] = []
         self._buf_cycles = 0
+        self._dec_q = 0                      # decimation factor of the estimator's data (0: not known yet)
+        self._dec_dth = math.nan             # input spacing the factor was chosen for [rad]
+        self._carry: tuple[np.ndarray, ...] | None = None   # < q input samples not yet averaged
 
     def feed(self, seg: Segment) -> list:
         n = len(seg)
@@ -464,8 +472,37 @@ class CycleTracker:
             self._cyc["th1"] = float(seg.theta[b - 1])
             self._cyc["t1"] = float(seg.time[b - 1])
             if self.run_estimator:
-                self._buf.append((seg.theta[a:b], seg.omega[a:b], seg.acceleration[a:b], seg.kinematic[a:b]))
+                self._buffer((seg.theta[a:b], seg.omega[a:b], seg.acceleration[a:b], seg.kinematic[a:b]))
         return out
+
+    def _buffer(self, cols: tuple[np.ndarray, ...]) -> None:
+        """Keep the estimator's data, averaged over groups of q samples when the spacing is fine.
+
+        The spectrum needs orders up to a few hundred; above ``ESTIMATE_MAX_POINTS_PER_REV`` samples
+        per revolution the data are decimated by a whole factor q (mean of q consecutive samples,
+        a boxcar whose gain at order k is sinc(k q Δθ / 2π): ≥ 0.98 up to order 300) so that the
+        estimate costs the same at 0.001° as at 0.0625° and never stalls the stream. Spacings of
+        0.0625° and coarser (≤ 5760 samples per revolution) are kept sample by sample.
+        """
+        th = cols[0]
+        if len(th) >= 2:
+            dth = float(th[1] - th[0])
+            if dth > 0 and not (abs(dth - self._dec_dth) <= 1e-6 * dth):
+                # new (or first) spacing: start the window afresh at the new factor
+                self._buf, self._buf_cycles, self._carry = [], 0, None
+                self._dec_dth = dth
+                per_rev = TWO_PI / dth
+                self._dec_q = 1 if per_rev <= ESTIMATE_MAX_POINTS_PER_REV else int(per_rev // (ESTIMATE_MAX_POINTS_PER_REV / 2))
+        q = self._dec_q or 1
+        if q == 1:
+            self._buf.append(cols)
+            return
+        if self._carry is not None:
+            cols = tuple(np.concatenate((c0, c1)) for c0, c1 in zip(self._carry, cols))
+        m = (len(cols[0]) // q) * q
+        self._carry = tuple(c[m:] for c in cols) if m < len(cols[0]) else None
+        if m:
+            self._buf.append(tuple(c[:m].reshape(-1, q).mean(axis=1) for c in cols))
 
     def _complete(self) -> list:
         cyc, self._cyc = self._cyc, None
@@ -484,7 +521,7 @@ class CycleTracker:
                 if est is not None:
                     self.omega_estimate, self.estimate_order = est
         else:
-            self._buf, self._buf_cycles = [], 0
+            self._buf, self._buf_cycles, self._carry = [], 0, None
         Om = self.omega_n = self.omega_provider()
         ratio = Om / w if (Om > 0 and w > 0) else math.nan
         dd = delta_d(w, Om)
