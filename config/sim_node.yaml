@@ -20,7 +20,7 @@ sim_node:
     #         preload_n: 550.0
     block_min_samples: 64           # send a block at this many samples ...
     block_max_delay_s: 0.005        # ... or when its first sample waited this long [s]
-    block_max_samples: 4096
+    block_max_samples: 16384        # largest block; at 9 M samples/s (1 kHz crank) fewer, larger blocks cost less per sample (benchmarks/bench_e2e.py)
     jump_tol_deg: 10.0              # crank-angle step tolerance before skip / jump back [deg crank]
     stall_s: 0.05                   # angle frozen this long = stall [s]
     gap_s: 0.5                      # silence that restarts the dynamics [s]

@@ -204,3 +204,22 @@ def test_float_flag_separates_float_from_seat_bounce():
     assert landed
     f2, landed2 = float_flags(kin[1:4], kvel[1:4], seated[1:4], cam_open[1:4], True)
     assert f2.tolist() == [0, 1, 0] and not landed2          # the next opening clears 'landed'
+
+
+@pytest.mark.parametrize("model", ["1dof", "ohc"])
+def test_finest_spacing_agrees_with_a_coarser_one(vt, model):
+    """0.001° (the lower end of the range, 360 000 samples per revolution) reproduces the 0.01° run at
+    every shared cam angle: same grid points, lift within 1 nm, contact force within 0.1 N; 0.0009°
+    is refused by name."""
+    fine, coarse = Stepper(vt, model, 0.001), Stepper(vt, model, 0.01)
+    for st in (fine, coarse):
+        st.reset(0.0, W, 0.0)
+    a = coarse.advance(2 * math.pi, W, time=2 * math.pi / W)
+    b = fine.advance(2 * math.pi, W, time=2 * math.pi / W)
+    assert len(b) == 360000 and len(a) == 36000
+    shared = b[9::10]
+    assert np.array_equal(np.round(np.degrees(shared[:, C["cam_angle"]]) / 0.01), np.arange(1, 36001))
+    assert np.abs(shared[:, C["valve_lift"]] - a[:, C["valve_lift"]]).max() < 1e-9
+    assert np.abs(shared[:, C["contact_force"]] - a[:, C["contact_force"]]).max() < 0.1
+    with pytest.raises(SimulationError, match=r"spacing_deg = 0.0009 .*>= 0.001"):
+        Stepper(vt, model, 0.0009)

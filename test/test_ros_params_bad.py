@@ -97,7 +97,7 @@ def test_sim_node_refuses_bad_changes_and_keeps_running_on_the_old_values(ros_en
         assert col.spin(30, until=lambda: len(blocks) > 10), output(sim)
         reasons = check_refusals(col, "sim_node", [
             # out of the descriptor range
-            ({"spacing_deg": 0.001}, "spacing_deg"),
+            ({"spacing_deg": 0.0005}, "spacing_deg"),
             ({"block_min_samples": 0}, "block_min_samples"),
             # inside the descriptor range but not a usable spacing for the dynamics / not a number
             ({"spacing_deg": 7.5}, "spacing"),

@@ -119,7 +119,7 @@ class Stepper:
         from :func:`valvetrain_twin.dynamics.load_valvetrain`.
     model : {"1dof", "2dof", "ohc"}
     spacing_deg : float
-        output cam-angle spacing [cam deg] (0.01 … 5).
+        output cam-angle spacing [cam deg] (0.001 … 5).
     max_step_deg : float
         largest internal step [cam deg]; the output spacing is split into ``n_sub`` equal steps.
     speed_quantum : float
@@ -147,8 +147,8 @@ class Stepper:
         if model not in MODELS:
             build_model(vt, model)  # raises with did-you-mean
         sp = float(spacing_deg)
-        if not (math.isfinite(sp) and 0.005 <= sp <= 5.0):
-            raise SimulationError(f"spacing_deg = {spacing_deg!r} is out of range: must be >= 0.005 and <= 5 cam deg")
+        if not (math.isfinite(sp) and 0.001 <= sp <= 5.0):
+            raise SimulationError(f"spacing_deg = {spacing_deg!r} is out of range: must be >= 0.001 and <= 5 cam deg")
         self.vt = vt
         self.model_name = model
         self.model = build_model(vt, model)
@@ -206,8 +206,8 @@ class Stepper:
         md = model if model is not None else (self._pending or {}).get("model", self.model_name)
         sp = spacing_deg if spacing_deg is not None else (self._pending or {}).get("spacing", self.spacing_deg)
         build_model(vt, md)            # validate now, so the caller sees the error
-        if not (isinstance(sp, (int, float)) and math.isfinite(sp) and 0.005 <= sp <= 5.0):
-            raise SimulationError(f"spacing_deg = {sp!r} is out of range: must be >= 0.005 and <= 5 cam deg")
+        if not (isinstance(sp, (int, float)) and math.isfinite(sp) and 0.001 <= sp <= 5.0):
+            raise SimulationError(f"spacing_deg = {sp!r} is out of range: must be >= 0.001 and <= 5 cam deg")
         self._pending = {"vt": vt, "model": md, "spacing": sp}
 
     def _apply_pending(self):

@@ -70,7 +70,7 @@ from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_
 
 MODELS = ("1dof", "2dof", "ohc")
 _RECONF = ("config_file", "valve", "model", "spacing_deg", "set")
-SPACING_DEG = (0.01, 5.0)   # the Stepper's output spacing range [cam deg]
+SPACING_DEG = (0.001, 5.0)   # the Stepper's output spacing range [cam deg]
 _I = CHANNEL_INDEX
 
 
@@ -117,8 +117,8 @@ class SimNode(Node):
         }
         self.block_min = declare(self, "block_min_samples", 64, "send a block once it holds this many samples",
                                  lo=1, hi=100000, read_only=True)
-        self.block_max = declare(self, "block_max_samples", 4096, "largest block [samples]", lo=1, hi=1000000,
-                                 read_only=True)
+        self.block_max = declare(self, "block_max_samples", 16384, "largest block [samples] (16384 x 14 "
+                                 "doubles = 1.8 MB)", lo=1, hi=1000000, read_only=True)
         self.block_delay = declare(self, "block_max_delay_s", 0.005, "send a block once its first sample "
                                    "waited this long [s wall]", lo=0.0, hi=10.0, read_only=True)
         self.guard = CrankInputGuard(
