@@ -1,7 +1,7 @@
 """End-to-end benchmark of the twin over real DDS (issue 4 §6), with raw rclpy rates in the same run.
 
     .venv/bin/python benchmarks/bench_e2e.py [--duration 60] [--rpm 2100] [--spacing 0.25] [--no-monitor]
-                                             [--search 5] [--raw 5] [--model ohc]
+                                             [--search 5] [--raw 5] [--model ohc] [--block-max N]
 
 1. crank_publisher (constant ``--rpm``, 1 kHz) -> sim_node (``--spacing`` cam deg) -> monitor_node,
    each its own process on an isolated localhost domain (sim_node runs ``--model``, default the demo's,
@@ -11,10 +11,17 @@
    (psutil, % of one core), latency crank stamp -> block received (block's last sample time,
    which is interpolated between crank stamps, to reception; p50 / p99 / max).
 2. Highest sustainable speed x resolution: the same sim_node is re-parameterised at runtime to
-   finer spacings (``--search`` s each); a step is sustained when no sample is lost and p99 ≤ 10 ms.
+   finer spacings (halved down to sim_node's 0.001°, ``--search`` s each), then the crank is
+   restarted at doubled engine speeds (to the crank's 10 000 rpm); after the first step that fails,
+   three geometric bisections (ratio 2^(1/2), 2^(1/4), 2^(1/8)). A step is sustained when no sample is
+   lost and p99 ≤ 10 ms. CPU of every process is printed per step.
 3. Raw rclpy rate for the same message sizes: a bare publisher process sends Float64MultiArray
    of the mean block size (and JointState, the crank's message) flat out for ``--raw`` s to a bare
-   subscriber here (same QoS, same executor); publish and deliver rates are printed side by side.
+   subscriber here (same QoS, executor and Fast DDS profile as the nodes); publish and deliver
+   rates are printed side by side, with the CPU each raw process spends per message. From the CPU
+   of every twin process at its highest sustained point (ns per sample) the benchmark prints the
+   most the twin could carry on this machine's cores at 100 % CPU, and so the smallest raw / twin
+   ratio reachable here at any latency.
 
 Timing figures depend on the machine and on what else runs on it; the output says what it saw.
 """
@@ -49,8 +56,9 @@ RAW_PUB = textwrap.dedent('''
     import numpy as np
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     from sensor_msgs.msg import JointState
-    from valvetrain_twin.ros.common import qos_profile, make_executor, spin_until
+    from valvetrain_twin.ros.common import qos_profile, make_executor, spin_until, use_twin_dds_profile
     kind, n, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    use_twin_dds_profile()  # the same transport settings as the twin's nodes
     rclpy.init()
     node = rclpy.create_node("raw_pub")
     if kind == "block":
@@ -64,13 +72,14 @@ RAW_PUB = textwrap.dedent('''
         spin_until(ex, timeout=0.05)
     time.sleep(0.5)
     sent = busy = 0
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), time.process_time()
     while time.monotonic() - t0 < seconds:
         if kind == "block":
             m = Float64MultiArray()
             m.layout.dim = [MultiArrayDimension(label="sample", size=n, stride=n * 14),
                             MultiArrayDimension(label="c", size=14, stride=14)]
-            m.data = array.array("d", data.tobytes())
+            d = array.array("d"); d.frombytes(memoryview(data).cast("B"))   # as pack_block does
+            m.data = d
         else:
             m = JointState(); m.name = ["crankshaft"]; m.position = [1.0]; m.velocity = [2.0]
         try:
@@ -79,8 +88,8 @@ RAW_PUB = textwrap.dedent('''
         except Exception:  # reliable history full: back-pressure, retry
             busy += 1
             time.sleep(1e-4)
-    dt = time.monotonic() - t0
-    print(f"SENT {sent} {dt} {busy}", flush=True)
+    dt, cpu = time.monotonic() - t0, time.process_time() - c0
+    print(f"SENT {sent} {dt} {busy} {cpu}", flush=True)
     time.sleep(1.0)
 ''')
 
@@ -109,8 +118,9 @@ class Bench:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        from valvetrain_twin.ros.common import make_executor, qos_profile
+        from valvetrain_twin.ros.common import make_executor, qos_profile, use_twin_dds_profile
 
+        use_twin_dds_profile()  # the same transport settings as the twin's nodes
         rclpy.init()
         self.node = rclpy.create_node("bench_e2e")
         self.blocks: list[tuple[float, float, float, float, int]] = []  # recv, first θ, last θ, last t, n
@@ -193,6 +203,8 @@ def set_spacing(bench, spacing):
     fut = cli.call_async(SetParameters.Request(parameters=[Parameter("spacing_deg", value=float(spacing))
                                                            .to_parameter_msg()]))
     bench.spin(10, until=fut.done)
+    if not fut.done() or fut.result() is None:
+        raise RuntimeError(f"sim_node did not answer set_parameters(spacing_deg={spacing}) within 10 s")
     r = fut.result().results[0]
     if not r.successful:
         raise RuntimeError(r.reason)
@@ -204,14 +216,14 @@ def raw_rate(bench, env, kind, n, seconds):
 
     from valvetrain_twin.ros.common import qos_profile
 
-    got = [0, None, None]
+    got = [0, None, None, None, None]   # count, first / last reception (wall), same in CPU time
 
     def cb(_m):
-        now = time.monotonic()
+        now, cpu = time.monotonic(), time.process_time()
         got[0] += 1
         if got[1] is None:
-            got[1] = now
-        got[2] = now
+            got[1], got[3] = now, cpu
+        got[2], got[4] = now, cpu
 
     mt, q = (Float64MultiArray, "samples") if kind == "block" else (JointState, "sensor")
     sub = bench.node.create_subscription(mt, "raw_block" if kind == "block" else "raw_js", cb, qos_profile(q))
@@ -223,14 +235,18 @@ def raw_rate(bench, env, kind, n, seconds):
     finally:
         stop(p)
         bench.node.destroy_subscription(sub)
-    sent, dt, busy = 0, float("nan"), 0
+    sent, dt, busy, cpu = 0, float("nan"), 0, float("nan")
     for line in out.splitlines():
         if line.startswith("SENT"):
-            _, s, d, b = line.split()
-            sent, dt, busy = int(s), float(d), int(b)
+            _, s, d, b, c = line.split()
+            sent, dt, busy, cpu = int(s), float(d), int(b), float(c)
     deliver = got[0] / (got[2] - got[1]) if got[0] > 1 else float("nan")
+    # CPU per message: the publisher over its send loop, the subscriber (this process) between its
+    # first and last reception
     return {"sent": sent, "publish_per_s": sent / dt if dt else float("nan"), "received": got[0],
-            "deliver_per_s": deliver, "lost": sent - got[0], "busy": busy}
+            "deliver_per_s": deliver, "lost": sent - got[0], "busy": busy,
+            "pub_cpu_per_msg": cpu / sent if sent else float("nan"),
+            "sub_cpu_per_msg": (got[4] - got[3]) / (got[0] - 1) if got[0] > 1 else float("nan")}
 
 
 def demo_model() -> str:
@@ -242,14 +258,103 @@ def demo_model() -> str:
 
 
 def measure_window(bench, procs, seconds: float):
-    """Spin `seconds`, then (result, sim_node CPU % of one core, sustained?) of that window."""
-    c0, w0 = cpu_sample(procs), time.monotonic()
+    """Spin `seconds`, then (result, CPU % of one core per process, sustained?) of that window.
+
+    The CPU dict has every node and ``bench`` (this process: the subscriber that counts samples)."""
+    import psutil
+
+    me = psutil.Process()
+    t = me.cpu_times()
+    c0, w0, b0 = cpu_sample(procs), time.monotonic(), t.user + t.system
     bench.spin(seconds)
-    c1, w1 = cpu_sample(procs), time.monotonic()
+    t = me.cpu_times()
+    c1, w1, b1 = cpu_sample(procs), time.monotonic(), t.user + t.system
     r = bench.result()
-    sim_cpu = 100.0 * (c1["sim_node"] - c0["sim_node"]) / (w1 - w0)
+    sim_cpu = {k: 100.0 * (c1[k] - c0[k]) / (w1 - w0) for k in procs}
+    sim_cpu["bench"] = 100.0 * (b1 - b0) / (w1 - w0)
     ok = r.get("lost_inside", 1) == 0 and r.get("lat_p99_ms", 99) <= 10.0 and r.get("blocks", 0) > 0
     return r, sim_cpu, ok
+
+SPACING_MIN_DEG = 0.001   # sim_node's spacing_deg range (valvetrain_twin.ros.sim_node.SPACING_DEG)
+RPM_MAX = 10000.0         # crank_publisher's rpm range
+
+
+def search_ceiling(bench, procs, env, args, need, best, best_block, best_cpu):
+    """Highest sustained samples/s: halve sim_node's spacing at ``args.rpm`` (runtime parameter) until a
+    step is not sustained or the spacing range ends; then three geometric bisections between the last
+    sustained and the first failed spacing (steps of 2^(1/2), 2^(1/4), 2^(1/8): the ceiling to within 9 %);
+    past the finest spacing, double the engine speed (crank restarted) up to the crank's range.
+    Returns ((spacing, samples/s, rpm), mean block size there)."""
+    print(f"\n== highest sustainable speed x resolution ({args.rpm:g} rpm, finer spacing, {args.search:g} s each) ==")
+    best = (best[0], best[1], args.rpm)
+
+    current = [args.spacing]
+
+    def step(sp, rpm):
+        nonlocal best, best_block
+        if sp != current[0]:
+            set_spacing(bench, sp)
+            current[0] = sp
+            bench.spin(1.0)
+        bench.phase(sp)
+        r, cpu, ok = measure_window(bench, procs, args.search)
+        print(f"{rpm:g} rpm at {sp:.6g} deg: {r.get('samples_per_s', 0):.0f} samples/s in blocks of "
+              f"{r.get('mean_block', 0):.0f}, lost {r.get('lost_inside')}, p99 {r.get('lat_p99_ms', float('nan')):.1f} ms, "
+              f"CPU % {fmt_cpu(cpu)} -> {'sustained' if ok else 'NOT sustained'}", flush=True)
+        if ok and r["samples_per_s"] > best[1]:
+            best, best_block = (sp, r["samples_per_s"], rpm), r["mean_block"]
+            best_cpu.clear()
+            best_cpu.update(cpu)
+        return ok
+
+    sp_ok, sp_bad = args.spacing, None
+    sp = args.spacing / 2
+    while sp >= SPACING_MIN_DEG * (1 - 1e-9):
+        if not step(sp, args.rpm):
+            sp_bad = sp
+            break
+        sp_ok, sp = sp, sp / 2
+    if sp_bad is not None:
+        for _ in range(3):
+            # a whole number of samples per revolution (the Stepper's periodic tables; others are slower)
+            mid = 360.0 / round(360.0 / math.sqrt(sp_ok * sp_bad))
+            if step(mid, args.rpm):
+                sp_ok = mid
+            else:
+                sp_bad = mid
+        if best[0] is not None and best[0] != sp_ok:
+            set_spacing(bench, best[0])
+        return best, best_block
+    # every spacing sustained down to the range's end: raise the engine speed (x2, then three
+    # geometric bisections like the spacing's)
+    def at_rpm(rpm):
+        stop(procs.pop("crank_publisher"))
+        procs["crank_publisher"] = spawn("crank_publisher", env, {
+            "profile": "constant", "rpm": rpm, "duration": 3 * args.search + 30, "wait_for_subscribers": need})
+        bench.spin(20, until=lambda: len(bench.blocks) > 0)
+        bench.spin(1.5)
+        return step(sp_ok, rpm)
+
+    rpm_ok, rpm_bad = args.rpm, None
+    while rpm_ok < RPM_MAX:
+        rpm = float(min(2 * rpm_ok, RPM_MAX))
+        if not at_rpm(rpm):
+            rpm_bad = rpm
+            break
+        rpm_ok = rpm
+    if rpm_bad is not None:
+        for _ in range(3):
+            mid = float(round(math.sqrt(rpm_ok * rpm_bad)))
+            if at_rpm(mid):
+                rpm_ok = mid
+            else:
+                rpm_bad = mid
+    return best, best_block
+
+
+def fmt_cpu(cpu: dict) -> str:
+    return ", ".join(f"{k.replace('_node', '').replace('_publisher', '')} {v:.0f}" for k, v in cpu.items())
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -259,6 +364,8 @@ def main(argv=None):
     ap.add_argument("--search", type=float, default=5.0, help="seconds per step of the finer-spacing search (0: skip)")
     ap.add_argument("--raw", type=float, default=5.0, help="seconds of each raw rclpy rate run (0: skip)")
     ap.add_argument("--no-monitor", action="store_true", help="run without monitor_node")
+    ap.add_argument("--block-max", type=int, default=None,
+                    help="sim_node's block_max_samples (default: the node's own)")
     ap.add_argument("--model", default=None, choices=("1dof", "2dof", "ohc"),
                     help="sim_node's dynamics model (default: the demo's, config/twin.yaml)")
     args = ap.parse_args(argv)
@@ -270,9 +377,12 @@ def main(argv=None):
     os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     bench = Bench()
     procs = {}
-    total = args.duration + (5 * args.search if args.search else 0) + 30
+    total = args.duration + (14 * (args.search + 3) if args.search else 0) + 30
     try:
-        procs["sim_node"] = spawn("sim_node", env, {"spacing_deg": args.spacing, "model": args.model})
+        sim_params = {"spacing_deg": args.spacing, "model": args.model}
+        if args.block_max:
+            sim_params["block_max_samples"] = args.block_max
+        procs["sim_node"] = spawn("sim_node", env, sim_params)
         if not args.no_monitor:
             procs["monitor_node"] = spawn("monitor_node", env, {})
         need = 2 if args.no_monitor else 3
@@ -305,51 +415,17 @@ def main(argv=None):
               + f" (bench subscriber process, whole life: {me.user + me.system:.1f} s CPU)")
         print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (other work shares them)")
 
-        best = (args.spacing, main_res.get("samples_per_s", 0.0)) if (
-            main_res.get("lost_inside") == 0 and main_res.get("lat_p99_ms", 99) <= 10) else (None, 0.0)
+        best = (args.spacing, main_res.get("samples_per_s", 0.0), args.rpm) if (
+            main_res.get("lost_inside") == 0 and main_res.get("lat_p99_ms", 99) <= 10) else (None, 0.0, args.rpm)
+        best_block = main_res.get("mean_block", 64)
+        best_cpu: dict = {}   # CPU % of one core per process at the highest sustained step
         if args.search > 0:
-            print(f"\n== highest sustainable speed x resolution ({args.rpm:g} rpm, finer spacing, {args.search:g} s each) ==")
-            best_rpm = args.rpm
-            best_block = main_res.get("mean_block", 64)
-            min_spacing = None
-            for sp in (args.spacing / 2, args.spacing / 4, args.spacing / 8, args.spacing / 16):
-                if sp < 0.01:
-                    break
-                min_spacing = sp
-                set_spacing(bench, sp)
-                bench.spin(1.0)
-                bench.phase(sp)
-                r, sim_cpu, ok = measure_window(bench, procs, args.search)
-                print(f"spacing {sp:g} deg: {r.get('samples_per_s', 0):.0f} samples/s, lost {r.get('lost_inside')}, "
-                      f"p99 {r.get('lat_p99_ms', float('nan')):.1f} ms, sim_node CPU {sim_cpu:.0f} % -> "
-                      f"{'sustained' if ok else 'NOT sustained'}")
-                if ok and r["samples_per_s"] > best[1]:
-                    best = (sp, r["samples_per_s"])
-                    best_block = r["mean_block"]
-                if not ok:
-                    break
-            # past the finest spacing: raise the engine speed (crank restarted, sim_node resyncs)
-            rpm = args.rpm
-            while best[0] == min_spacing and rpm < 16 * args.rpm:
-                rpm *= 2
-                stop(procs.pop("crank_publisher"))
-                procs["crank_publisher"] = spawn("crank_publisher", env, {
-                    "profile": "constant", "rpm": rpm, "duration": 3 * args.search + 30, "wait_for_subscribers": need})
-                bench.spin(20, until=lambda: len(bench.blocks) > 0)
-                bench.spin(1.5)
-                bench.phase(best[0])
-                r, sim_cpu, ok = measure_window(bench, procs, args.search)
-                print(f"{rpm:g} rpm at {best[0]:g} deg: {r.get('samples_per_s', 0):.0f} samples/s, "
-                      f"lost {r.get('lost_inside')}, p99 {r.get('lat_p99_ms', float('nan')):.1f} ms, "
-                      f"sim_node CPU {sim_cpu:.0f} % -> {'sustained' if ok else 'NOT sustained'}")
-                if not ok:
-                    break
-                best_rpm, best = rpm, (best[0], r["samples_per_s"])
-                best_block = r["mean_block"]
-            if best[0] is not None:
-                # speed x resolution in engine rpm per cam degree of spacing
-                print(f"highest sustained: {best[1]:.0f} samples/s = {best_rpm:g} rpm at {best[0]:g} deg "
-                      f"(equivalent {best_rpm * args.spacing / best[0]:.0f} rpm at {args.spacing:g} deg)")
+            best, best_block = search_ceiling(bench, procs, env, args, need, best, best_block, best_cpu)
+        if args.search > 0 and best[0] is not None:
+            sp_b, sps_b, rpm_b = best
+            # speed x resolution in engine rpm per cam degree of spacing
+            print(f"highest sustained: {sps_b:.0f} samples/s = {rpm_b:g} rpm at {sp_b:.6g} deg "
+                  f"(equivalent {rpm_b * args.spacing / sp_b:.0f} rpm at {args.spacing:g} deg), blocks of {best_block:.0f}")
         mean_block = int(round(main_res.get("mean_block", 64)))
         sizes = [mean_block] + ([int(round(best_block))] if args.search > 0 and int(round(best_block)) != mean_block
                                 else [])
@@ -369,8 +445,21 @@ def main(argv=None):
                       f" msg/s of this size ({100 * main_res.get('blocks', 0) / args.duration / r['deliver_per_s']:.1f} % "
                       f"of the raw deliver rate)")
             if kind == "block" and best[1] > 0 and (n != mean_block or len(sizes) == 1):
+                raw_sps = r["deliver_per_s"] * per
                 print(f"  raw deliverable samples/s at this size / twin's highest sustained samples/s = "
-                      f"{r['deliver_per_s'] * per / best[1]:.1f} (target <= 2)")
+                      f"{raw_sps / best[1]:.2f} (target <= 2)")
+                print(f"  raw CPU per sample: publisher {1e9 * r['pub_cpu_per_msg'] / n:.1f} ns, "
+                      f"subscriber {1e9 * r['sub_cpu_per_msg'] / n:.1f} ns")
+                if best_cpu:
+                    per_sample = {k: 1e7 * v / best[1] for k, v in best_cpu.items() if k != "crank_publisher"}
+                    fixed = best_cpu.get("crank_publisher", 0.0) / 100.0   # cores, independent of the rate
+                    cores = os.cpu_count() or 1
+                    cap = (cores - fixed) / (1e-9 * sum(per_sample.values()))
+                    print("  twin CPU per sample at its highest sustained point: "
+                          + ", ".join(f"{k} {v:.1f} ns" for k, v in per_sample.items())
+                          + f" (+ crank_publisher {100 * fixed:.0f} % of a core at any rate)")
+                    print(f"  -> on {cores} cores at 100 % CPU the twin carries at most {cap:.0f} samples/s: "
+                          f"raw / that = {raw_sps / cap:.2f}, the smallest ratio reachable on this machine")
     bench.node.destroy_node()
 
 
