@@ -223,3 +223,30 @@ def test_finest_spacing_agrees_with_a_coarser_one(vt, model):
     assert np.abs(shared[:, C["contact_force"]] - a[:, C["contact_force"]]).max() < 0.1
     with pytest.raises(SimulationError, match=r"spacing_deg = 0.0009 .*>= 0.001"):
         Stepper(vt, model, 0.0009)
+
+
+@pytest.mark.parametrize("sp, revs", [(0.7, 7), (0.33, 11), (0.25, 1)])
+def test_spacing_that_does_not_divide_360_reads_a_multi_revolution_table(vt, monkeypatch, sp, revs):
+    """0.7° (nodes of 0.7/3°) repeats after 7 revolutions, 0.33° after 11: the Stepper tables that
+    many (instead of evaluating the cam on every call) and gives the same rows as the per-call
+    evaluation, over more than one table period."""
+    import valvetrain_twin.dynamics.stepper as stepper_mod
+
+    st = Stepper(vt, "1dof", sp)
+    assert st.tables.periodic and st.tables.revs == revs
+    assert st.tables.n * st.dtheta == pytest.approx(revs * 2 * math.pi, rel=1e-12)
+    monkeypatch.setattr(stepper_mod, "MAX_TABLE_REVS", 0)       # force the per-call evaluation
+    stepper_mod._TABLES.clear()
+    ref = Stepper(vt, "1dof", sp)
+    assert not ref.tables.periodic
+    monkeypatch.undo()
+    stepper_mod._TABLES.clear()
+    end = 2 * math.pi * (revs + 1.5)
+    rows = []
+    for s in (st, ref):
+        s.reset(0.0, W, 0.0)
+        rows.append(np.concatenate([s.advance(th, W, time=th / W) for th in np.linspace(0.01, end, 40)]))
+    assert rows[0].shape == rows[1].shape and len(rows[0]) > 360 / sp * revs
+    # the same up to float rounding of the angle (k·Δθ against (k mod N)·Δθ): 1e-10 of each channel's range
+    scale = np.maximum(np.abs(rows[1]).max(axis=0), 1e-30)
+    assert np.all(np.abs(rows[0] - rows[1]).max(axis=0) <= 1e-10 * scale)

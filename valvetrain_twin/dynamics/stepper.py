@@ -51,14 +51,35 @@ class _SpeedTables:
         self.nbytes = self.Phi.nbytes + self.H.nbytes + self.E0.nbytes + self.PE.nbytes
 
 
+#: a node grid that repeats only after several revolutions gets a table over that many, up to this
+#: many revolutions and this many nodes (4 doubles each: 64 MiB); beyond, the cam is evaluated per call
+MAX_TABLE_REVS = 1000
+MAX_TABLE_NODES = 2_000_000
+
+
+def _table_period(nrev: float) -> int:
+    """Smallest L (revolutions) for which L·nrev node steps make a whole number, or 0 when none within
+    MAX_TABLE_REVS / MAX_TABLE_NODES. nrev = 2π/Δθ (0.7°: 3600/7 -> 7 revolutions, 3600 nodes)."""
+    for L in range(1, MAX_TABLE_REVS + 1):
+        n = L * nrev
+        if n > MAX_TABLE_NODES:
+            return 0
+        if abs(n - round(n)) < 1e-8 * max(1.0, n / 1e6) and round(n) >= 1:
+            return L
+    return 0
+
+
 class _Tables:
-    """Periodic cam / gas tables at the node spacing (one cam revolution)."""
+    """Periodic cam / gas tables at the node spacing: over one cam revolution, or over the L
+    revolutions after which the node grid repeats (a spacing that does not divide 360°, e.g. 0.7°:
+    L = 7) so that every grid is read from a table (evaluating the cam per call costs ~8× more)."""
 
     def __init__(self, vt, dtheta: float):
         self.dtheta = dtheta
         nrev = TWO_PI / dtheta
-        self.periodic = abs(nrev - round(nrev)) < 1e-6 * nrev
-        self.n = int(round(nrev)) if self.periodic else 0
+        self.revs = _table_period(nrev)
+        self.periodic = self.revs > 0
+        self.n = int(round(self.revs * nrev)) if self.periodic else 0
         self.vt = vt
         if self.periodic:
             th = np.arange(self.n) * dtheta
