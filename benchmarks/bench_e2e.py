@@ -46,6 +46,7 @@ sys.path.insert(0, str(REPO))
 
 from valvetrain_twin.contract import CHANNEL_INDEX, N_CHANNELS  # noqa: E402
 from valvetrain_twin.demo import ros_value  # noqa: E402
+from valvetrain_twin.dynamics.stepper import SPACING_RANGE_DEG  # noqa: E402
 from valvetrain_twin.units import DEG  # noqa: E402
 
 TH = CHANNEL_INDEX["cam_angle"]
@@ -275,7 +276,7 @@ def measure_window(bench, procs, seconds: float):
     ok = r.get("lost_inside", 1) == 0 and r.get("lat_p99_ms", 99) <= 10.0 and r.get("blocks", 0) > 0
     return r, sim_cpu, ok
 
-SPACING_MIN_DEG = 0.001   # sim_node's spacing_deg range (valvetrain_twin.ros.sim_node.SPACING_DEG)
+SPACING_MIN_DEG = SPACING_RANGE_DEG[0]   # sim_node's spacing_deg range
 RPM_MAX = 10000.0         # crank_publisher's rpm range
 
 
@@ -322,8 +323,6 @@ def search_ceiling(bench, procs, env, args, need, best, best_block, best_cpu):
                 sp_ok = mid
             else:
                 sp_bad = mid
-        if best[0] is not None and best[0] != sp_ok:
-            set_spacing(bench, best[0])
         return best, best_block
     # every spacing sustained down to the range's end: raise the engine speed (x2, then three
     # geometric bisections like the spacing's)

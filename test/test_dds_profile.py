@@ -4,6 +4,7 @@ not Fast DDS's 512 KiB)."""
 
 from __future__ import annotations
 
+import os
 import re
 import time
 import xml.etree.ElementTree as ET
@@ -65,6 +66,8 @@ def _own_segments(pid: int) -> dict[str, int]:
 
 @pytest.mark.skipif(not Path("/proc/self/maps").exists() or not Path("/dev/shm").is_dir(),
                     reason="needs Linux /proc and /dev/shm")
+@pytest.mark.skipif("fastrtps" not in os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"),
+                    reason="the profile is for Fast DDS (RMW_IMPLEMENTATION names another RMW)")
 def test_a_node_process_runs_with_the_8_mib_segment(ros_env):
     """sim_node alone on a fresh domain: the only participant segment it maps is its own."""
     env = {k: v for k, v in ros_env.items() if k not in ("FASTDDS_DEFAULT_PROFILES_FILE",

@@ -281,6 +281,21 @@ def test_omega_estimate_at_fine_spacing_is_decimated_and_agrees():
     assert Om_used == pytest.approx(wd, rel=5e-3)
 
 
+def test_omega_estimate_at_fine_spacing_survives_angle_jitter():
+    """Measured angles are not exactly uniform (here ±0.01 % of the 0.01° spacing, as a bench's
+    encoder or a rounded export gives): the decimated window is kept across blocks and Ω is found."""
+    Om = 2 * math.pi * 470.0
+    rec, wd = _bench_with_vibration(Om, n_cycles=9, spacing_deg=0.01)
+    rng = np.random.default_rng(5)
+    rec[:, CI["cam_angle"]] += rng.uniform(-1e-4, 1e-4, len(rec)) * 0.01 * syn.DEG
+    mon = StreamMonitor(MonitorConfig.from_params({"estimate_window_cycles": 8}), clock=None)
+    for blk in syn.split_random(rec, np.random.default_rng(3), max_block=5000):
+        mon.feed(blk)
+    Om_used, src = mon.omega_source()
+    assert src == "estimate"
+    assert Om_used == pytest.approx(wd, rel=5e-3)
+
+
 # ------------------------------------------------------------------------ streaming = batch
 def _rich_recording():
     """Speed ramp from 1200 to 3000 rpm with floats, bounces and resonance crossings."""

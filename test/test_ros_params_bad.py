@@ -184,6 +184,17 @@ def test_crank_publisher_and_recorder_refuse_every_runtime_change(ros_env, tmp_p
     assert not (tmp_path / "other").exists()
 
 
+def _start(env, node, params):
+    """Start ``node`` with ``params`` and wait for it to exit: (exit code, its output)."""
+    p = spawn(node, env, params)
+    try:
+        p.wait(60)
+        out = output(p)
+    finally:
+        stop(p)
+    return p.returncode, out
+
+
 @pytest.mark.parametrize("params, why", [
     ({"rpm": math.nan, "profile": "constant"}, "rpm"),
     ({"low_rpm": 900.0, "high_rpm": math.inf}, "high_rpm"),
@@ -191,13 +202,8 @@ def test_crank_publisher_and_recorder_refuse_every_runtime_change(ros_env, tmp_p
 ])
 def test_crank_publisher_non_finite_start_parameter_is_one_line(ros_env, params, why):
     """rclpy's range check lets NaN through (it compares): the node must still refuse it."""
-    p = spawn("crank", ros_env, params)
-    try:
-        p.wait(60)
-        out = output(p)
-    finally:
-        stop(p)
-    assert p.returncode == 2, out
+    code, out = _start(ros_env, "crank", params)
+    assert code == 2, out
     assert why in out and "Traceback" not in out
 
 
@@ -209,12 +215,7 @@ def test_crank_publisher_non_finite_start_parameter_is_one_line(ros_env, params,
     ("monitor", {"harmonic_max": 1.5}, "harmonic_max"),
 ])
 def test_out_of_range_or_mistyped_start_parameter_is_one_line(ros_env, node, params, why):
-    p = spawn(node, ros_env, params)
-    try:
-        p.wait(60)
-        out = output(p)
-    finally:
-        stop(p)
-    assert p.returncode == 2, out
+    code, out = _start(ros_env, node, params)
+    assert code == 2, out
     assert why in out and "Traceback" not in out
     assert len([ln for ln in out.splitlines() if "error" in ln.lower()]) == 1, out

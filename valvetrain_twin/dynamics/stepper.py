@@ -51,6 +51,10 @@ class _SpeedTables:
         self.nbytes = self.Phi.nbytes + self.H.nbytes + self.E0.nbytes + self.PE.nbytes
 
 
+#: output spacing range [cam deg] (sim_node's spacing_deg parameter uses the same)
+SPACING_RANGE_DEG = (0.001, 5.0)
+_RANGE_TEXT = f"must be >= {SPACING_RANGE_DEG[0]:g} and <= {SPACING_RANGE_DEG[1]:g} cam deg"
+
 #: a node grid that repeats only after several revolutions gets a table over that many, up to this
 #: many revolutions and this many nodes (4 doubles each: 64 MiB); beyond, the cam is evaluated per call
 MAX_TABLE_REVS = 1000
@@ -168,8 +172,8 @@ class Stepper:
         if model not in MODELS:
             build_model(vt, model)  # raises with did-you-mean
         sp = float(spacing_deg)
-        if not (math.isfinite(sp) and 0.001 <= sp <= 5.0):
-            raise SimulationError(f"spacing_deg = {spacing_deg!r} is out of range: must be >= 0.001 and <= 5 cam deg")
+        if not (math.isfinite(sp) and SPACING_RANGE_DEG[0] <= sp <= SPACING_RANGE_DEG[1]):
+            raise SimulationError(f"spacing_deg = {spacing_deg!r} is out of range: {_RANGE_TEXT}")
         self.vt = vt
         self.model_name = model
         self.model = build_model(vt, model)
@@ -227,8 +231,8 @@ class Stepper:
         md = model if model is not None else (self._pending or {}).get("model", self.model_name)
         sp = spacing_deg if spacing_deg is not None else (self._pending or {}).get("spacing", self.spacing_deg)
         build_model(vt, md)            # validate now, so the caller sees the error
-        if not (isinstance(sp, (int, float)) and math.isfinite(sp) and 0.001 <= sp <= 5.0):
-            raise SimulationError(f"spacing_deg = {sp!r} is out of range: must be >= 0.001 and <= 5 cam deg")
+        if not (isinstance(sp, (int, float)) and math.isfinite(sp) and SPACING_RANGE_DEG[0] <= sp <= SPACING_RANGE_DEG[1]):
+            raise SimulationError(f"spacing_deg = {sp!r} is out of range: {_RANGE_TEXT}")
         self._pending = {"vt": vt, "model": md, "spacing": sp}
 
     def _apply_pending(self):

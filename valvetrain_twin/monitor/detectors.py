@@ -487,12 +487,15 @@ class CycleTracker:
         th = cols[0]
         if len(th) >= 2:
             dth = float(th[1] - th[0])
-            if dth > 0 and not (abs(dth - self._dec_dth) <= 1e-6 * dth):
-                # new (or first) spacing: start the window afresh at the new factor
-                self._buf, self._buf_cycles, self._carry = [], 0, None
+            # a new spacing (not the jitter of measured angles: 1 %) may need another factor; the
+            # window starts afresh only when the factor changes
+            if dth > 0 and not (abs(dth - self._dec_dth) <= 0.01 * dth):
                 self._dec_dth = dth
                 per_rev = TWO_PI / dth
-                self._dec_q = 1 if per_rev <= ESTIMATE_MAX_POINTS_PER_REV else int(per_rev // (ESTIMATE_MAX_POINTS_PER_REV / 2))
+                q = 1 if per_rev <= ESTIMATE_MAX_POINTS_PER_REV else int(per_rev // (ESTIMATE_MAX_POINTS_PER_REV / 2))
+                if q != self._dec_q:
+                    self._buf, self._buf_cycles, self._carry = [], 0, None
+                    self._dec_q = q
         q = self._dec_q or 1
         if q == 1:
             self._buf.append(cols)

@@ -62,6 +62,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ..config import load_config
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label
 from ..crank_input import CrankInputGuard
+from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
 from ..units import DEG
 from . import vt_params
@@ -70,7 +71,7 @@ from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_
 
 MODELS = ("1dof", "2dof", "ohc")
 _RECONF = ("config_file", "valve", "model", "spacing_deg", "set")
-SPACING_DEG = (0.001, 5.0)   # the Stepper's output spacing range [cam deg]
+SPACING_DEG = SPACING_RANGE_DEG   # the Stepper's output spacing range [cam deg]
 _I = CHANNEL_INDEX
 
 
