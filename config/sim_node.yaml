@@ -23,7 +23,8 @@ sim_node:
     block_max_samples: 16384        # largest block; at 9 M samples/s (1 kHz crank) fewer, larger blocks cost less per sample (benchmarks/bench_e2e.py)
     jump_tol_deg: 10.0              # crank-angle step tolerance before skip / jump back [deg crank]
     stall_s: 0.05                   # angle frozen this long = stall [s]
-    gap_s: 0.5                      # silence that restarts the dynamics [s]
+    gap_s: 2.0                      # silence that restarts the dynamics (an engine stop) [s]; a shorter one is integrated through
+    late_s: 0.02                    # a reading later than this is integrated on a speed ramp and counted late [s]
     stale_s: 1.0                    # silence that makes the input STALE [s]
     publish_joint_states: true
     diagnostics_rate_hz: 1.0

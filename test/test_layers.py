@@ -81,3 +81,18 @@ def test_import_scanner_sees_cross_layer_imports():
     for path in (PKG / "dynamics").glob("*.py"):
         found |= _package_imports(path)
     assert "cam" in found and "errors" in found
+
+
+@pytest.mark.parametrize("module", ["crank_input", "live_sim"])
+def test_edge_cores_import_without_ros(module):
+    """sim_node's guard and live simulation are ROS-free (tested offline, run over bags)."""
+    code = (
+        "import sys\n"
+        "for m in ('rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'rosgraph_msgs'):\n"
+        "    sys.modules[m] = None\n"
+        f"import valvetrain_twin.{module}\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         cwd=str(PKG.parent))
+    assert out.returncode == 0 and out.stdout.startswith("ok"), out.stderr[-2000:]

@@ -59,7 +59,7 @@ class CrankInputGuard:
     jump_tol_rad: float = 10.0 * DEG
     rel_tol: float = 0.5
     stall_s: float = 0.05
-    gap_s: float = 0.5
+    gap_s: float = 2.0
     stale_s: float = 1.0
     counts: dict = field(default_factory=lambda: {f: 0 for f in FAULTS})
     readings: int = 0

@@ -135,6 +135,38 @@ def _shared_tables(vt, dtheta: float) -> "_Tables":
     return t
 
 
+def _whole_nodes(n: float) -> int:
+    """round(n) when n is a whole number (to 1e-9), else 0."""
+    r = int(round(n))
+    return r if r >= 1 and abs(n - r) < 1e-9 * max(1.0, n) else 0
+
+
+def _settle_loop(st: "Stepper", j0: int, omega: float, peak: float, tol: float, max_revs: int,
+                 min_revs: int) -> dict:
+    """Run ``st`` from rest at node ``j0`` at constant ``omega`` revolution by revolution until the valve
+    lift of two consecutive revolutions agrees within ``tol`` × ``peak`` at equal cam angle (or
+    ``max_revs``); the criterion of :func:`valvetrain_twin.dynamics.batch.simulate`."""
+    th0 = j0 * st.dtheta
+    st.reset(th0, omega, 0.0)
+    prev_th = prev_lift = None
+    change, revs, settled = math.inf, 0, False
+    ci, li = _C["cam_angle"], _C["valve_lift"]
+    while revs < max_revs:
+        revs += 1
+        b = st.advance(th0 + revs * TWO_PI, omega)
+        if prev_lift is not None and len(b):
+            back = b[:, ci] - TWO_PI
+            inside = back >= prev_th[0] - 1e-12
+            if inside.any():
+                ref = np.interp(back[inside], prev_th, prev_lift)
+                change = float(np.abs(b[inside, li] - ref).max())
+            if revs >= min_revs and change < tol * peak:
+                settled = True
+                break
+        prev_th, prev_lift = b[:, ci], b[:, li]
+    return {"revs": revs, "change_m": change, "settled": settled}
+
+
 class Stepper:
     """Incremental valvetrain simulation for a node (see docs/interfaces.md).
 
@@ -289,6 +321,87 @@ class Stepper:
         self.switches = 0
         self._landed = False
         self._t_last = None
+
+    def reset_settled(self, cam_angle: float, cam_speed: float, time: float = 0.0, settle_tol: float = 1e-4,
+                      max_revs: int = 40, min_revs: int = 2) -> dict:
+        """Start at ``cam_angle`` [rad] on the periodic steady state (settled cycle) at ``cam_speed`` [rad/s].
+
+        A running engine's valvetrain is on its settled cycle, not at rest: this is the state that
+        :func:`valvetrain_twin.dynamics.batch.simulate` reaches, at the node at or before ``cam_angle``.
+        The cycle is run from rest, one revolution at a time at constant speed, until the valve lift of
+        two consecutive revolutions differs by less than ``settle_tol`` × peak kinematic lift
+        (simulate's criterion, compared at equal cam angle) or ``max_revs`` revolutions.
+
+        It runs on a node grid m·Δθ (a whole multiple of this stepper's node step, ≤ ``max_step_deg``:
+        the step of the validated integrator) with a whole number of nodes per revolution, so that a
+        fine output spacing settles at the cost of a ~0.25° grid; the settled state is periodic in cam
+        angle, so it is carried to the target node modulo whole revolutions, then over the last < m
+        nodes on this stepper's grid. A grid without a whole number of nodes per revolution (e.g.
+        0.7° spacing) settles on the coarse grid to learn the revolutions needed, then runs that many
+        on its own grid up to the target.
+
+        Returns {"revs": revolutions run, "change_m": last revolution-to-revolution lift change [m],
+        "settled": bool}. Afterwards the state, contact mode, torsion state and node are as after
+        :meth:`reset`, with ``time`` [s] the stamp of ``cam_angle``.
+        """
+        if self._pending:
+            self._apply_pending()
+        th = float(cam_angle)
+        om = float(cam_speed)
+        if not math.isfinite(th):
+            raise SimulationError(f"reset: cam_angle = {cam_angle!r} is not finite")
+        if not (math.isfinite(om) and om > 0):
+            raise SimulationError(f"reset: cam_speed = {cam_speed!r} rad/s must be > 0")
+        k_end = int(math.floor(th / self.dtheta + 1e-9))
+        step = math.radians(self.max_step_deg)
+        m = max(1, int(math.floor(step / self.dtheta + 1e-9)))
+        whole = _whole_nodes(TWO_PI / (m * self.dtheta))
+        if whole:
+            helper = self._settle_helper(m)
+        else:  # a grid without whole nodes per revolution: learn the revolutions on a 0.25°-class grid
+            mm = int(math.ceil(360.0 / self.max_step_deg - 1e-9))
+            helper = self._settle_helper(0, TWO_PI / mm)
+        nrev = _whole_nodes(TWO_PI / helper.dtheta)
+        j_end = (k_end // m) if whole else 0
+        info = _settle_loop(helper, j_end - max_revs * nrev, om, max(float(self.vt.event.peak_valve_lift), 1e-6),
+                            settle_tol, max_revs, min_revs)
+        if whole:
+            j_now = helper._node
+            j_goal = j_end - ((j_end - j_now) // nrev) * nrev          # ≡ j_end (mod nrev), at or after j_now
+            if j_goal > j_now:
+                helper.advance(j_goal * helper.dtheta, om)
+            self.reset(k_end * self.dtheta, om, 0.0)
+            self._node = j_end * m                                    # same cam angle modulo whole revolutions
+            self._theta_prev = self._node * self.dtheta
+            self._z = np.ascontiguousarray(helper.state)
+            self._ty = helper._ty.copy()
+            self._mode = self._indicator_now()
+            if k_end > self._node:
+                self.advance(k_end * self.dtheta, om)
+        else:
+            revs = info["revs"] + 1
+            self.reset(th - revs * TWO_PI, om, 0.0)
+            self.advance(th, om)
+        self._omega = om
+        self._theta_prev = th
+        self._t_prev = float(time)
+        self._t_last = None
+        self._landed = False
+        return info
+
+    def _settle_helper(self, m: int, dtheta: float | None = None) -> "Stepper":
+        """A stepper of the same valvetrain and model on the node grid m·Δθ (or ``dtheta``), one row a node."""
+        dth = m * self.dtheta if dtheta is None else dtheta
+        key = (id(self.vt), self.model_name, round(dth * 1e15))
+        h = getattr(self, "_settle_cache", None)
+        if h is not None and h[0] == key and h[1].vt is self.vt:
+            return h[1]
+        sp = math.degrees(dth)
+        st = Stepper(self.vt, self.model_name, spacing_deg=sp, max_step_deg=sp * (1.0 + 1e-9),
+                     speed_quantum=self.speed_quantum)
+        st._special = self._special
+        self._settle_cache = (key, st)
+        return st
 
     def set_state(self, z) -> None:
         """Replace the state vector z = [q, q̇] (model coordinates, SI); the contact mode follows from it."""

@@ -62,6 +62,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ..config import load_config
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label
 from ..crank_input import CrankInputGuard
+from ..live_sim import LiveSim
 from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
 from ..units import DEG
@@ -127,7 +128,7 @@ class SimNode(Node):
                                  "[deg crank]", lo=0.01, hi=360.0, read_only=True) * DEG,
             stall_s=declare(self, "stall_s", 0.05, "angle frozen this long = stall [s]", lo=0.001, hi=60.0,
                             read_only=True),
-            gap_s=declare(self, "gap_s", 0.5, "silence that restarts the dynamics [s]", lo=0.001, hi=60.0,
+            gap_s=declare(self, "gap_s", 2.0, "silence that restarts the dynamics (an engine stop) [s]", lo=0.001, hi=60.0,
                           read_only=True),
             stale_s=declare(self, "stale_s", 1.0, "silence that makes the input STALE [s wall]", lo=0.01, hi=600.0,
                             read_only=True),
@@ -164,11 +165,16 @@ class SimNode(Node):
         self._vt = vt                   # the valvetrain in force (the stepper takes it at its next step)
         self._derived_cache = None
         self._warm_up()
+        self.live = LiveSim(self.stepper, self.guard, settle=True,
+                            late_s=declare(self, "late_s", 0.02, "a crank reading later than this is integrated "
+                                           "through on a speed ramp and counted as late [s]", lo=0.0, hi=60.0,
+                                           read_only=True))
 
         self.pub_samples = self.create_publisher(Float64MultiArray, "valvetrain/samples", qos_profile("samples"))
         self.pub_js = self.create_publisher(JointState, "valvetrain/joint_states", qos_profile("sensor"))
         self.pub_derived = self.create_publisher(String, "valvetrain/derived", qos_profile("latched"))
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
+        self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -182,7 +188,6 @@ class SimNode(Node):
         self.dropped_nonfinite_rows = 0
         self._logged: set[str] = set()
         self._last_level = ""
-        self._started = False
         self.create_timer(max(self.block_delay, 0.002), self._flush_if_old)
         self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
         self._publish_derived()
@@ -319,7 +324,7 @@ class SimNode(Node):
         self._pending_vt = None
         self._flush()  # a block never mixes two configurations
         try:
-            self.stepper.reconfigure(valvetrain=vt, model=new["model"], spacing_deg=new["spacing_deg"])
+            self.live.reconfigure(valvetrain=vt, model=new["model"], spacing_deg=new["spacing_deg"])
         except TwinError as exc:  # validated already; keep running with the old model
             self.get_logger().error(f"parameter change not applied: {exc}")
             return
@@ -349,29 +354,21 @@ class SimNode(Node):
             self._log_once("malformed", f"message without joint {CRANK_JOINT!r} position ignored")
             return
         t = stamp_to_sec(msg.header.stamp)
-        d = self.guard.check(t, phi, w, wall=time.monotonic())
+        r = self.live.feed(t, phi, w, wall=time.monotonic())
+        d = r.decision
         if d.fault:
             self._log_once(d.fault, f"{d.fault}: {self.guard.last_fault_detail or d.detail}; "
-                           + {"drop": "reading ignored", "resync": "dynamics resynchronised",
+                           + {"drop": "reading ignored", "resync": "dynamics restarted on the settled cycle",
                               "hold": "holding"}.get(d.action, ""))
-        try:
-            if d.action == "resync":
-                self._flush()
-                self.stepper.reset(cam_angle=d.cam_angle, cam_speed=d.cam_speed, time=d.time)
-                self._started = True
-            elif d.action == "advance" and self._started:
-                block = self.stepper.advance(cam_angle=d.cam_angle, cam_speed=d.cam_speed, time=d.time)
-                if block is not None and len(block):
-                    self._add(block)
-        except TwinError as exc:
-            self.guard.sim_error(str(exc))
-            self._log_once("sim_error", f"dynamics failed ({exc}); resynchronising at the next reading")
+        if r.restart is not None:
+            self._flush()  # a block never spans a restart
+            self.pub_events.publish(json_msg(r.restart.to_event()))
+        for block in r.blocks:
+            self._add(block)
+        if r.error:
+            self._log_once("sim_error", f"dynamics failed ({r.error}); restarting at the next reading")
             self._pending, self._pending_n = [], 0
-        except Exception as exc:  # noqa: BLE001 - never crash on input
-            self.guard.sim_error(f"{type(exc).__name__}: {exc}")
-            self._log_once("sim_error", f"dynamics failed ({type(exc).__name__}: {exc}); resynchronising")
-            self._pending, self._pending_n = [], 0
-        if self.guard.status(time.monotonic())[0] != self._last_level:
+        if self.guard.status(time.monotonic())[0] != self._last_level or r.restart is not None:
             self._publish_diagnostics()
 
     # ----------------------------------------------------------------------------------- output
@@ -441,6 +438,7 @@ class SimNode(Node):
         dyn = {"model": self.cfg["model"], "valve": self.cfg["valve"], "spacing_deg": self.cfg["spacing_deg"],
                "samples_published": self.samples_published, "blocks_published": self.blocks_published,
                "nonfinite_rows_dropped": self.dropped_nonfinite_rows}
+        dyn.update(self.live.status_values())
         n_err = self.guard.counts.get("sim_error", 0)
         if n_err != getattr(self, "_last_sim_errors", 0):
             self._last_sim_errors, self._sim_error_wall = n_err, time.monotonic()

@@ -1,0 +1,185 @@
+"""Continuity and settled restarts of the live simulation (issue 10 items 1-3), ROS-free.
+
+References: a continuous run of the same Stepper from rest over 60 revolutions (the settled cycle as
+``simulate`` defines it), an uninterrupted 1 kHz crank stream, and the monitor over both. The rest
+start of the behaviour before is run beside, to show that the checks would fail on it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from valvetrain_twin.config import load_config
+from valvetrain_twin.contract import CHANNEL_INDEX as CI
+from valvetrain_twin.contract import CHANNELS
+from valvetrain_twin.crank_input import CrankInputGuard
+from valvetrain_twin.dynamics import Stepper, load_valvetrain
+from valvetrain_twin.live_sim import LiveSim
+from valvetrain_twin.monitor import MonitorConfig, StreamMonitor
+from valvetrain_twin.units import DEG, RPM
+
+TWO_PI = 2 * math.pi
+
+
+@pytest.fixture(scope="module")
+def vt():
+    data, _ = load_config(None)
+    return load_valvetrain(data, valve="exhaust")
+
+
+def _continuous(vt, model, spacing, w, target, revs=60):
+    st = Stepper(vt, model, spacing, speed_quantum=0.0)
+    st.reset(0.0, w, 0.0)
+    for r in range(1, revs + 1):
+        st.advance(r * TWO_PI, w)
+    st.advance(target, w)
+    return st
+
+
+@pytest.mark.parametrize("model", ["1dof", "2dof", "ohc"])
+@pytest.mark.parametrize("rpm, spacing", [(900.0, 0.25), (2400.0, 0.1), (2400.0, 0.7)])
+def test_settled_restart_is_the_running_engine(vt, model, rpm, spacing):
+    """reset_settled mid-event gives the next revolution of a 60-revolution continuous run within
+    0.05 µm of lift and 1 N of contact force; a start at rest (the old restart) does not."""
+    w = rpm * RPM / 2
+    target = 60 * TWO_PI + 123.4 * DEG          # on the opening flank of the exhaust event
+    ref = _continuous(vt, model, spacing, w, target)
+    st = Stepper(vt, model, spacing, speed_quantum=0.0)
+    info = st.reset_settled(target, w, 0.0)
+    assert info["settled"] and 2 <= info["revs"] <= 40
+    assert st.cam_angle == pytest.approx(ref.cam_angle, abs=1e-12)
+    b_ref = ref.advance(target + TWO_PI, w)
+    b = st.advance(target + TWO_PI, w)
+    assert b.shape == b_ref.shape
+    np.testing.assert_allclose(b[:, CI["cam_angle"]], b_ref[:, CI["cam_angle"]], atol=1e-12)
+    assert np.abs(b[:, CI["valve_lift"]] - b_ref[:, CI["valve_lift"]]).max() < 5e-8
+    assert np.abs(b[:, CI["contact_force"]] - b_ref[:, CI["contact_force"]]).max() < 1.0
+    rest = Stepper(vt, model, spacing, speed_quantum=0.0)
+    rest.reset(target, w, 0.0)
+    b_rest = rest.advance(target + TWO_PI, w)
+    assert np.abs(b_rest[:, CI["contact_force"]] - b_ref[:, CI["contact_force"]]).max() > 10.0
+
+
+def _stream(rpm0, rpm1, t0, t1, rate=1000.0):
+    """Crank readings (t, φ, φ̇) on a linear speed ramp rpm0 -> rpm1 [engine rpm] over [t0, t1]."""
+    n = int(round((t1 - t0) * rate))
+    t = t0 + np.arange(n + 1) / rate
+    w0, w1 = rpm0 * RPM, rpm1 * RPM
+    a = (w1 - w0) / (t1 - t0)
+    phi = w0 * (t - t0) + 0.5 * a * (t - t0) ** 2
+    return t, phi, w0 + a * (t - t0)
+
+
+def _run(vt, readings, model="1dof", spacing=0.25, settle=True, keep=None, **guard):
+    st = Stepper(vt, model, spacing)
+    live = LiveSim(st, CrankInputGuard(**guard), settle=settle)
+    blocks, restarts = [], []
+    for i, (t, p, w) in enumerate(zip(*readings)):
+        if keep is not None and not keep[i]:
+            continue
+        r = live.feed(float(t), float(p), float(w))
+        assert not r.error, r.error
+        if r.restart:
+            restarts.append(r.restart)
+        blocks.extend(r.blocks)
+    return (np.vstack(blocks) if blocks else np.zeros((0, len(CHANNELS)))), restarts, live
+
+
+def test_late_reading_is_integrated_through_without_a_hole(vt):
+    """0.7 s without a reading at 2000 rpm (below gap_s): one late span, no restart, every sample
+    there at uniform spacing, the same samples as the uninterrupted stream."""
+    readings = _stream(2000.0, 2000.0, 0.0, 3.0)
+    keep = np.ones(len(readings[0]), bool)
+    keep[(readings[0] > 1.0) & (readings[0] < 1.7)] = False
+    s_ref, r_ref, _ = _run(vt, readings)
+    s, restarts, live = _run(vt, readings, keep=keep)
+    assert [r.reason for r in restarts] == ["first_reading"] == [r.reason for r in r_ref]
+    assert live.counts["late"] == 1 and live.late_max_s == pytest.approx(0.701, abs=2e-3)
+    steps = np.diff(s[:, CI["cam_angle"]])
+    assert np.allclose(steps, 0.25 * DEG, rtol=1e-9)
+    assert s.shape == s_ref.shape
+    assert np.abs(s[:, CI["valve_lift"]] - s_ref[:, CI["valve_lift"]]).max() < 1e-9
+    assert np.abs(s[:, CI["time"]] - s_ref[:, CI["time"]]).max() < 1e-9
+
+
+def test_late_span_on_a_speed_ramp_follows_the_ramp(vt):
+    """A 0.5 s hole while the engine accelerates 1500 -> 2300 rpm: the span's samples follow the ramp
+    (speed channel within 0.2 % of the uninterrupted stream, lift within 2 µm: the 1 kHz stream holds
+    each 1 ms at its end speed, the span each piece at its mid speed; both approximate the ramp)."""
+    readings = _stream(1500.0, 2300.0, 0.0, 2.0)
+    keep = np.ones(len(readings[0]), bool)
+    keep[(readings[0] > 0.8) & (readings[0] < 1.3)] = False
+    s_ref, _, _ = _run(vt, readings)
+    s, restarts, live = _run(vt, readings, keep=keep)
+    assert len(restarts) == 1 and live.counts["late"] == 1
+    assert s.shape == s_ref.shape
+    rel = np.abs(s[:, CI["cam_speed"]] / s_ref[:, CI["cam_speed"]] - 1.0)
+    assert rel.max() < 2e-3
+    assert np.abs(s[:, CI["valve_lift"]] - s_ref[:, CI["valve_lift"]]).max() < 2e-6
+
+
+def test_span_of_hundreds_of_revolutions_does_not_fail(vt):
+    """A 20 s silence at 2000 rpm with gap_s 30 s (an accelerated soak's engine time): 333 cam
+    revolutions in one span were refused before (> 200 per call); now integrated in pieces."""
+    t = np.array([0.0, 0.001, 0.002, 20.002, 20.003])
+    w = 2000 * RPM
+    s, restarts, live = _run(vt, (t, w * t, np.full(5, w)), gap_s=30.0)
+    assert len(restarts) == 1 and live.counts["late"] == 1
+    assert np.allclose(np.diff(s[:, CI["cam_angle"]]), 0.25 * DEG, rtol=1e-9)
+    assert s[-1, CI["cam_angle"]] == pytest.approx(w * 20.003 / 2, abs=0.25 * DEG)
+
+
+def _floats_and_bounces(vt, samples):
+    from valvetrain_twin.dynamics.derived import derived_quantities
+
+    mon = StreamMonitor(MonitorConfig(), derived=derived_quantities(vt), clock=None)
+    ev = mon.feed(samples, CHANNELS) + mon.finish()
+    return [e for e in ev if e.kind in ("float", "bounce")], mon
+
+
+@pytest.mark.parametrize("model", ["1dof", "ohc"])
+def test_restarts_below_the_separation_speed_raise_no_alarm(vt, model):
+    """Jumps back and skips at 2000 rpm (separation speed ~2530-2610 rpm): each restarts on the
+    settled cycle, the monitor reports no float or bounce. The old rest restart does on the same input."""
+    t, phi, w = _stream(2000.0, 2000.0, 0.0, 2.0)
+    for k, t_j in enumerate((0.3, 0.7, 1.1, 1.5)):     # mid-event jumps: back 90° crank, or on by 200°
+        i = np.searchsorted(t, t_j)
+        phi[i:] += (-90.0 if k % 2 == 0 else 200.0) * DEG
+    s, restarts, live = _run(vt, (t, phi, w), model=model)
+    assert [r.reason for r in restarts] == ["first_reading", "jump_back", "skip", "jump_back", "skip"]
+    assert all(r.settled for r in restarts)
+    ev, mon = _floats_and_bounces(vt, s)
+    assert ev == [], [e.to_dict() for e in ev]
+    assert mon.n_discontinuities >= 4
+    s_old, restarts_old, _ = _run(vt, (t, phi, w), model=model, settle=False)
+    ev_old, _ = _floats_and_bounces(vt, s_old)
+    assert ev_old, "the rest restart should show its transient (else this test proves nothing)"
+
+
+def test_model_change_restarts_on_the_new_models_settled_cycle(vt):
+    t, phi, w = _stream(2000.0, 2000.0, 0.0, 0.5)
+    st = Stepper(vt, "1dof", 0.25)
+    live = LiveSim(st)
+    events = []
+    for i in range(len(t)):
+        if i == 250:
+            live.reconfigure(model="ohc")
+        r = live.feed(float(t[i]), float(phi[i]), float(w[i]))
+        if r.restart:
+            events.append(r.restart.to_event())
+    assert [e["reason"] for e in events] == ["first_reading", "model_change"]
+    assert events[1]["kind"] == "restart" and events[1]["start_state"] == "settled cycle"
+    assert st.model_name == "ohc"
+    assert events[1]["engine_rpm"] == pytest.approx(2000.0, rel=1e-6)
+
+
+def test_guard_default_gap_is_seconds_not_half_a_second():
+    g = CrankInputGuard()
+    w = 1500 * RPM
+    assert g.check(0.0, 0.0, w).action == "resync"
+    assert g.check(1.0, w * 1.0, w).action == "advance"        # 1 s late, the angle agrees
+    assert g.check(3.5, w * 3.5, w).action == "resync"         # 2.5 s silence: a stop
+    assert g.counts["gap"] == 1

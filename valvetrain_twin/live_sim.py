@@ -1,0 +1,216 @@
+"""The live simulation behind ``sim_node``: crank readings in, sample blocks and restarts out (ROS-free).
+
+:class:`LiveSim` joins the crank-input guard (:class:`valvetrain_twin.crank_input.CrankInputGuard`)
+and the dynamics (:class:`valvetrain_twin.dynamics.stepper.Stepper`) under two rules that make an
+alarm trustworthy (an engine does not stop because a message came late):
+
+* **Continuity.** A reading that the guard accepts is integrated through, however late it comes: a
+  span longer than ``late_s`` (a delayed or lost message, a busy machine) is advanced in pieces of at
+  most ``piece_rad`` cam angle on a linear speed ramp between the two readings, the angle of each
+  piece end taken from that ramp and scaled so that the span ends exactly at the new reading
+  (θ(s) = θ0 + Δθ·(ω0 s + ½ (ω1 − ω0) s²) / (½ (ω0 + ω1)), s = fraction of the span's time). Every
+  sample of the span comes out, in cam-angle order, with no hole; the span is counted as ``late``.
+* **Restart from the settled cycle.** Only what the guard calls a discontinuity (first reading, jump
+  back, a skip that disagrees with the speed, a silence longer than its ``gap_s``, the end of a
+  stall, a failed step) or a change of model restarts the dynamics, and then on the periodic steady
+  state at the current speed (:meth:`Stepper.reset_settled`), not from rest: the first revolution
+  after a restart is what a running engine does. Each restart is returned as a :class:`Restart`
+  (``sim_node`` publishes it on ``valvetrain/events`` and counts it in diagnostics).
+
+Units: SI inside; crank angle φ [rad] and speed φ̇ [rad/s] in, cam angle θ = φ/2 (4-stroke).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from .crank_input import CrankInputGuard, Decision
+from .errors import TwinError
+from .units import DEG, cam_rad_s_to_engine_rpm
+
+#: restart reasons (``Restart.reason``)
+REASONS = ("first_reading", "jump_back", "skip", "gap", "stall_ended", "sim_error", "model_change", "stopped")
+
+
+@dataclass
+class Restart:
+    """One restart of the dynamics: where (cam angle [rad], stamp [s]), at what speed [rad/s cam],
+    why, and how the start state was found (settled cycle: revolutions run, last change [m])."""
+
+    reason: str
+    detail: str
+    time_s: float
+    cam_angle_rad: float
+    cam_speed_rad_s: float
+    settled: bool
+    settle_revs: int = 0
+    settle_change_m: float = math.nan
+
+    def to_event(self) -> dict:
+        """The JSON event of ``valvetrain/events`` (``"kind": "restart"``, ``"source": "sim_node"``)."""
+        d = asdict(self)
+        d.update(kind="restart", source="sim_node", cam_start_deg=self.cam_angle_rad / DEG,
+                 engine_rpm=cam_rad_s_to_engine_rpm(self.cam_speed_rad_s),
+                 start_state="settled cycle" if self.settled else "rest (quasi-static)")
+        if not math.isfinite(d["settle_change_m"]):
+            d["settle_change_m"] = None
+        return d
+
+
+@dataclass
+class FeedResult:
+    """What one reading produced: the guard's ``decision``, sample ``blocks`` (each n × C, in cam-angle
+    order), a ``restart`` (or None) that happened before the blocks, and ``error`` text of a failed step."""
+
+    decision: Decision
+    blocks: list = field(default_factory=list)
+    restart: Restart | None = None
+    error: str = ""
+
+
+class LiveSim:
+    """Guard + stepper with continuity and settled restarts (see module docstring).
+
+    stepper:    :class:`~valvetrain_twin.dynamics.stepper.Stepper` (its spacing and model in force)
+    guard:      :class:`~valvetrain_twin.crank_input.CrankInputGuard` (its ``gap_s`` is the silence
+                that restarts; every other late reading is integrated through)
+    settle:     restart on the settled cycle (False: from rest, the behaviour before; for comparison)
+    late_s:     a span longer than this [s] is advanced in pieces on a speed ramp and counted ``late``
+    piece_rad:  largest cam angle of one piece [rad] (bounds the memory of a long span)
+    """
+
+    def __init__(self, stepper, guard: CrankInputGuard | None = None, settle: bool = True,
+                 late_s: float = 0.02, piece_rad: float = math.pi / 32):
+        self.stepper = stepper
+        self.guard = guard if guard is not None else CrankInputGuard()
+        self.settle = bool(settle)
+        self.late_s = float(late_s)
+        self.piece_rad = float(piece_rad)
+        self.started = False
+        self.restarts: list[Restart] = []
+        self.counts = {"restarts": 0, "late": 0}
+        self.late_max_s = 0.0
+        self._prev: tuple[float, float, float] | None = None     # (t [s], θ [rad], ω [rad/s]) advanced to
+        self._why = ""                                           # reason for the next restart if forced
+        self._model = getattr(stepper, "model_name", None)
+
+    # ------------------------------------------------------------------ configuration
+    def reconfigure(self, valvetrain=None, model=None, spacing_deg=None) -> None:
+        """Change the valvetrain, model or spacing from the next reading (see :meth:`Stepper.reconfigure`).
+        A new model has other coordinates: it restarts on its own settled cycle at the next reading."""
+        self.stepper.reconfigure(valvetrain=valvetrain, model=model, spacing_deg=spacing_deg)
+        if model is not None and model != self._model and self.started:
+            self._why = "model_change"
+        if model is not None:
+            self._model = model
+
+    # ------------------------------------------------------------------ input
+    def feed(self, t: float, phi: float, w: float | None, wall: float | None = None) -> FeedResult:
+        """One crank reading: stamp ``t`` [s], crank angle ``phi`` [rad], crank speed ``w`` [rad/s] (None:
+        from the angle steps). Never raises on input data; a failed step is reported in ``error``."""
+        d = self.guard.check(t, phi, w, wall=wall)
+        out = FeedResult(d)
+        try:
+            if d.action == "resync":
+                out.restart = self._restart(d, self._why or _reason(d))
+                self._why = ""
+            elif d.action == "advance" and self.started:
+                if self._why:           # a forced restart (model change) at this reading
+                    out.restart = self._restart(d, self._why)
+                    self._why = ""
+                else:
+                    out.blocks = self._advance(d)
+        except TwinError as exc:
+            out.error = str(exc)
+        except Exception as exc:  # noqa: BLE001 - never crash on input
+            out.error = f"{type(exc).__name__}: {exc}"
+        if out.error:
+            self.guard.sim_error(out.error)
+            self._why = "sim_error"
+            self._prev = None
+        return out
+
+    def _restart(self, d: Decision, reason: str) -> Restart:
+        st = self.stepper
+        th, om, t = d.cam_angle, d.cam_speed, d.time
+        if self.settle and math.isfinite(om) and om > 0.0:
+            info = st.reset_settled(cam_angle=th, cam_speed=om, time=t)
+            detail = d.detail if reason == "first_reading" else (d.detail or self.guard.last_fault_detail)
+            r = Restart(reason, detail, t, th, om, True, int(info["revs"]), float(info["change_m"]))
+        else:
+            st.reset(cam_angle=th, cam_speed=om if (math.isfinite(om) and om > 0.0) else None, time=t)
+            r = Restart(reason if om > 0.0 or not self.settle else "stopped",
+                        d.detail, t, th, om if math.isfinite(om) else 0.0, False)
+        self.started = True
+        self._prev = (t, th, om)
+        self.restarts.append(r)
+        if len(self.restarts) > 1000:
+            del self.restarts[:500]
+        self.counts["restarts"] += 1
+        return r
+
+    def _advance(self, d: Decision) -> list:
+        st = self.stepper
+        t1, th1, om1 = d.time, d.cam_angle, d.cam_speed
+        prev = self._prev
+        self._prev = (t1, th1, om1)
+        if prev is None:
+            b = st.advance(cam_angle=th1, cam_speed=om1, time=t1)
+            return [b] if len(b) else []
+        t0, th0, om0 = prev
+        dt, dth = t1 - t0, th1 - th0
+        if dt <= self.late_s and dth <= self.piece_rad:
+            b = st.advance(cam_angle=th1, cam_speed=om1, time=t1)
+            return [b] if len(b) else []
+        if dt > self.late_s:
+            self.counts["late"] += 1
+            self.late_max_s = max(self.late_max_s, dt)
+        # a long span: pieces on the speed ramp ω0 -> ω1, angles scaled to end at the reading
+        om0 = om0 if (math.isfinite(om0) and om0 > 0.0) else (dth / dt if dt > 0 else om1)
+        mean = 0.5 * (om0 + om1)
+        n = max(1, int(math.ceil(dth / self.piece_rad)))
+        n = min(n, 1_000_000)
+        blocks = []
+        for k in range(1, n + 1):
+            s = k / n
+            if mean > 0.0:
+                th = th0 + dth * (om0 * s + 0.5 * (om1 - om0) * s * s) / mean
+            else:
+                th = th0 + dth * s
+            if k == n:
+                th = th1
+            sm = (k - 0.5) / n
+            om = om0 + (om1 - om0) * sm
+            b = st.advance(cam_angle=th, cam_speed=om if om > 0.0 else om1, time=t0 + s * dt)
+            if len(b):
+                blocks.append(b)
+        return blocks
+
+    # ------------------------------------------------------------------ status
+    def status_values(self) -> dict:
+        """Key-values for diagnostics: restarts (by reason), late spans and the longest [s]."""
+        by = {}
+        for r in self.restarts:
+            by[r.reason] = by.get(r.reason, 0) + 1
+        v = {"restarts": str(self.counts["restarts"]), "late_spans": str(self.counts["late"]),
+             "late_max_s": f"{self.late_max_s:.3f}",
+             "restart_state": "settled cycle" if self.settle else "rest"}
+        if by:
+            v["restarts_by_reason"] = ", ".join(f"{k} {n}" for k, n in sorted(by.items()))
+        if self.restarts:
+            r = self.restarts[-1]
+            v["last_restart"] = (f"{r.reason} at cam {r.cam_angle_rad / DEG:.1f} deg, "
+                                 f"{cam_rad_s_to_engine_rpm(r.cam_speed_rad_s):.0f} rpm")
+        return v
+
+
+def _reason(d: Decision) -> str:
+    if d.fault in ("jump_back", "skip", "gap"):
+        return d.fault
+    if d.detail == "stall ended":
+        return "stall_ended"
+    return "first_reading"
+
+
+__all__ = ["LiveSim", "Restart", "FeedResult", "REASONS"]
