@@ -183,3 +183,31 @@ def test_guard_default_gap_is_seconds_not_half_a_second():
     assert g.check(1.0, w * 1.0, w).action == "advance"        # 1 s late, the angle agrees
     assert g.check(3.5, w * 3.5, w).action == "resync"         # 2.5 s silence: a stop
     assert g.counts["gap"] == 1
+
+
+def test_irregular_crank_timing_does_not_move_the_float_onset(vt):
+    """A busy publisher: readings 0.7-5 ms apart (with the firing-order ripple) over the top of the
+    demo's sweep. Each span runs at the speeds its readings give (mean speed, or the cubic Hermite of
+    angle and speed over a long span): the float onset stays within 2 % of the regular 1 kHz stream
+    and above 0.98 x the model's separation speed (2605 rpm; a 5 ms span holds 60 % of a ripple
+    period that no reading saw, so some difference remains: 1.3 % with this seed).
+    (Holding each span at its end speed, as before, floated at 2536 rpm on a demo bag whose regular
+    replay floats from 2618 rpm: docs/reliability.md.)"""
+    from valvetrain_twin import crank_profile as cp
+
+    rng = np.random.default_rng(1)
+    onset = {}
+    for irregular in (False, True):
+        sig = cp.CrankSignal(cp.sweep(700.0, 2925.0, 40.0), [3.0, 6.0], [0.15, 0.05])
+        live = LiveSim(Stepper(vt, "ohc", 0.5))
+        samples = []
+        t = 16.0
+        while t < 26.0:
+            s = sig.sample(t)
+            samples.extend(live.feed(s.time, s.angle, s.speed).blocks)
+            t += rng.choice([0.0007, 0.001, 0.0015, 0.0035, 0.005]) if irregular else 0.001
+        floats = [e for e in _floats_and_bounces(vt, np.vstack(samples))[0] if e.kind == "float"]
+        assert floats
+        onset[irregular] = min(e.speed_rpm for e in floats)
+    assert onset[True] == pytest.approx(onset[False], rel=0.02)
+    assert min(onset.values()) > 0.98 * 2605.0       # the ohc model's separation speed (float-speed)

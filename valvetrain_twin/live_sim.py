@@ -4,12 +4,14 @@
 and the dynamics (:class:`valvetrain_twin.dynamics.stepper.Stepper`) under two rules that make an
 alarm trustworthy (an engine does not stop because a message came late):
 
-* **Continuity.** A reading that the guard accepts is integrated through, however late it comes: a
-  span longer than ``late_s`` (a delayed or lost message, a busy machine) is advanced in pieces of at
-  most ``piece_rad`` cam angle on a linear speed ramp between the two readings, the angle of each
-  piece end taken from that ramp and scaled so that the span ends exactly at the new reading
-  (θ(s) = θ0 + Δθ·(ω0 s + ½ (ω1 − ω0) s²) / (½ (ω0 + ω1)), s = fraction of the span's time). Every
-  sample of the span comes out, in cam-angle order, with no hole; the span is counted as ``late``.
+* **Continuity.** A reading that the guard accepts is integrated through, however late it comes.
+  Each span between two readings runs at the speed its stamps give: one piece at the mean speed
+  Δθ/Δt (the physics takes the time the stamps say; holding a span at the reported end speed put
+  the firing-order ripple in the wrong place when readings came irregularly, and a demo bag floated
+  2.6 % below the separation speed), or, for a span longer than ``piece_rad`` cam angle, pieces along
+  the cubic Hermite curve of angle through both readings (angle and speed at each end), each piece at
+  its own mean speed. Every sample of the span comes out, in cam-angle order, with no hole; a span
+  longer than ``late_s`` is counted as ``late``.
 * **Restart from the settled cycle.** Only what the guard calls a discontinuity (first reading, jump
   back, a skip that disagrees with the speed, a silence longer than its ``gap_s``, the end of a
   stall, a failed step) or a change of model restarts the dynamics, and then on the periodic steady
@@ -76,8 +78,9 @@ class LiveSim:
     guard:      :class:`~valvetrain_twin.crank_input.CrankInputGuard` (its ``gap_s`` is the silence
                 that restarts; every other late reading is integrated through)
     settle:     restart on the settled cycle (False: from rest, the behaviour before; for comparison)
-    late_s:     a span longer than this [s] is advanced in pieces on a speed ramp and counted ``late``
-    piece_rad:  largest cam angle of one piece [rad] (bounds the memory of a long span)
+    late_s:     a span longer than this [s] is counted ``late`` (diagnostics)
+    piece_rad:  largest cam angle of one piece [rad]: longer spans follow the Hermite curve (this
+                also bounds the memory of a long span)
     """
 
     def __init__(self, stepper, guard: CrankInputGuard | None = None, settle: bool = True,
@@ -160,29 +163,32 @@ class LiveSim:
             return [b] if len(b) else []
         t0, th0, om0 = prev
         dt, dth = t1 - t0, th1 - th0
-        if dt <= self.late_s and dth <= self.piece_rad:
+        if dt <= 0.0 or dth <= 0.0:
             b = st.advance(cam_angle=th1, cam_speed=om1, time=t1)
             return [b] if len(b) else []
         if dt > self.late_s:
             self.counts["late"] += 1
             self.late_max_s = max(self.late_max_s, dt)
-        # a long span: pieces on the speed ramp ω0 -> ω1, angles scaled to end at the reading
-        om0 = om0 if (math.isfinite(om0) and om0 > 0.0) else (dth / dt if dt > 0 else om1)
-        mean = 0.5 * (om0 + om1)
+        mean = dth / dt
         n = max(1, int(math.ceil(dth / self.piece_rad)))
+        if n == 1:  # one piece: at the mean speed of the step (the physics takes the time the stamps give)
+            b = st.advance(cam_angle=th1, cam_speed=mean, time=t1)
+            return [b] if len(b) else []
+        # a long span: the angle on the cubic Hermite of the two readings (angle and speed at both ends),
+        # each piece at its own mean speed, so that angle, speed and time agree with both readings
+        om0 = om0 if (math.isfinite(om0) and om0 > 0.0) else mean
+        om1v = om1 if (math.isfinite(om1) and om1 > 0.0) else mean
         n = min(n, 1_000_000)
         blocks = []
+        th_prev = th0
         for k in range(1, n + 1):
             s = k / n
-            if mean > 0.0:
-                th = th0 + dth * (om0 * s + 0.5 * (om1 - om0) * s * s) / mean
-            else:
+            th = th1 if k == n else th0 + dt * _hermite(s, om0, om1v, mean)
+            if th <= th_prev:          # a non-monotonic cubic (inconsistent speeds): the straight line
                 th = th0 + dth * s
-            if k == n:
-                th = th1
-            sm = (k - 0.5) / n
-            om = om0 + (om1 - om0) * sm
-            b = st.advance(cam_angle=th, cam_speed=om if om > 0.0 else om1, time=t0 + s * dt)
+            om = (th - th_prev) / (dt / n)
+            b = st.advance(cam_angle=th, cam_speed=om if om > 0.0 else mean, time=t0 + s * dt)
+            th_prev = th
             if len(b):
                 blocks.append(b)
         return blocks
@@ -203,6 +209,15 @@ class LiveSim:
             v["last_restart"] = (f"{r.reason} at cam {r.cam_angle_rad / DEG:.1f} deg, "
                                  f"{cam_rad_s_to_engine_rpm(r.cam_speed_rad_s):.0f} rpm")
         return v
+
+
+def _hermite(s: float, w0: float, w1: float, mean: float) -> float:
+    """∫0^s of the speed of the cubic Hermite angle curve through two readings, per unit time span:
+    θ(s)/Δt with θ(0) = 0, θ(1) = mean, θ'(0) = w0, θ'(1) = w1 (s = time fraction, speeds [rad/s])."""
+    h10 = s ** 3 - 2 * s * s + s
+    h01 = -2 * s ** 3 + 3 * s * s
+    h11 = s ** 3 - s * s
+    return h10 * w0 + h01 * mean + h11 * w1
 
 
 def _reason(d: Decision) -> str:
