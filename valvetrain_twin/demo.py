@@ -2,8 +2,10 @@
 
 The nodes run as separate processes (``python -m valvetrain_twin.ros.<node> --ros-args ...``) on
 an isolated localhost DDS domain (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a random
-``ROS_DOMAIN_ID`` unless one is given). Order: sim_node, monitor_node and the extra processes
-start first; when sim_node and the monitor are subscribed, crank_publisher starts with a finite
+``ROS_DOMAIN_ID`` unless one is given). Order: the numba kernels are compiled (first run) or loaded
+in this process (:func:`warm_up_kernels`); sim_node, monitor_node and the extra processes start
+next; when sim_node and the monitor are subscribed (waited for as long as they make progress:
+:data:`STARTUP_NO_PROGRESS_S`), crank_publisher starts with a finite
 ``duration``; when it has finished its profile the others are stopped with SIGINT (SIGTERM and
 SIGKILL after a grace period) and the run is summarised from what this process heard on
 ``valvetrain/events``, ``diagnostics``, ``valvetrain/derived`` and ``valvetrain/samples``.
@@ -35,6 +37,7 @@ from typing import Any, Callable
 
 from .config import default_config_path
 from .errors import InputError, TwinError
+from .startup import BusyWatch, wait_ready
 from .units import CRANK_PER_CAM, RPM
 
 
@@ -372,6 +375,55 @@ class _Listener:
 
 # ------------------------------------------------------------------------------------------- run
 
+#: start-up: give up only after this long without any sign of progress (a new subscriber; a live node's
+#: log grew or it used >= 20 % of a core over 5 s) [s]; report what is still missing every
+#: STARTUP_REPORT_S; never wait longer than STARTUP_MAX_S
+STARTUP_NO_PROGRESS_S = 60.0
+STARTUP_REPORT_S = 10.0
+STARTUP_MAX_S = 900.0
+
+
+def _sim_node_params(params_file: Path) -> dict[str, Any]:
+    """sim_node's ros__parameters in a params file ("/**" and "sim_node" sections; {} when unreadable)."""
+    try:
+        import yaml
+
+        data = yaml.safe_load(Path(params_file).read_text(encoding="utf-8")) or {}
+        out: dict[str, Any] = {}
+        for key in ("/**", "sim_node", "/sim_node"):
+            sec = data.get(key) if isinstance(data, dict) else None
+            if isinstance(sec, dict) and isinstance(sec.get("ros__parameters"), dict):
+                out.update(sec["ros__parameters"])
+        return out
+    except Exception:  # noqa: BLE001 - sim_node reports a bad params file itself
+        return {}
+
+
+def warm_up_kernels(params_file: Path, printer: Callable[[str], None] = print) -> dict | None:
+    """Compile (first run) or load the numba kernels in this process before any node starts, so that
+    the nodes load them from numba's on-disk cache instead of compiling at once (minutes on a busy
+    2-core machine). A failure is reported, not raised: sim_node then compiles (or fails) itself."""
+    try:
+        from .dynamics.warmup import kernels_cached, warm_up
+    except Exception as exc:  # noqa: BLE001 - e.g. numba missing: sim_node will say so
+        printer(f"demo: dynamics kernels not warmed up ({exc})")
+        return None
+    sp = _sim_node_params(params_file)
+    model = str(sp.get("model", "1dof"))
+    cached = kernels_cached()
+    printer("demo: loading the dynamics kernels ..." if cached else
+            "demo: compiling the dynamics kernels (first run only) ...")
+    try:
+        r = warm_up(models=(model,), config=_RUN_CONFIG["path"], overrides=_RUN_CONFIG["overrides"],
+                    valve=str(sp.get("valve", "exhaust")))
+    except Exception as exc:  # noqa: BLE001
+        printer(f"demo: kernel warm-up failed ({exc}); sim_node will compile them itself")
+        return None
+    how = f"compiled ({r['compiled']} kernels)" if r["compiled"] else "loaded from the cache"
+    printer(f"demo: dynamics kernels {how} in {r['seconds']:.1f} s ({r['cache_dir']})")
+    return r
+
+
 def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | os.PathLike | None = None,
              time_scale: float = 1.0, domain_id: int | None = None, params_file: str | None = None,
              trace: str | None = None, extra: list[ProcessSpec] | None = None,
@@ -409,6 +461,8 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     except OSError as exc:
         raise InputError(f"--out {str(out)!r}: cannot create the folder ({exc.strerror})") from None
     params = Path(params_file) if params_file else default_config_path("twin.yaml")
+    # compile / load the numba kernels here, once, before three node processes need them at once
+    warm_up_kernels(params, printer)
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(int(domain_id)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
@@ -471,21 +525,63 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
 
         # wait until sim_node listens to the crank and the monitor (if any) to the samples
         # samples: this listener + monitor; crank_angle: sim + monitor; + what extra processes wait for
-        need = {"valvetrain/samples": 1 + (1 if monitor else 0), "crank_angle": 1 + (1 if monitor else 0)}
+        expected: dict[str, list[str]] = {
+            "valvetrain/samples": ["twin_demo"] + (["monitor_node"] if monitor else []),
+            "crank_angle": ["sim_node"] + (["monitor_node"] if monitor else [])}
         for s in specs:
             for topic in s.waits_for:
-                need[topic] = need.get(topic, 0) + 1
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and not stop.requested:
+                expected.setdefault(topic, []).append(s.name)
+        need = {t: len(names) for t, names in expected.items()}
+        absent: dict[str, list[str]] = {}   # process (node) name -> topics it is not yet subscribed to
+
+        def missing() -> list[str]:
+            absent.clear()
+            n = listener.node
+            for topic, names in expected.items():
+                have = n.count_subscribers(topic)
+                if have >= len(names):
+                    continue
+                present = {i.node_name for i in n.get_subscriptions_info_by_topic(topic)}
+                for name in [x for x in names if x not in present] or names:
+                    absent.setdefault(name, []).append(topic)
+            return [f"{name} -> {', '.join(ts)}" for name, ts in absent.items()]
+
+        log_sizes: dict[str, int] = {}
+        busy = BusyWatch()
+
+        def progressed() -> bool:   # a live child's log grew, or it is busy (importing, compiling)
+            moved = False
+            for c in children:
+                try:
+                    size = c.log_path.stat().st_size
+                except OSError:
+                    size = log_sizes.get(c.spec.name, 0)
+                if c.alive() and (size > log_sizes.get(c.spec.name, 0) or busy(c.proc.pid)):
+                    moved = True
+                log_sizes[c.spec.name] = size
+            return moved
+
+        def step() -> None:
             listener.spin(0.2)
             check_children("starting")
-            n = listener.node
-            if all(n.count_subscribers(t) >= k for t, k in need.items()):
-                break
-        else:
-            if not stop.requested:
-                raise TwinError("demo: sim_node/monitor_node did not come up within 60 s",
-                                f"see the logs in {out}")
+
+        ready = wait_ready(
+            missing, progressed, timeout_without_progress=STARTUP_NO_PROGRESS_S, max_wait=STARTUP_MAX_S,
+            step=step, stop=lambda: stop.requested, report_every=STARTUP_REPORT_S,
+            report=lambda miss, waited, idle: printer(
+                f"demo: {waited:.0f} s, waiting for subscribers: {'; '.join(miss)}"
+                + (f" (no progress for {idle:.0f} s)" if idle >= STARTUP_REPORT_S else "")))
+        if ready.timed_out and not stop.requested:
+            why = (f"{ready.idle:.0f} s without progress: no new subscriber, no log output, no CPU use"
+                   if ready.idle >= STARTUP_NO_PROGRESS_S else f"still starting at the {STARTUP_MAX_S:.0f} s limit")
+            logs = []
+            for c in children:
+                if c.spec.name in absent:
+                    tail = c.tail()
+                    logs.append(f"{c.spec.name}'s log {c.log_path} " + (f"ends with:\n{tail}" if tail else "is empty"))
+            raise TwinError(f"demo: {', '.join(absent) or 'the nodes'} not up after {ready.waited:.0f} s ({why}); "
+                            f"missing subscribers: {'; '.join(ready.missing)}" + ("\n" + "\n".join(logs) if logs else ""),
+                            f"see the logs in {out}")
         # the crank's profile clock starts once sim_node and monitor_node (both subscribe crank_angle)
         # are matched to it: otherwise the first seconds of the profile can be lost to discovery
         cparams["wait_for_subscribers"] = need["crank_angle"]

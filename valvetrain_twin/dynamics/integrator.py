@@ -25,7 +25,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from .warmup import ensure_cache_dir
+
+ensure_cache_dir()     # before numba: a read-only package caches its kernels in a per-user dir (warmup.py)
+
+from numba import njit  # noqa: E402
 
 LMAX = 10               # dyadic levels: events located to h / 2**LMAX
 NPOLY = 4               # cubic input polynomial
