@@ -19,6 +19,27 @@ sys.path.insert(0, str(REPO))
 
 HAVE_RCLPY = importlib.util.find_spec("rclpy") is not None
 
+import _load  # noqa: E402  (test/ is on sys.path under pytest)
+
+_BURNERS: list = []
+
+
+def pytest_configure(config):
+    """VT_TEST_LOAD=N: N CPU burners run beside the whole session (a busy bench PC; see _load.py)."""
+    n = _load.load_level()
+    if n and not _BURNERS:
+        _BURNERS.extend(_load.start_burners(n))
+
+
+def pytest_unconfigure(config):
+    _load.stop_burners(_BURNERS)
+    _BURNERS.clear()
+
+
+def pytest_report_header(config):
+    n = len(_BURNERS)
+    return f"VT_TEST_LOAD: {n} CPU burner(s) running" if n else "VT_TEST_LOAD: no CPU burners (set VT_TEST_LOAD=2)"
+
 
 def pytest_collection_modifyitems(config, items):
     if HAVE_RCLPY:
