@@ -384,7 +384,11 @@ def compare_events(live: list[dict], offline: list[dict], tol_rad: float = math.
                    speed_tol_rpm: float = 1.0) -> dict:
     """Match each live event to an offline one: same kind, unwrapped cam-angle start and end each
     within ``tol_rad`` (one sample spacing), engine speed within ``speed_tol_rpm`` (and, for a
-    resonance, the same order and target). Returns counts and the unmatched live events."""
+    resonance, the same order and target). Returns counts and the unmatched live events.
+    sim_node's restart events (``kind: restart``) share the topic but are not monitor verdicts: they
+    are counted apart (``restarts``), not matched."""
+    restarts = [e for e in live if e.get("kind") == "restart"]
+    live = [e for e in live if e.get("kind") != "restart"]
     used = set()
     unmatched = []
     by_kind: dict[str, list[int]] = {}
@@ -413,7 +417,7 @@ def compare_events(live: list[dict], offline: list[dict], tol_rad: float = math.
         else:
             used.add(hit)
     return {"live": len(live), "offline": len(offline), "matched": len(live) - len(unmatched),
-            "unmatched_live": unmatched, "offline_only": len(offline) - len(used),
+            "unmatched_live": unmatched, "offline_only": len(offline) - len(used), "restarts": len(restarts),
             "tolerance": {"cam_angle_deg": math.degrees(tol_rad), "speed_rpm": speed_tol_rpm}}
 
 
