@@ -199,13 +199,18 @@ class SimNode(Node):
     def _warm_up(self) -> None:
         """Run the stepper over a few cam degrees once (JIT compilation, tables) so that the first
         real block is not late; the first crank reading resets it anyway."""
+        t0 = time.monotonic()
+        self.get_logger().info("loading the dynamics kernels (compiled on a first run: 15-45 s) ...")
         try:
             w = 100.0
+            self.stepper.reset_settled(cam_angle=0.0, cam_speed=w, time=0.0, max_revs=2)
             self.stepper.reset(cam_angle=0.0, cam_speed=w, time=0.0)
             for k in range(1, 4):
                 self.stepper.advance(cam_angle=k * 0.02, cam_speed=w, time=k * 0.02 / w)
         except Exception as exc:  # noqa: BLE001 - reported, the node still starts
             self.get_logger().warning(f"stepper warm-up failed: {exc}")
+            return
+        self.get_logger().info(f"dynamics kernels ready in {time.monotonic() - t0:.1f} s")
 
     # ------------------------------------------------------------------------------- parameters
     def _declare_leaves(self, leaves, at_start: bool = False) -> None:
