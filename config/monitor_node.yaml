@@ -1,5 +1,8 @@
 # ROS 2 params file of monitor_node (valvetrain_twin.monitor.MonitorConfig in edge units).
 # Doubles are written 1.0 (not 1). Ranges are enforced; a runtime change is validated as a whole.
+# The values are MonitorConfig's defaults, and the monitor_node section of config/twin.yaml (the demo)
+# gives the same (test/test_alarm_consistency.py keeps the three equal). What each level means and
+# what to do about it: docs/alarms.md.
 monitor_node:
   ros__parameters:
     float_force_threshold_n: 1.0            # contact force at or below which cam-follower contact counts as lost [N]
@@ -11,10 +14,11 @@ monitor_node:
     bounce_min_height_mm: 0.005             # lowest bounce reported [mm]
     resonance_band_pct: 3.0                 # half width of the resonance band around Ω or the surge frequency [%]
     resonance_hysteresis_pct: 25.0          # extra band (in % of the band) before a resonance counts as left
-    harmonic_max: 12                        # highest cam harmonic order checked
-    harmonic_min_pct: 2.0                   # flag an order only if its cam acceleration amplitude is >= this share of the strongest order's (0: every order) [%]
+    harmonic_max: 40                        # highest cam harmonic order checked (12 at most while the cam spectrum is unknown)
+    harmonic_min_pct: 6.0                   # flag an order only if its cam acceleration amplitude is >= this share of the strongest order's (0: every order) [%]
+                                            # 6 % = 2ζ for the shipped springs' surge damping ζ = 0.03 (see config/twin.yaml)
     omega_ratio_min: 10.0                   # WARN when Ω/ω falls below this
-    delta_d_limit: 0.0001                   # WARN when δ_d = (ω/Ω)² exceeds this (paper eq. 9: 1e-4)
+    delta_d_limit: 0.0001                   # note (level stays OK) when δ_d = (ω/Ω)² exceeds this: cam law adequacy (paper eq. 9: 1e-4)
     omega_source: "auto"                    # where Ω comes from: auto | param | derived | estimate
     omega_n_rad_s: 0.0                      # valvetrain eigenfrequency Ω (0: from derived quantities or estimate) [rad/s]
     surge_hz: 0.0                           # spring surge frequency (0: from derived quantities) [Hz]

@@ -25,6 +25,8 @@ sim_node:
     block_max_delay_s: 0.005
 monitor_node:
   ros__parameters:
+    # The same values as config/monitor_node.yaml and MonitorConfig's defaults (a test keeps them equal),
+    # written here so that the demo's choice is visible in its own file.
     # Resonances are weighed by the cam's acceleration spectrum (valvetrain_twin/monitor/harmonics.py):
     # an order counts when its amplitude is >= harmonic_min_pct of the strongest order's. 6 % = 2ζ for the
     # exhaust spring's surge damping ratio ζ = 0.03 (config/dmu_engine.yaml spring_damping_ratio): a weaker

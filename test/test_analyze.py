@@ -199,12 +199,14 @@ def test_model_against_its_own_bag_and_a_perturbed_one(tmp_path):
         assert m["valve_acceleration"]["rms_diff"] < 1e-6 * max(abs(x) for x in m["valve_acceleration"]["bag_range"])
 
 
-def _live_with_params(msgs, cfg0, cfg1, switch_at: float):
+def _live_with_params(msgs, cfg0, cfg1, switch_at: float, cam_orders=None):
     """A live monitor with settings cfg0, changed at runtime to cfg1 at fraction ``switch_at`` of the
     blocks; publishes valvetrain/monitor_params (effective config) as monitor_node does."""
     from valvetrain_twin.monitor import StreamMonitor
 
     mon = StreamMonitor(cfg0, derived=json.loads(msgs[0][2].data), clock=None)
+    if cam_orders is not None:
+        mon.set_cam_orders(cam_orders, "test")
     n_blocks = sum(1 for t, _, _ in msgs if t == "valvetrain/samples")
     out = [("valvetrain/monitor_params", msgs[0][1] + 1, string_msg(mon.effective()))]
     i = 0
@@ -222,21 +224,23 @@ def _live_with_params(msgs, cfg0, cfg1, switch_at: float):
 
 
 def test_analyze_reruns_with_the_recorded_monitor_settings_and_runtime_change(tmp_path):
-    """The live monitor ran with non-default settings (resonance orders up to 40) and a runtime change
-    (float_min_span 1 -> 15 deg halfway): analyze reproduces every live event from the recorded
-    valvetrain/monitor_params, and only those settings do (defaults, or an override, do not)."""
+    """The live monitor ran with non-default settings (resonance orders weighed at 2 %, not 6 %) and a
+    runtime change (float_min_span 1 -> 15 deg halfway): analyze reproduces every live event from the
+    recorded valvetrain/monitor_params, and only those settings do (defaults, or an override, do not)."""
     from valvetrain_twin.monitor import MonitorConfig
 
-    cfg0 = MonitorConfig.from_params({"harmonic_max": 40})
-    cfg1 = MonitorConfig.from_params({"harmonic_max": 40, "float_min_span_deg": 15.0})
+    cfg0 = MonitorConfig.from_params({"harmonic_min_pct": 2.0})
+    cfg1 = MonitorConfig.from_params({"harmonic_min_pct": 2.0, "float_min_span_deg": 15.0})
+    amps = np.full(40, 0.04)                  # every order at 4 % of the strongest (order 1): 2 % flags them
+    amps[0] = 1.0
     msgs, mon = _live_with_params(twin_messages(rpm_start=600, rpm_end=2400, duration=4.0, float_rpm=1500.0),
-                                  cfg0, cfg1, 0.75)
+                                  cfg0, cfg1, 0.75, cam_orders=amps)
     write_synthetic_bag(tmp_path / "bag", msgs)
     kinds = {e.kind for e in mon.events}
     assert {"float", "resonance"} <= kinds
     s = analyze_bag(tmp_path / "bag").summary
     assert s["monitor"]["source"] == "recorded" and s["monitor"]["runtime_changes"] == 1
-    assert s["monitor"]["params"]["harmonic_max"] == 40
+    assert s["monitor"]["params"]["harmonic_min_pct"] == 2.0
     c = s["live_vs_offline"]
     assert c["live"] == len(mon.events) and c["matched"] == c["live"] and c["offline_only"] == 0, c["unmatched_live"][:2]
     # the change mattered: floats stop after the switch, and a run with the first settings throughout differs

@@ -83,10 +83,13 @@ def test_analyze_sample_finds_every_live_event_with_the_recorded_settings(tmp_pa
         twins = [o for o in s["events"] if o["kind"] == e["kind"] and abs(o["cam_start_rad"] - e["cam_start_rad"]) <= sp
                  and abs(o["cam_end_rad"] - e["cam_end_rad"]) <= sp and abs(o["speed_rpm"] - e["speed_rpm"]) <= 1.0]
         assert twins, e["summary"]
-    # the defaults would not reproduce the run (the demo's monitor flags resonance orders up to 40)
+    # the defaults are the demo's settings (MonitorConfig() = config/monitor_node.yaml = config/twin.yaml,
+    # test_alarm_consistency): they reproduce the run; the former default of 12 orders would not
     from valvetrain_twin.monitor import MonitorConfig
 
     d = analyze_bag(SAMPLE, monitor_config=MonitorConfig()).summary
+    assert compare_events(live, d["events"], tol_rad=sp)["matched"] == len(live)
+    d = analyze_bag(SAMPLE, monitor_config=MonitorConfig.from_params({"harmonic_max": 12})).summary
     assert compare_events(live, d["events"], tol_rad=sp)["matched"] < len(live)
     assert s["separation"]["crossed"]
     files = write_report(a, tmp_path, plots=False)

@@ -432,21 +432,21 @@ def test_weak_cam_order_at_the_surge_is_not_flagged_strong_one_is():
     w = 2 * math.pi * fs / 7                     # order 7 x ω = surge exactly
     rec = syn.recording(6, w)
     amps = np.ones(40)
-    amps[6] = 0.015                              # order 7: 1.5 % of the strongest (< 2 % default)
+    amps[6] = 0.055                              # order 7: 5.5 % of the strongest (< 6 % default)
     mon = StreamMonitor(MonitorConfig.from_params({"omega_ratio_min": 1.0, "delta_d_limit": 0.5}),
                         derived={"surge_hz": fs}, clock=None)
     mon.set_cam_orders(amps, "test")
     assert not kinds(mon.feed(rec), ResonanceEvent)
-    amps[6] = 0.025                              # 2.5 %: flagged, with its amplitude in the event
+    amps[6] = 0.065                              # 6.5 %: flagged, with its amplitude in the event
     mon = StreamMonitor(MonitorConfig.from_params({"omega_ratio_min": 1.0, "delta_d_limit": 0.5}),
                         derived={"surge_hz": fs}, clock=None)
     mon.set_cam_orders(amps * 3e-3, "test")
     res = kinds(mon.feed(rec), ResonanceEvent)
     assert [(e.order, e.target) for e in res] == [(7, "surge")]
-    assert res[0].relative_amplitude == pytest.approx(0.025) and res[0].amplitude_m_rad2 == pytest.approx(0.025 * 3e-3)
-    assert "2.5 % of the strongest" in res[0].describe()
+    assert res[0].relative_amplitude == pytest.approx(0.065) and res[0].amplitude_m_rad2 == pytest.approx(0.065 * 3e-3)
+    assert "6.5 % of the strongest" in res[0].describe()
     # the parameter moves the line; 0 flags every order
-    for pct, n in ((3.0, 0), (0.0, 1)):
+    for pct, n in ((7.0, 0), (0.0, 1)):
         mon = StreamMonitor(MonitorConfig.from_params({"omega_ratio_min": 1.0, "delta_d_limit": 0.5,
                                                        "harmonic_min_pct": pct}), derived={"surge_hz": fs}, clock=None)
         mon.set_cam_orders(amps, "test")

@@ -84,7 +84,8 @@ def float_lines(ev: list[Mapping]) -> list[str]:
         worst.append(f"longest {max(spans):.1f} cam°")
     if seps:
         s, at = max(seps)
-        worst.append(f"max separation {s * 1e3:.3f} mm (at {at:.0f} rpm)")
+        # max(valve − kinematic lift, 0): recordings made before the clamp can carry negative values
+        worst.append(f"max separation {max(s, 0.0) * 1e3:.3f} mm (at {at:.0f} rpm)")
     if fmin:
         worst.append(f"min contact force {min(fmin):.1f} N")
     if worst:
@@ -148,7 +149,8 @@ def ratio_lines(derived: Mapping | None, top_rpm: float, params: Mapping | None)
     ratio, dd = Om / w, (w / Om) ** 2
     rpm_of = lambda w_cam: w_cam * CRANK_PER_CAM / RPM  # noqa: E731
     r_txt = (f"below {rmin:g} from {rpm_of(Om / rmin):.0f} rpm" if ratio < rmin else f"min {rmin:g}: ok")
-    d_txt = (f"above {dlim:g} from {rpm_of(Om * math.sqrt(dlim)):.0f} rpm" if dd > dlim else f"limit {dlim:g}: ok")
+    d_txt = (f"note: above {dlim:g} from {rpm_of(Om * math.sqrt(dlim)):.0f} rpm, cam law adequacy, not an alarm"
+             if dd > dlim else f"below the note level {dlim:g}")
     return [f"at top speed {top_rpm:.0f} rpm: Ω/ω = {ratio:.1f} ({r_txt}); δ_d = (ω/Ω)² = {dd:.2e} ({d_txt})"]
 
 

@@ -103,14 +103,15 @@ def run(args) -> int:
           f"{d['qs_separation_speed_rpm']:.0f} rpm")
     print(f"  settled: {'yes' if summ['settled'] else 'NO'} after {summ['cycles_run']} cycles")
     print(f"  peak lift {summ['peak_lift_mm']:.3f} mm, peak |acceleration| {summ['peak_acceleration_m_s2']:.0f} m/s^2")
-    print(f"  min contact force on the lobe {summ['min_contact_force_n']:.1f} N, peak spring force "
+    print(f"  min contact force while open {summ['min_contact_force_n']:.1f} N, peak spring force "
           f"{summ['peak_spring_force_n']:.0f} N, surge amplitude {summ['surge_amplitude_n']:.1f} N")
     if summ["float"]:
         rng = ", ".join(f"{a:.1f}-{b:.1f}" for a, b in summ["float_ranges_crank_deg"][:6])
         print(f"  FLOAT: {summ['float_total_cam_deg']:.1f} cam deg per cycle at crank deg {rng}")
     else:
         print("  no float")
-    print(f"  seatings per cycle {summ['seatings_per_cycle']:g} (bounces {summ['bounces_per_cycle']:g}), "
+    print(f"  seatings per cycle {summ['seatings_per_cycle']:g} (bounces >= 5 um {summ['bounces_per_cycle']:g}; "
+          f"highest rebound {summ['max_rebound_height_m'] * 1e6:.1f} um), "
           f"seating velocity {summ['seating_velocity_m_s']:.3f} m/s")
     print(f"  peak drive torque {summ['peak_drive_torque_n_m']:.1f} N*m")
     if summ.get("coil_bind"):

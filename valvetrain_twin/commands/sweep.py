@@ -21,9 +21,11 @@ def register(sub) -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="speed sweep of a valvetrain model",
                        description="Simulate every speed from --rpm-from to --rpm-to by --rpm-step to its "
-                                   "settled cycle; print per speed the peak acceleration, minimum contact "
-                                   "force, float, bounces, seating velocity, spring force and surge, drive "
-                                   "torque; the dynamic separation speed and the cam harmonic orders.")
+                                   "settled cycle; print per speed the peak acceleration, minimum cam contact "
+                                   "force while the valve is open (lift-off to closing seating), float, bounces "
+                                   "(lift-offs >= 5 um after the closing seating, as the monitor's), seating "
+                                   "velocity, spring force and surge, drive torque; the dynamic separation "
+                                   "speed and the cam harmonic orders.")
     p.add_argument("--rpm-from", type=float, required=True, metavar="A", help="first engine speed [rpm]")
     p.add_argument("--rpm-to", type=float, required=True, metavar="B", help="last engine speed [rpm]")
     p.add_argument("--rpm-step", type=float, required=True, metavar="C", help="speed step [rpm]")
@@ -40,6 +42,8 @@ def register(sub) -> argparse.ArgumentParser:
 def plot_sweep(path, res: dict, title: str) -> None:
     import matplotlib
 
+    from ..dynamics.batch import BOUNCE_MIN_HEIGHT_M
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -49,11 +53,13 @@ def plot_sweep(path, res: dict, title: str) -> None:
     ax[0].plot(rpm, [x["peak_acceleration_m_s2"] for x in r])
     ax[0].set_ylabel("peak |a| [m/s²]")
     ax[1].plot(rpm, [x["min_contact_force_n"] for x in r])
-    ax[1].set_ylabel("min contact force [N]")
+    ax[1].set_ylabel("min contact force\nwhile open [N]")
     fl = [x["float_total_cam_deg"] for x in r]
-    ax[1].twinx().bar(rpm, fl, width=(rpm[1] - rpm[0]) if len(rpm) > 1 else 1.0, color="r", alpha=0.3)
+    axf = ax[1].twinx()
+    axf.bar(rpm, fl, width=(rpm[1] - rpm[0]) if len(rpm) > 1 else 1.0, color="r", alpha=0.3)
+    axf.set_ylabel("float [cam deg / cycle]", color="r")
     ax[2].plot(rpm, [x["seating_velocity_m_s"] for x in r], label="seating velocity [m/s]")
-    ax[2].plot(rpm, [x["bounces_per_cycle"] for x in r], label="bounces / cycle")
+    ax[2].plot(rpm, [x["bounces_per_cycle"] for x in r], label=f"bounces (>= {BOUNCE_MIN_HEIGHT_M * 1e6:g} µm) / cycle")
     ax[2].legend(fontsize=8)
     ax[3].plot(rpm, [x["surge_amplitude_n"] for x in r], label="surge amplitude [N]")
     ax[3].plot(rpm, [x["peak_drive_torque_n_m"] for x in r], label="peak drive torque [N·m]")
@@ -76,7 +82,7 @@ def run(args) -> int:
     positive("--spacing-deg", args.spacing_deg)
     if args.processes < 1 or args.processes > 64:
         raise InputError(f"--processes {args.processes}: must be 1..64")
-    from ..dynamics.batch import speed_range
+    from ..dynamics.batch import BOUNCE_MIN_HEIGHT_M, speed_range
 
     rpms = speed_range(args.rpm_from, args.rpm_to, args.rpm_step)
     vt, path = load(args)
@@ -97,14 +103,19 @@ def run(args) -> int:
         dump_json({"config": str(path), **res})
         return 0
     print(f"{vt.name} valvetrain, model {args.model}, {len(rpms)} speeds, config {path}")
-    print(f"{'rpm':>7} {'peak|a|':>8} {'minFc':>7} {'float':>6} {'bnc':>4} {'v_seat':>6} {'Fspr':>6} "
-          f"{'surge':>6} {'T_max':>6} settled")
-    print(f"{'':>7} {'m/s2':>8} {'N':>7} {'camdeg':>6} {'/cyc':>4} {'m/s':>6} {'N':>6} {'N':>6} {'N*m':>6}")
+    print(f"{'rpm':>7} {'peak|a|':>8} {'minFc':>7} {'float':>6} {'bnc':>4} {'rebnd':>5} {'v_seat':>6} "
+          f"{'Fspr':>6} {'surge':>6} {'T_max':>6} settled")
+    print(f"{'':>7} {'m/s2':>8} {'N,open':>7} {'camdeg':>6} {'/cyc':>4} {'um':>5} {'m/s':>6} {'N':>6} {'N':>6} "
+          f"{'N*m':>6}")
     for r in res["results"]:
         print(f"{r['rpm']:7.0f} {r['peak_acceleration_m_s2']:8.0f} {r['min_contact_force_n']:7.1f} "
-              f"{r['float_total_cam_deg']:6.1f} {r['bounces_per_cycle']:4.0f} {r['seating_velocity_m_s']:6.3f} "
-              f"{r['peak_spring_force_n']:6.0f} {r['surge_amplitude_n']:6.1f} {r['peak_drive_torque_n_m']:6.1f} "
-              f"{'yes' if r['settled'] else 'NO'}")
+              f"{r['float_total_cam_deg']:6.1f} {r['bounces_per_cycle']:4.0f} {r['max_rebound_height_m'] * 1e6:5.1f} "
+              f"{r['seating_velocity_m_s']:6.3f} {r['peak_spring_force_n']:6.0f} {r['surge_amplitude_n']:6.1f} "
+              f"{r['peak_drive_torque_n_m']:6.1f} {'yes' if r['settled'] else 'NO'}")
+    print("minFc: lowest cam contact force while the valve is open (kinematic lift > 0, valve off its seat,\n"
+          "  from lift-off to the closing seating)")
+    print(f"bnc: lift-offs >= {BOUNCE_MIN_HEIGHT_M * 1e6:g} um after the closing seating, per cycle (as the monitor's "
+          f"bounce_min_height_mm);\n  rebnd: highest valve lift after the closing, counted or not")
     sep = res["dynamic_separation_speed_rpm"]
     print(f"dynamic separation speed: {'none in the sweep' if sep is None else f'{sep:.0f} rpm'}; "
           f"quasi-static: {res['qs_separation_speed_rpm']:.0f} rpm")

@@ -57,8 +57,59 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist()))
 
 
+#: lowest lift-off after the closing seating counted as a bounce [m]: the monitor's default
+#: ``bounce_min_height_mm`` (0.005 mm, :class:`valvetrain_twin.monitor.MonitorConfig`; a test keeps
+#: the two equal). Lower rebounds are the seat's micro-rebound of a compliant train (<= 3.5 µm in the
+#: shipped 1dof) and are reported as ``max_rebound_height_m`` only.
+BOUNCE_MIN_HEIGHT_M = 5.0e-6
+#: valve lift up to which the valve counts as on its seat for the open-event metrics [m]: the
+#: monitor's default ``seat_lift_eps_mm`` (0.005 mm). The samples (0.5° apart) can miss the closing
+#: seating and show its sub-µm rebound as the valve still off its seat.
+SEAT_LIFT_EPS_M = 5.0e-6
+
+
+def open_events(kin: np.ndarray, seated: np.ndarray, lift: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Where the cam holds the valve open: (valve-open samples, event spans, closing indices).
+
+    Per cam lobe (a run of kinematic lift > 0): the samples with the valve off its seat (``seated``
+    0 and lift > :data:`SEAT_LIFT_EPS_M`) from the lobe's start up to the closing: the first sample
+    after the kinematic peak with the valve on its seat (seated, or lift <= SEAT_LIFT_EPS_M). The
+    compliant train seats the valve a little before the kinematic lift reaches 0 and hands its load
+    to the seat; lift-offs after that landing are seat rebounds (bounces), where the seat, not the
+    cam, carries the valve and the cam contact force legitimately falls to 0 -- they are not part of
+    the open event (the same split as the ``contact_lost`` flag, docs/interfaces.md). The span of an
+    event runs from the lobe's start to its closing sample (inclusive); outside the spans a lift-off
+    from the seat is a rebound.
+    """
+    n = len(kin)
+    mask = np.zeros(n, dtype=bool)
+    span = np.zeros(n, dtype=bool)
+    closes: list[int] = []
+    on_seat = seated | (lift <= SEAT_LIFT_EPS_M)
+    lobes = _runs(kin > 0.0)
+    for j, (a, b) in enumerate(lobes):
+        nxt = lobes[j + 1][0] if j + 1 < len(lobes) else n
+        pk = a + int(np.argmax(kin[a:b + 1]))
+        after = np.flatnonzero(on_seat[pk:nxt])
+        end = pk + int(after[0]) if after.size else nxt
+        if after.size:
+            closes.append(end)
+        mask[a:end] = ~on_seat[a:end]
+        span[a:end + 1] = True
+    return mask, span, closes
+
+
 def summarize(s: np.ndarray, derived: dict, **extra) -> dict:
-    """Float ranges, bounces, seating velocity, peak forces, surge amplitude, drive torque of a block."""
+    """Float ranges, bounces, seating velocity, peak forces, surge amplitude, drive torque of a block.
+
+    ``min_contact_force_n``: lowest cam contact force over the valve-open event (:func:`open_events`:
+    kinematic lift > 0 and the valve off its seat, from the opening lift-off to the closing seating).
+    ``bounces_per_cycle``: lift-offs from the seat after the closing that rise at least
+    :data:`BOUNCE_MIN_HEIGHT_M` (as the monitor's bounces); ``max_rebound_height_m``: the highest
+    valve lift between a closing and the next opening, counted as a bounce or not.
+    ``seatings_per_cycle``: closings plus the landings of counted bounces; ``seating_velocity_m_s``:
+    the fastest of their impact speeds (descent since the valve was last SEAT_LIFT_EPS_M up).
+    """
     th = s[:, C["cam_angle"]]
     crank = np.degrees(2.0 * np.mod(th, TWO_PI))
     kin = s[:, C["kinematic_lift"]]
@@ -66,30 +117,46 @@ def summarize(s: np.ndarray, derived: dict, **extra) -> dict:
     seated = s[:, C["seated"]] > 0.5
     lift = s[:, C["valve_lift"]]
     vel = s[:, C["valve_velocity"]]
-    # where the cam must hold the valve: on the lobe (kinematic lift > 0) with the valve off its seat
-    # (the seated edges of the event, where the compliant train hands the load to/from the seat, excluded)
-    lobe = (kin > 0.0) & ~seated
+    is_open, span, closes = open_events(kin, seated, lift)
     floats = [(float(crank[a]), float(crank[b])) for a, b in _runs(lost)]
-    # seatings: unseated -> seated transitions; bounces: seatings after the first one of a closing
-    on = np.nonzero(~seated[:-1] & seated[1:])[0] + 1
     n_cyc = max(1, int(round((th[-1] - th[0]) / TWO_PI))) if len(th) > 1 else 1
-    bounces = max(0, len(on) - n_cyc)
-    seat_v = float(abs(vel[on[0] - 1])) if len(on) else 0.0
-    if len(on):
-        seat_v = float(max(abs(vel[i - 1]) for i in on))
+    down = np.maximum(-vel, 0.0)
+    # closings: the samples can straddle the impact (0.5° apart) and show its sub-µm rebound instead,
+    # so the impact speed is the fastest descent from the last sample up to the first seated one
+    impacts = []
+    for c in closes:
+        sat = np.flatnonzero(seated[c:])
+        c1 = c + int(sat[0]) if sat.size else c + 1
+        impacts.append(float(down[max(c - 1, 0):max(c1, c + 1)].max()))
+    # rebounds: unseated runs outside the events' spans, not cut by the block start
+    cand = ~seated & ~span
+    bounces = 0
+    rebound = 0.0
+    for a, b in _runs(cand):
+        if a == 0:
+            continue
+        h = float(lift[a:b + 1].max())
+        rebound = max(rebound, h)
+        if h >= BOUNCE_MIN_HEIGHT_M:
+            bounces += 1
+            if b + 1 < len(s):
+                impacts.append(float(down[a:b + 2].max()))
+    seat_v = max(impacts) if impacts else 0.0
     k_rv = derived.get("k_rv_n_m", 0.0)
     f0 = derived.get("preload_n", 0.0)
     surge = float(np.abs(s[:, C["spring_force_seat"]] - (f0 + k_rv * lift)).max()) if len(s) else 0.0
+    fc_open = s[is_open & (kin > 0.0), C["contact_force"]]
     out = {
         **extra,
         "peak_lift_mm": float(lift.max() * 1e3),
         "peak_acceleration_m_s2": float(np.abs(s[:, C["valve_acceleration"]]).max()),
-        "min_contact_force_n": float(s[lobe, C["contact_force"]].min()) if lobe.any() else math.nan,
+        "min_contact_force_n": float(fc_open.min()) if fc_open.size else math.nan,
         "float": bool(lost.any()),
         "float_ranges_crank_deg": floats,
         "float_total_cam_deg": float(lost.sum() * np.degrees(np.median(np.diff(th))) / n_cyc) if len(th) > 1 else 0.0,
-        "seatings_per_cycle": len(on) / n_cyc,
+        "seatings_per_cycle": len(impacts) / n_cyc,
         "bounces_per_cycle": bounces / n_cyc,
+        "max_rebound_height_m": rebound,
         "seating_velocity_m_s": seat_v,
         "peak_spring_force_n": float(s[:, C["spring_force_retainer"]].max()),
         "surge_amplitude_n": surge,
@@ -280,5 +347,5 @@ def cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
-__all__ = ["SimResult", "simulate", "sweep", "summarize", "speed_range", "harmonic_orders",
+__all__ = ["SimResult", "simulate", "sweep", "summarize", "open_events", "BOUNCE_MIN_HEIGHT_M", "SEAT_LIFT_EPS_M", "speed_range", "harmonic_orders",
            "dynamic_separation_speed", "simulate_trace", "SimulationError"]

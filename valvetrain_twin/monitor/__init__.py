@@ -9,8 +9,8 @@ The same :class:`StreamMonitor` runs live in ``monitor_node`` and offline over a
 """
 
 from .config import FLOAT_SOURCES, OMEGA_SOURCES, PARAMS, MonitorConfig
-from .detectors import (delta_d, estimate_omega_spectrum, kinematic_acceleration, resonance_orders,
-                        weighted_resonance_order)
+from .detectors import (UNWEIGHTED_HARMONIC_MAX, checked_harmonic_max, delta_d, estimate_omega_spectrum,
+                        kinematic_acceleration, resonance_orders, weighted_resonance_order)
 from .harmonics import cam_order_amplitudes, cam_orders_from_derived
 from .events import (BounceEvent, Event, FloatEvent, OmegaRatioEvent, ResonanceEvent, event_from_dict)
 from .stream import LEVELS, Status, StreamMonitor, feed_blocks, monitor_recording
@@ -20,5 +20,6 @@ __all__ = [
     "StreamMonitor", "Status", "LEVELS", "monitor_recording", "feed_blocks",
     "Event", "FloatEvent", "BounceEvent", "ResonanceEvent", "OmegaRatioEvent", "event_from_dict",
     "delta_d", "resonance_orders", "estimate_omega_spectrum", "kinematic_acceleration",
-    "weighted_resonance_order", "cam_order_amplitudes", "cam_orders_from_derived",
+    "weighted_resonance_order", "checked_harmonic_max", "UNWEIGHTED_HARMONIC_MAX",
+    "cam_order_amplitudes", "cam_orders_from_derived",
 ]

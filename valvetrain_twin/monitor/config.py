@@ -42,10 +42,18 @@ class MonitorConfig:
         Orders are weighed by the cam's acceleration spectrum when the monitor knows it
         (:meth:`StreamMonitor.set_cam_orders`): an order whose amplitude is below
         ``harmonic_min_fraction`` of the largest order's is not flagged (see
-        :mod:`valvetrain_twin.monitor.harmonics` for the 2 % default: 2ζ for a surge damping ratio
-        ζ = 1 %); 0 flags every order.
-        WARN when Ω/ω < ``omega_ratio_min`` or δ_d = (ω/Ω)² > ``delta_d_limit`` (paper eq. 9; the
-        paper prints the ratio inverted, and its δ_d < 1e-4 marks the low-speed regime).
+        :mod:`valvetrain_twin.monitor.harmonics` for the 6 % default: 2ζ for the surge damping ratio
+        ζ = 3 % of the shipped springs); 0 flags every order. The default ``harmonic_max`` 40 reaches
+        the surge resonances of orders 13-21 between idle and overspeed of the shipped exhaust train.
+        Without the cam spectrum (unweighted) orders above
+        :data:`~valvetrain_twin.monitor.detectors.UNWEIGHTED_HARMONIC_MAX` (12) are not checked: the
+        3 % bands of neighbouring orders overlap from order 17 and would hold the WARN at every speed.
+        The defaults are those of config/monitor_node.yaml and config/twin.yaml (a test keeps the
+        three equal).
+        WARN when Ω/ω < ``omega_ratio_min``. δ_d = (ω/Ω)² > ``delta_d_limit`` (paper eq. 9; the
+        paper prints the ratio inverted, and its δ_d < 1e-4 marks the low-speed regime in which the
+        kinematic cam law describes the motion) is a note on the cam law's adequacy in the status
+        key-values, not a WARN: for the shipped exhaust train it holds from 983 rpm up (docs/alarms.md).
     Ω source (``omega_source``)
         ``"param"``: ``omega_n`` [rad/s]; ``"derived"``: ``omega_n_rad_s`` of the derived quantities;
         ``"estimate"``: the peak of the residual acceleration spectrum (measured − kinematic) above
@@ -68,8 +76,8 @@ class MonitorConfig:
     bounce_min_height: float = 0.005 * MM
     resonance_band: float = 0.03
     resonance_hysteresis: float = 0.25
-    harmonic_max: int = 12
-    harmonic_min_fraction: float = 0.02
+    harmonic_max: int = 40
+    harmonic_min_fraction: float = 0.06
     omega_ratio_min: float = 10.0
     delta_d_limit: float = 1.0e-4
     omega_source: str = "auto"
@@ -170,7 +178,8 @@ PARAMS: dict[str, ParamSpec] = {
     "omega_ratio_min": ParamSpec("omega_ratio_min", "float", 1.0, 0.0, 1.0e4,
                                  description="WARN when Ω/ω falls below this"),
     "delta_d_limit": ParamSpec("delta_d_limit", "float", 1.0, 0.0, 1.0, lo_open=True,
-                               description="WARN when δ_d = (ω/Ω)² exceeds this (paper eq. 9: 1e-4)"),
+                               description="note (level stays OK) when δ_d = (ω/Ω)² exceeds this: cam law adequacy "
+                                           "(paper eq. 9: 1e-4)"),
     "omega_source": ParamSpec("omega_source", "choice", choices=OMEGA_SOURCES,
                               description="where Ω comes from: auto | param | derived | estimate"),
     "omega_n_rad_s": ParamSpec("omega_n", "float", 1.0, 0.0, 1.0e6, unit="rad/s",

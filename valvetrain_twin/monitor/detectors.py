@@ -167,7 +167,7 @@ class FloatDetector:
         return FloatEvent(time_start_s=o["t0"], time_end_s=float(t1), cam_start_rad=o["th0"],
                           cam_end_rad=float(th1), speed_rpm=speed_rpm(w),
                           min_contact_force_n=o["fmin"] if o["nforce"] else math.nan,
-                          max_separation_m=o["smax"] if math.isfinite(o["smax"]) else math.nan,
+                          max_separation_m=max(o["smax"], 0.0) if math.isfinite(o["smax"]) else math.nan,
                           source="force" if o["nforce"] else "lift", n_samples=int(o["n"]))
 
     def finish(self) -> list[FloatEvent]:
@@ -314,6 +314,19 @@ def resonance_orders(omega_cam: float, omega_target: float, harmonic_max: int) -
     if k > harmonic_max:
         return 0, math.nan
     return k, k * omega_cam / omega_target - 1.0
+
+
+#: highest cam order checked when the cam spectrum is unknown (resonances unweighted): with the 3 %
+#: band the bands of neighbouring orders k, k+1 leave less than a quarter of the speed range between
+#: them clear above order 12 and overlap from order 17 (1/(2·band)), so an unweighted check of the
+#: high orders would WARN at nearly every speed. Weighed by the spectrum, ``harmonic_max`` applies.
+UNWEIGHTED_HARMONIC_MAX = 12
+
+
+def checked_harmonic_max(harmonic_max: int, relative: np.ndarray | None) -> int:
+    """Highest order the resonance check looks at: ``harmonic_max``, capped at
+    :data:`UNWEIGHTED_HARMONIC_MAX` while the cam spectrum (``relative``) is unknown."""
+    return int(harmonic_max) if relative is not None else min(int(harmonic_max), UNWEIGHTED_HARMONIC_MAX)
 
 
 def weighted_resonance_order(omega_cam: float, omega_target: float, harmonic_max: int, band: float,
@@ -538,8 +551,8 @@ class CycleTracker:
                 if abs(det) <= cfg.resonance_band * (1.0 + cfg.resonance_hysteresis):
                     continue
                 self.active[target] = 0
-            k, det = weighted_resonance_order(w, Wt, cfg.harmonic_max, cfg.resonance_band, self.cam_relative,
-                                              cfg.harmonic_min_fraction)
+            k, det = weighted_resonance_order(w, Wt, checked_harmonic_max(cfg.harmonic_max, self.cam_relative),
+                                              cfg.resonance_band, self.cam_relative, cfg.harmonic_min_fraction)
             if k:
                 self.active[target] = k
                 amp = rel = math.nan

@@ -80,8 +80,12 @@ class Event:
 class FloatEvent(Event):
     """Valve float: cam-follower contact lost (force <= threshold, or bench: lift ahead of the cam).
 
-    ``min_contact_force_n`` is NaN/None when judged from lift deviation; ``max_separation_m`` is the
-    largest valve lift − kinematic lift (> 0: the valve flies ahead of the cam) over the event.
+    ``min_contact_force_n`` is NaN/None when judged from lift deviation; ``max_separation_m`` is
+    max(valve lift − kinematic lift, 0) over the event: how far the valve flew ahead of the
+    cam-imposed (rigid-train) lift, never negative. It is 0 when the contact opened while the
+    compliant train was still compressed (2dof/ohc near the onset: the valve stays up to ~17 µm
+    behind the rigid-train lift although the cam contact is open); the follower–cam gap itself is
+    not a channel of the samples. NaN/None only when the lift channels are missing.
     """
 
     kind: ClassVar[str] = "float"

@@ -8,13 +8,13 @@ the cam angle θ with period 2π. Its cam-angle derivative x''(θ) [m/rad²] is 
 and order k excites the valvetrain at k·ω/2π Hz with the force m·ω²·A_k. A resonance k·ω ≈ Ω
 (paper eq. 1) or ≈ 2π f_surge matters only when A_k is not negligible against the cam's main orders.
 
-Weight (``MonitorConfig.harmonic_min_fraction``, default 2 %). At resonance a mode of damping ratio
+Weight (``MonitorConfig.harmonic_min_fraction``, default 6 %). At resonance a mode of damping ratio
 ζ amplifies its harmonic by Q = 1/(2ζ); the strongest order, far below the mode, reaches it with an
 amplification of about 1. An order k therefore dominates the mode's response only if
-Q·A_k ≳ A_max, i.e. A_k / A_max ≳ 2ζ. Steel valve springs have surge damping ratios of about 1–3 %
-(the shipped exhaust spring: ``spring_damping_ratio`` 0.03 -> 6 %), so 2 % (ζ = 1 %) is the
-conservative default that still drops orders with next to no content; ``config/twin.yaml`` uses 2ζ
-of the shipped spring.
+Q·A_k ≳ A_max, i.e. A_k / A_max ≳ 2ζ. Steel valve springs have surge damping ratios of about 1–3 %;
+the shipped springs have ``spring_damping_ratio`` 0.03, hence the default 2ζ = 6 % (the value of
+config/monitor_node.yaml and config/twin.yaml). For a spring with less damping lower it to 2ζ of
+that spring (2 % for ζ = 1 %).
 
 Numpy only; the event comes from :mod:`valvetrain_twin.cam.event` (the same one sim_node runs).
 """

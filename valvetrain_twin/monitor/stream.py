@@ -3,7 +3,8 @@
 Feed it sample blocks (rows = samples at uniform cam-angle spacing, columns = channels named as in
 :data:`valvetrain_twin.contract.CHANNELS`) in any split: the events are the same as for the whole
 recording in one block (the detectors carry their state across blocks). :meth:`StreamMonitor.status`
-gives the verdict (OK / WARN / ERROR / STALE) with human-readable key-values.
+gives the verdict (OK / WARN / ERROR / STALE) with human-readable key-values; what each level means
+and what to do about it: docs/alarms.md.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from ..contract import CHANNELS, parse_channel_label
 from ..errors import InputError
 from ..units import cam_rad_s_to_engine_rpm
 from .config import MonitorConfig
-from .detectors import BounceDetector, CycleTracker, FloatDetector, Segment, delta_d
+from .detectors import BounceDetector, CycleTracker, FloatDetector, Segment, checked_harmonic_max, delta_d
 from .events import Event, FloatEvent, TWO_PI
 
 LEVELS = ("OK", "WARN", "ERROR", "STALE")
@@ -271,7 +272,13 @@ class StreamMonitor:
 
     # ------------------------------------------------------------------ verdict
     def status(self, now: float | None = None) -> Status:
-        """Current verdict. ``now``: wall-clock time (defaults to ``clock()``) for the STALE check."""
+        """Current verdict. ``now``: wall-clock time (defaults to ``clock()``) for the STALE check.
+
+        Levels (docs/alarms.md): ERROR while a float is open or for ``event_hold`` after a float or
+        bounce; WARN while a spring resonance band is active or Ω/ω < ``omega_ratio_min``; STALE when
+        the input stopped; else OK. δ_d > ``delta_d_limit`` is a note (key ``note`` and the OK
+        message), never a level of its own.
+        """
         cfg = self.config
         vals: dict[str, str] = {}
         last = self._last
@@ -288,7 +295,10 @@ class StreamMonitor:
         vals["f_n [Hz]"] = _fmt(Om / TWO_PI if math.isfinite(Om) else math.nan, "{:.1f}")
         vals["surge [Hz]"] = _fmt(self.cycles.surge_rad_s / TWO_PI, "{:.1f}")
         vals["Omega/omega"] = _fmt(ratio, "{:.2f}") + f" (min {cfg.omega_ratio_min:g})"
-        vals["delta_d = (omega/Omega)^2"] = _fmt(dd, "{:.3e}") + f" (limit {cfg.delta_d_limit:g})"
+        vals["delta_d = (omega/Omega)^2"] = _fmt(dd, "{:.3e}") + f" (note above {cfg.delta_d_limit:g})"
+        note = (f"note: delta_d = {dd:.2e} above {cfg.delta_d_limit:g} (cam law adequacy, not an alarm)"
+                if math.isfinite(dd) and dd > cfg.delta_d_limit else "")
+        vals["note"] = note[len("note: "):] if note else "none"
         if self.cycles.run_estimator:
             vals["Omega estimate [rad/s]"] = _fmt(self.cycles.omega_estimate, "{:.1f}")
         for k in ("float", "bounce", "resonance", "omega_ratio"):
@@ -299,6 +309,13 @@ class StreamMonitor:
         vals["float active"] = "yes" if self.floats.active else "no"
         vals["last seating velocity [m/s]"] = _fmt(self.bounces.last_seating_velocity, "{:.3f}")
         vals["max seating velocity [m/s]"] = _fmt(self.bounces.max_seating_velocity, "{:.3f}")
+        rel = self.cycles.cam_relative
+        kmax = checked_harmonic_max(cfg.harmonic_max, rel)
+        vals["resonance orders checked"] = (
+            f"1-{kmax}, weighed: >= {cfg.harmonic_min_fraction * 100:g} % of the strongest cam order"
+            if rel is not None and cfg.harmonic_min_fraction > 0 else
+            f"1-{kmax}, every order" if rel is not None else
+            f"1-{kmax}, unweighted (cam spectrum unknown; harmonic_max {cfg.harmonic_max})")
         act = [f"order {k} x omega ~ {t}" for t, k in self.cycles.active.items() if k]
         vals["resonance"] = ", ".join(act) if act else "none"
         src_f = ("contact force" if self._have.get("force") and cfg.float_source != "lift" else "lift deviation")
@@ -333,15 +350,17 @@ class StreamMonitor:
                 warns.append(f"spring resonance: order {k} x omega within {cfg.resonance_band * 100:g}% of the {t}")
         if math.isfinite(ratio) and ratio < cfg.omega_ratio_min:
             warns.append(f"Omega/omega = {ratio:.2f} below {cfg.omega_ratio_min:g}")
-        if math.isfinite(dd) and dd > cfg.delta_d_limit:
-            warns.append(f"delta_d = {dd:.2e} above {cfg.delta_d_limit:g}")
+        # delta_d above its limit is a note on the cam law's adequacy (paper eq. 9: the kinematic law no
+        # longer describes the motion well; the dynamic response matters), not a state to act on: it
+        # stays OK (docs/alarms.md)
         if errors:
             return Status("ERROR", "; ".join(errors + warns), vals)
         if warns:
             return Status("WARN", "; ".join(warns), vals)
+        tail = f"; {note}" if note else ""
         if not math.isfinite(Om):
-            return Status("OK", "no float or bounce; Omega unknown (resonance check off)", vals)
-        return Status("OK", "no float, bounce or resonance", vals)
+            return Status("OK", "no float or bounce; Omega unknown (resonance check off)" + tail, vals)
+        return Status("OK", "no float, bounce or resonance" + tail, vals)
 
 
 def _fmt(v: float, f: str) -> str:
