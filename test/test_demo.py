@@ -187,9 +187,14 @@ def test_short_demo_runs_end_to_end_and_exits_0(tmp_path, ros_env):
     assert a["monitor"]["params"] == s["monitor_params"]["params"]
     assert len(a["live_events"]) == len(live)
     c = a["live_vs_offline"]
-    assert c["matched"] == c["live"] == len(live), c["unmatched_live"][:3]
+    # sim_node's restarts share the topic; the run starts once, on the settled cycle, and never again
+    restarts = [e for e in live if e["kind"] == "restart"]
+    assert [(e["reason"], e["start_state"]) for e in restarts] == [("first_reading", "settled cycle")]
+    verdicts = [e for e in live if e["kind"] != "restart"]
+    assert c["restarts"] == 1
+    assert c["matched"] == c["live"] == len(verdicts), c["unmatched_live"][:3]
     assert c["tolerance"]["cam_angle_deg"] <= 0.5 + 1e-6
-    assert s["extras"]["live_events_found_offline"] == f"{len(live)}/{len(live)}"
+    assert s["extras"]["live_events_found_offline"] == f"{len(verdicts)}/{len(verdicts)}"
     assert a["samples"] == s["samples"]
     assert s["samples"] > 1000 and s["blocks_out_of_order"] == 0
     assert s["derived"]["f_n_hz"] > 0
