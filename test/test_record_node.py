@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from valvetrain_twin.contract import N_CHANNELS
+from valvetrain_twin.contract import N_CHANNELS, RECORD_DEPTH
 from valvetrain_twin.record.bag import BagReader
 
 pytestmark = pytest.mark.ros
@@ -152,3 +153,90 @@ def test_recorder_hard_kill_loses_at_most_about_a_second(tmp_path, ros_env):
     assert len(blocks) >= published_1s_before, (len(blocks), published_1s_before, progress[-1])
     th = np.vstack(blocks)[:, 1]
     np.testing.assert_allclose(np.diff(th), np.deg2rad(0.5), rtol=1e-9)  # a gap-free prefix
+
+
+# publishes N crank_angle messages as fast as it can (a writer history deep enough to hold them all,
+# so that only the recorder's side can lose any), waits for the acknowledgements, prints "done"
+BURST = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from rclpy.duration import Duration
+    from sensor_msgs.msg import JointState
+    from valvetrain_twin.ros.common import qos_profile
+    n = int(sys.argv[1])
+    rclpy.init()
+    node = rclpy.create_node('burst')
+    pub = node.create_publisher(JointState, 'crank_angle', qos_profile('sensor', depth=n))
+    t_end = time.monotonic() + 30
+    while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    for i in range(n):
+        m = JointState(name=['crankshaft'], position=[i * 0.01], velocity=[100.0])
+        m.header.stamp.sec, m.header.stamp.nanosec = 1_700_000_000 + i // 1000, (i % 1000) * 1_000_000
+        pub.publish(m)
+    print('published', n, 'in', round(time.monotonic() - t0, 4), 's', flush=True)
+    pub.wait_for_all_acked(Duration(seconds=10))
+    print('done', flush=True)
+    node.destroy_node(); rclpy.shutdown()
+""")
+
+
+def test_recorder_keeps_a_burst_far_faster_than_its_callback_and_drains_it_at_stop(tmp_path, ros_env):
+    """3000 crank messages in a few ms (the recorder's Python callback takes ~3-4k/s): the old
+    contract depth of 200 kept ~200 of them; the recorder's own depth keeps all, and a SIGINT right
+    after the burst first drains what DDS still holds (judged by the messages' own stamps and the
+    recorder's counts in the bag's metadata, not by wall time)."""
+    bag = tmp_path / "bag"
+    script = tmp_path / "burst.py"
+    script.write_text(BURST)
+    rec = pub = None
+    n = 3000
+    try:
+        rec = _start([sys.executable, "-m", "valvetrain_twin.ros.recorder_node", "--ros-args", "-p", f"output:={bag}",
+                      "-p", "topics:=[crank_angle]", "-p", "drain_max_s:=30.0"], ros_env)
+        _wait_line(rec, "[recorder] bag:")
+        pub = _start([sys.executable, str(script), str(n)], ros_env)
+        _wait_line(pub, "done", timeout=60)
+        rec.send_signal(signal.SIGINT)          # at once: most of the burst is still in DDS's history
+        rout, rerr = rec.communicate(timeout=60)
+        assert rec.returncode == 0, rerr
+    finally:
+        _stop(rec, pub)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    stats = json.loads(meta["custom_data"]["recorder_stats"])
+    assert stats["history_depth"]["/crank_angle"] == RECORD_DEPTH["sensor"] >= n
+    assert stats["received"]["/crank_angle"] == n and stats["dropped_queue_full"]["/crank_angle"] == 0
+    r = BagReader(bag)
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for t, _, _, m in r.messages()
+              if t == "/crank_angle"]
+    assert len(stamps) == n and np.all(np.diff(stamps) == 1_000_000), "every message, in order, none twice"
+    assert "received 3000 messages" in rout
+
+
+def test_recorder_subscribes_with_its_own_depths_and_closes_with_its_counts(tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from valvetrain_twin.contract import QOS, TOPICS
+    from valvetrain_twin.ros.recorder_node import Recorder
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Recorder(context=ctx, parameter_overrides=[Parameter("output", value=str(tmp_path / "bag"))])
+    try:
+        depth = {s.topic_name: s.qos_profile.depth for s in node._subs}
+        rel = {s.topic_name: s.qos_profile.reliability.name for s in node._subs}
+        for t in TOPICS:
+            assert depth["/" + t.name] == RECORD_DEPTH[t.qos] >= QOS[t.qos][2], t.name
+            assert rel["/" + t.name] == QOS[t.qos][0].upper()   # same reliability as the publishers offer
+        assert RECORD_DEPTH["sensor"] >= 10 * 1000 and RECORD_DEPTH["samples"] >= 10 * 150   # ~10 s of the demo
+        node.on_shutdown()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    stats = json.loads(meta["custom_data"]["recorder_stats"])
+    assert stats["received"] == {"/" + t.name: 0 for t in TOPICS} and stats["drained_at_stop"] == 0

@@ -73,6 +73,14 @@ QOS = {
     "clock": ("best_effort", "volatile", 10),
 }
 
+#: history depth of the recorder's subscriptions per QOS key: about 10 s of each topic at the demo's
+#: rates (crank 1 kHz, blocks and joint states ~200 Hz), so that a recorder whose Python thread is
+#: starved on a busy machine loses nothing (Fast DDS's own thread keeps filling the history; the
+#: contract's 200 was 0.2 s of crank). KEEP_LAST: a slow recorder never blocks the publishers; the
+#: history holds memory only while it is full.
+RECORD_DEPTH = {"sensor": 10000, "samples": 2000, "latched": 100, "diagnostics": 1000, "events": 1000,
+                "clock": 1000}
+
 TOPICS: tuple[Topic, ...] = (
     Topic("crank_angle", "sensor_msgs/msg/JointState", "sensor",
           "joint 'crankshaft': position = unwrapped crank angle [rad], velocity [rad/s]; header.stamp"),

@@ -348,16 +348,19 @@ class BagWriter:
         self._close_split()
         self._start_split()
 
-    def close(self) -> Path:
-        """Close the current file (MCAP summary) and write ``metadata.yaml`` covering every file."""
+    def close(self, custom_data: dict | None = None) -> Path:
+        """Close the current file (MCAP summary) and write ``metadata.yaml`` covering every file.
+
+        ``custom_data``: more string key/values for ``metadata.yaml`` known only at the end (the
+        recorder's per-topic counts of what it received, dropped and lost)."""
         if self.closed or not self._opened:
             return self.path
         self._close_split()
         self.closed = True
-        self._write_metadata()
+        self._write_metadata({str(k): str(v) for k, v in (custom_data or {}).items()})
         return self.path
 
-    def _write_metadata(self) -> None:
+    def _write_metadata(self, extra_custom: dict | None = None) -> None:
         import yaml
 
         files = [m for m in self._files if m["message_count"] or len(self._files) == 1]
@@ -388,6 +391,8 @@ class BagWriter:
             "topics_with_message_count": list(topics.values()),
             "files": [m["files"][0] for m in files],
         })
+        if extra_custom:
+            info["custom_data"] = {**(info.get("custom_data") or {}), **extra_custom}
         tmp = self.path / "metadata.yaml.tmp"
         tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False), encoding="utf-8")
         tmp.replace(self.path / "metadata.yaml")
@@ -549,6 +554,8 @@ class BagReader:
         self.recovered = False
         self.topics: dict[str, TopicInfo] = {}
         self.storage = ""
+        #: ``custom_data`` of ``metadata.yaml`` (e.g. the recorder's ``recorder_stats`` JSON); {} when absent
+        self.custom_data: dict[str, str] = {}
         self._typestore = None
         self._reader = None   # rosbags Reader (complete bags)
         self._rec: list[tuple[str, str, int, bytes]] | None = None  # recovered (topic, type, t, data)
@@ -590,6 +597,13 @@ class BagReader:
         r = Reader(p)
         r.open()
         self._reader = r
+        try:
+            import yaml
+
+            info = yaml.safe_load((p / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+            self.custom_data = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+        except Exception:  # noqa: BLE001 - custom data is informative only
+            self.custom_data = {}
         self.storage = r.metadata.get("storage_identifier", "") if hasattr(r, "metadata") else ""
         conns = r.connections
         self._build_typestore([(c.msgtype, c.msgdef.data, "ros2idl" if c.msgdef.format.name == "IDL" else "ros2msg")
