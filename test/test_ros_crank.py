@@ -20,9 +20,11 @@ from valvetrain_twin.units import RPM
 pytestmark = pytest.mark.ros
 
 
-def _collect(ros_env, params, seconds, clock=False, recv=None):
+def _collect(ros_env, params, seconds, clock=False, recv=None, diag=None):
     """(returncode, output, [(stamp, names, angle, speed)], [clock stamps]); ``recv``: a list that gets
-    the receive wall times of the crank messages."""
+    the receive wall times of the crank messages; ``diag``: a list that gets the key-values of the
+    node's ``crank_publisher: output`` diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
@@ -34,6 +36,10 @@ def _collect(ros_env, params, seconds, clock=False, recv=None):
         msgs = col.sub("crank_angle", JointState, "sensor",
                        lambda m: (stamp_to_sec(m.header.stamp), list(m.name), m.position[0], m.velocity[0]))
         clk = col.sub("/clock", Clock, "clock", lambda m: stamp_to_sec(m.clock)) if clock else []
+        if diag is not None:
+            col.sub("diagnostics", DiagnosticArray, "diagnostics",
+                    lambda m: [diag.append({kv.key: kv.value for kv in st.values}) for st in m.status
+                               if st.name == "crank_publisher: output"])
         crank = spawn("crank", ros_env, {"wait_for_subscribers": 1, **params})
         col.spin(seconds, until=lambda: crank.poll() is not None)
         col.spin(0.3)
@@ -56,9 +62,14 @@ def _count(out: str, label: str) -> int:
 
 
 def test_constant_speed_stream_and_exit_after_duration(ros_env):
+    diag = []
     rc, out, msgs, clk = _collect(ros_env, {"profile": "constant", "rpm": 1200.0, "duration": 1.5,
-                                            "fluctuation_amplitudes_deg": [0.0, 0.0]}, 30, clock=True)
+                                            "fluctuation_amplitudes_deg": [0.0, 0.0]}, 30, clock=True, diag=diag)
     assert rc == 0, out
+    # its own count, published before it exits: what it sent, readings skipped when it was too late
+    assert diag and int(diag[-1]["published"]) == _count(out, "messages published")
+    assert int(diag[-1]["published"]) + int(diag[-1]["skipped_late"]) == 1499   # the 1 ms grid below 1.5 s
+    assert diag[-1]["stamps"] == "grid" and float(diag[-1]["stamp_period_s"]) == pytest.approx(1e-3)
     assert "duration 1.5 s reached" in out
     published = _count(out, "messages published")
     # a 1 kHz timer never publishes more than 1 + 1500 in 1.5 s (a loaded machine publishes fewer),
@@ -71,6 +82,9 @@ def test_constant_speed_stream_and_exit_after_duration(ros_env):
     assert all(m[1] == ["crankshaft"] for m in msgs)
     assert np.all(np.diff(t) > 0) and np.all(np.diff(ang) > 0)
     assert np.median(np.diff(t)) >= 0.9e-3      # never faster than rate_hz (slower when loaded)
+    # stamps on the 1 ms grid of profile time: a gap is a whole number of periods (a lost message)
+    steps = np.diff(t) * 1e3
+    np.testing.assert_allclose(steps, np.rint(steps), atol=1e-3)
     # angle = integral of the speed, referred to the stamps
     # (to the float64 resolution of epoch-second stamps, ~0.24 µs: 1 µs of rotation allowed)
     assert np.max(np.abs(ang - ang[0] - 1200 * RPM * (t - t[0]))) < 1200 * RPM * 1e-6
@@ -158,6 +172,77 @@ def test_events_executor_is_driven_by_spin_once(ros_env):
         assert len(hits) >= 200 and time.monotonic() - t0 < 60.0
         assert np.median(np.diff(hits)) >= 1.5e-3          # a 2 ms timer, not a busy loop
         ex.shutdown(timeout_sec=1.0)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_late_wakeups_publish_the_readings_of_their_own_instants(monkeypatch):
+    """Stamp and angle of one instant, whatever the lateness (fake clock, no DDS traffic): a wake-up
+    37 ms late publishes the 36 instants it missed, each stamped on the 1 ms grid with the profile's
+    angle and speed at that stamp; 0.6 s late, only the last catch_up_s (0.1 s) of them, the older
+    ones counted as skipped; the counts and the achieved rate are in its diagnostics."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from valvetrain_twin import crank_profile as cp
+    from valvetrain_twin.ros import crank_publisher as mod
+
+    class Pub:
+        def __init__(self):
+            self.msgs = []
+
+        def publish(self, m):
+            self.msgs.append(m)
+
+        def get_subscription_count(self):
+            return 1
+
+    class Clock:
+        t = 100.0
+
+        def monotonic(self):
+            return self.t
+
+        def time_ns(self):
+            return 1_700_000_000_000_000_000
+
+    params = {"profile": "ramp", "low_rpm": 600.0, "high_rpm": 1800.0, "ramp_s": 2.0, "rate_hz": 1000.0,
+              "fluctuation_orders": [3.0], "fluctuation_amplitudes_deg": [0.15], "publish_clock": False,
+              "duration": 0.75, "wait_for_subscribers": 5, "wait_timeout_s": 3600.0}
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = mod.CrankPublisher(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    try:
+        node._stop.set()            # drive it by hand: the encoder thread waits for 5 subscribers
+        node._thread.join(5)
+        assert not node._thread.is_alive() and node.published == 0
+        clock = Clock()
+        monkeypatch.setattr(mod, "time", clock)
+        node.pub, node.pub_diag = Pub(), Pub()
+        node._start()
+        for t in (100.0005, 100.0012, 100.0372, 100.6, 100.68, 100.76):
+            clock.t = t
+            node._tick()
+        ref = cp.CrankSignal(cp.ramp(600.0, 1800.0, 2.0), [3.0], [0.15])
+        ks = [1] + list(range(2, 38)) + list(range(500, 601)) + list(range(601, 681)) + list(range(681, 750))
+        got = node.pub.msgs
+        assert len(got) == len(ks) == node.published
+        for k, m in zip(ks, got):
+            ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec - clock.time_ns()
+            assert ns == k * 1_000_000                       # on the grid, exactly
+            ang, w = ref.ideal(k * 1e-3)
+            assert m.position[0] == pytest.approx(float(ang), abs=1e-12)   # the angle of that instant
+            assert m.velocity[0] == pytest.approx(float(w), rel=1e-12)
+        v = node.status_values()
+        assert v["skipped_late"] == 500 - 38 and v["late_wakeups"] == 4 and node.done
+        assert v["published"] + v["skipped_late"] == 749
+        assert v["late_max_ms"] == pytest.approx(100.0, abs=1e-6)
+        assert v["achieved_rate_hz"] == pytest.approx(1000.0 * 287 / 749, rel=1e-3)
+        final = {kv.key: kv.value for kv in node.pub_diag.msgs[-1].status[0].values}
+        assert final["published"] == str(len(ks)) and final["skipped_late"] == "462"
+        assert node.pub_diag.msgs[-1].status[0].level == bytes([1])   # WARN: readings were skipped
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)

@@ -13,6 +13,22 @@ measured against them). ``duration`` > 0 [s of profile time] makes the node exit
 subscribers are matched on ``crank_angle`` (or ``wait_timeout_s`` passes), so a run starts with
 its receivers connected.
 
+Rate and stamps (a busy machine): the sample instants are the grid t_k = k · time_scale / rate_hz
+of profile time, like an encoder sampled by hardware. A thread of its own sleeps to each instant's
+wall time and publishes the reading *of that instant*: ``header.stamp`` = start epoch + t_k and the
+angle and speed of the profile at t_k, always the same instant. When the process wakes late (the
+CPU was taken), the instants that passed meanwhile are published at once, each with its own stamp
+and angle (a late, consistent reading, never a wrong angle), up to ``catch_up_s`` [s wall] back;
+older ones are skipped and counted. (An rclpy timer dropped such ticks silently: 600-780 Hz instead
+of 1 kHz under two CPU burners on 2 cores.) So the stamps are on the grid and a stamp gap in a
+recording is a lost message unless the node reports a skip.
+
+Counts: ``diagnostics`` (``crank_publisher: output``, about once a second and once at the end,
+waiting for the acknowledgements before exiting) carries ``published``, ``dropped_on_purpose``
+(imperfections), ``skipped_late``, ``late_wakeups``, ``late_max_ms``, ``rate_hz``,
+``achieved_rate_hz`` (readings per profile second, published + dropped on purpose) and ``stamps``
+("grid"); the end-of-run log line gives the same.
+
 All parameters are read-only (set them with ``--ros-args -p`` or a params file,
 ``config/crank_publisher.yaml``): changing a profile mid-run would break the angle's continuity.
 
@@ -23,15 +39,18 @@ Run: ``crank_publisher --ros-args --params-file config/crank_publisher.yaml``
 from __future__ import annotations
 
 import sys
+import threading
 import time
 
+from rclpy.duration import Duration
 from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 from .. import crank_profile as cp
 from ..contract import CRANK_JOINT
 from ..errors import ConfigError
-from .common import declare, qos_profile, run_node
+from .common import declare, diag_array, diag_status, qos_profile, run_node
 
 
 class CrankPublisher(Node):
@@ -82,6 +101,8 @@ class CrankPublisher(Node):
         self.wait_timeout = g("wait_timeout_s", 10.0, "give up waiting for subscribers after [s wall]",
                               lo=0.0, hi=3600.0)
         seed = g("seed", 0, "random seed of the imperfections", lo=0, hi=2**31 - 1)
+        self.catch_up = g("catch_up_s", 0.1, "a late wake-up publishes the readings of the instants it missed, "
+                          "up to this far back [s wall]; older ones are skipped and counted", lo=0.0, hi=10.0)
         if self.get_parameter("use_sim_time").value:
             raise ConfigError("crank_publisher is the time source: use_sim_time must be false")
         if profile not in cp.PROFILE_NAMES:
@@ -89,20 +110,31 @@ class CrankPublisher(Node):
         self.signal = cp.CrankSignal(cp.build_profile(profile, **kw), orders, amps, imp, seed=seed)
 
         self.pub = self.create_publisher(JointState, "crank_angle", qos_profile("sensor"))
+        self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         if self.publish_clock:
             from rosgraph_msgs.msg import Clock
 
             self._Clock = Clock
             self.clock_pub = self.create_publisher(Clock, "/clock", qos_profile("clock"))
+        self.rate = float(rate)
         self._clock_period = 1.0 / clock_rate
         self._next_clock = 0.0
         self.done = False
         self.published = 0
         self.dropped = 0
+        self.skipped = 0          # grid instants older than catch_up_s when the thread woke
+        self.late_wakeups = 0     # wake-ups that published more than one instant
+        self.late_max = 0.0       # largest lateness of a published reading [s wall]
+        self.late_readings = 0    # readings published more than one period after their instant
+        self._k = 1               # next grid instant to publish (t_k = k * dt)
+        self._t_last = 0.0        # profile time of the last instant handled
         self._wall0: float | None = None
         self._epoch0_ns = 0
         self._wait_start = time.monotonic()
-        self.timer = self.create_timer(1.0 / rate, self._tick)
+        self._next_diag = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="crank_encoder", daemon=True)
+        self._thread.start()
         p = self.signal.profile
         self.get_logger().info(
             f"profile {profile}: {p.speeds.min() * 30 / 3.141592653589793:.0f}-"
@@ -110,7 +142,6 @@ class CrankPublisher(Node):
             f"time_scale {self.time_scale:g}, duration {self.duration:g} s"
             + (f", waiting for {self.wait_for} subscriber(s)" if self.wait_for else ""))
 
-    # ---------------------------------------------------------------------------------------------
     def _start(self) -> None:
         self._wall0 = time.monotonic()
         self._epoch0_ns = time.time_ns()
@@ -120,7 +151,27 @@ class CrankPublisher(Node):
         ns = self._epoch0_ns + int(round(t * 1e9))
         stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
+    # ------------------------------------------------------------------------------ encoder thread
+    def _run(self) -> None:
+        """The encoder: wait for the subscribers, then sleep to each grid instant and publish it."""
+        try:
+            while not self._stop.is_set() and not self.done:
+                if self._wall0 is None:
+                    self._tick()
+                    self._stop.wait(0.01)
+                    continue
+                wake = self._wall0 + self._k / self.rate   # wall time of the next instant
+                d = wake - time.monotonic()
+                if d > 0 and self._stop.wait(d):
+                    return
+                self._tick()
+        except Exception as exc:  # noqa: BLE001 - report and end the node, never hang it
+            self.get_logger().error(f"encoder thread failed: {type(exc).__name__}: {exc}")
+            self.exit_code = 1
+            self.done = True
+
     def _tick(self) -> None:
+        """Publish every grid instant that has passed (the latest ``catch_up_s`` of them)."""
         if self.done:
             return
         if self._wall0 is None:
@@ -130,19 +181,42 @@ class CrankPublisher(Node):
                     self.get_logger().warning(f"only {n} of {self.wait_for} subscribers after "
                                               f"{self.wait_timeout:g} s; starting anyway")
                 self._start()
-            else:
-                return
-        t = self.time_scale * (time.monotonic() - self._wall0)
-        if self.duration > 0 and t >= self.duration:
-            self.done = True
-            self.get_logger().info(f"duration {self.duration:g} s reached: {self.published} messages published, "
-                                   f"{self.dropped} dropped on purpose; exiting")
             return
-        if self.publish_clock and t >= self._next_clock:
-            self._next_clock = t + self._clock_period * self.time_scale
+        dt = self.time_scale / self.rate                      # profile seconds between instants
+        now_wall = time.monotonic() - self._wall0
+        now = self.time_scale * now_wall
+        k_due = int(now_wall * self.rate + 1e-9)               # last instant whose wall time has come
+        if k_due < self._k:
+            return
+        oldest = max(self._k, k_due - int(self.catch_up * self.rate))
+        if oldest > self._k:
+            self.skipped += oldest - self._k
+        if k_due > oldest:
+            self.late_wakeups += 1
+        for k in range(oldest, k_due + 1):
+            t = k * dt
+            if self.duration > 0 and t >= self.duration:
+                self._finish()
+                return
+            self._publish(t)
+            late = now_wall - k / self.rate
+            if late > 1.0 / self.rate:
+                self.late_readings += 1
+                if late > self.late_max:
+                    self.late_max = late
+        self._k = k_due + 1
+        if self.publish_clock and now >= self._next_clock:
+            self._next_clock = now + self._clock_period * self.time_scale
             c = self._Clock()
-            self._stamp(t, c.clock)
+            self._stamp(self._t_last, c.clock)
             self.clock_pub.publish(c)
+        if now_wall >= self._next_diag:
+            self._next_diag = now_wall + 1.0
+            self._publish_diagnostics()
+
+    def _publish(self, t: float) -> None:
+        """The reading of profile instant ``t``: stamp, angle and speed all of ``t`` (jitter included)."""
+        self._t_last = t
         s = self.signal.sample(t)
         if s is None:
             self.dropped += 1
@@ -155,6 +229,50 @@ class CrankPublisher(Node):
         m.velocity = [s.speed]
         self.pub.publish(m)
         self.published += 1
+
+    def status_values(self) -> dict:
+        """Key-values of the ``crank_publisher: output`` diagnostics (see module docstring)."""
+        t = self._t_last
+        wall = t / self.time_scale
+        return {"published": self.published, "dropped_on_purpose": self.dropped, "skipped_late": self.skipped,
+                "late_readings": self.late_readings, "late_wakeups": self.late_wakeups,
+                "late_max_ms": round(self.late_max * 1e3, 3), "rate_hz": self.rate,
+                "achieved_rate_hz": round((self.published + self.dropped) / wall, 3) if wall > 0 else 0.0,
+                "stamp_period_s": self.time_scale / self.rate, "stamps": "grid", "time_scale": self.time_scale,
+                "profile_time_s": round(t, 6)}
+
+    def _publish_diagnostics(self, final: bool = False) -> None:
+        v = self.status_values()
+        level = "WARN" if self.skipped else "OK"
+        msg = (f"{'finished' if final else 'running'}: "
+               + (f"{self.skipped} of {self.published + self.dropped + self.skipped} readings skipped "
+                  f"(late > {self.catch_up:g} s)" if self.skipped else f"{self.published} readings published"))
+        self.pub_diag.publish(diag_array([diag_status("crank_publisher: output", level, msg, v)],
+                                         stamp=self.get_clock().now().to_msg()))
+
+    def _finish(self) -> None:
+        v = self.status_values()
+        self._publish_diagnostics(final=True)
+        self.done = True
+        self.get_logger().info(
+            f"duration {self.duration:g} s reached: {self.published} messages published, {self.dropped} dropped on "
+            f"purpose, {self.skipped} skipped late; achieved {v['achieved_rate_hz']:.1f} Hz of {self.rate:g} Hz "
+            f"(stamps on the {v['stamp_period_s'] * 1e3:g} ms grid); {v['late_readings']} readings published late "
+            f"in {self.late_wakeups} late wake-ups, the latest {v['late_max_ms']:.1f} ms; exiting")
+        # the last diagnostics (the run's counts) reach the subscribers before the process ends
+        try:
+            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
+            self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        except Exception:  # noqa: BLE001 - best effort
+            pass
+
+    def on_shutdown(self) -> None:
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(5.0)
+        if not self.done and self._wall0 is not None:
+            self.get_logger().info(f"stopping: {self.published} messages published, {self.dropped} dropped on "
+                                   f"purpose, {self.skipped} skipped late, {self.late_wakeups} late wake-ups")
 
 
 def main(args: list[str] | None = None) -> int:
