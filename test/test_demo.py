@@ -120,7 +120,7 @@ def test_format_summary_is_an_engineers_summary_grouped_by_kind():
     assert f"Ω/ω = {5147.3 / w:.1f}" in top and f"{(w / 5147.3) ** 2:.2e}" in top
     assert f"from {CRANK_PER_CAM * 5147.3 / 100 / RPM:.0f} rpm" in top
     assert "final OK (no float)" in text and "worst ERROR (valve float)" in text and "then STALE" in text
-    assert "found 13/13 live events again" in text and "/tmp/x/demo.rrd" in text and "/tmp/x/events.jsonl" in text
+    assert "found 13 of the 13 events the monitor published live (heard live 13)" in text and "/tmp/x/demo.rrd" in text and "/tmp/x/events.jsonl" in text
     for bad in ("e+09", "e-12", "1797", "time_start"):  # no epoch seconds, no raw dicts
         assert bad not in text, bad
 

@@ -659,7 +659,47 @@ def _summary(ctx: DemoContext, listener: _Listener | None, codes: dict, wall: fl
         "diagnostics_final": listener.diag_final if listener else {},
         "diagnostics_worst_status": listener.diag_worst_msg if listener else {},
         "monitor_params": listener.monitor_params if listener else {},
+        # what the publishers say they published (their own diagnostics, heard live) against what this
+        # process heard; the recorder's bag is compared with the same counts (record/demo_hooks.py)
+        "published": _published(listener),
+        "heard_live": {"samples": listener.samples if listener else 0, "blocks": listener.blocks if listener else 0,
+                       "events": sum(1 for e in (listener.events if listener else []) if e.get("kind") != "restart"),
+                       "restarts": sum(1 for e in (listener.events if listener else []) if e.get("kind") == "restart")},
+        "crank_output": _crank_output(listener),
     }
+
+
+def _published(listener) -> dict:
+    from .analysis.bag_analysis import publisher_counts
+
+    return publisher_counts(listener.diag) if listener else {}
+
+
+def _crank_output(listener) -> dict:
+    """crank_publisher's last ``crank_publisher: output`` key-values (its counts and achieved rate)."""
+    for name, st in ((listener.diag if listener else {}) or {}).items():
+        if name.endswith("crank_publisher: output"):
+            return dict(st.get("values") or {})
+    return {}
+
+
+def _publication_lines(s: dict) -> list[str]:
+    """What was published against what this process heard live (and the crank's achieved rate)."""
+    pub, heard, co = s.get("published") or {}, s.get("heard_live") or {}, s.get("crank_output") or {}
+    lines = []
+    if co:
+        try:
+            lines.append(f"crank: {int(co['published']):,} readings published, achieved {float(co['achieved_rate_hz']):.1f} Hz "
+                         f"of {float(co['rate_hz']):g} Hz (stamp and angle of the same instant, on the "
+                         f"{float(co['stamp_period_s']) * 1e3:g} ms grid); {int(co.get('late_readings', 0)):,} published late "
+                         f"(the latest {float(co.get('late_max_ms', 0)):.0f} ms), {int(co.get('skipped_late', 0)):,} skipped")
+        except (KeyError, ValueError, TypeError):
+            pass
+    short = [f"{what} {heard.get(k, 0):,} of {int(pub[k]):,}" for k, what in
+             (("blocks", "sample blocks"), ("events", "monitor events")) if pub.get(k) is not None and heard.get(k, 0) < pub[k]]
+    if short:
+        lines.append("this process heard live only " + ", ".join(short) + " published")
+    return lines
 
 
 def format_summary(s: dict) -> str:
@@ -681,6 +721,7 @@ def format_summary(s: dict) -> str:
                  f"in {s['blocks']:,} blocks, top {s['max_engine_rpm']:.0f} rpm"
                  + (f"; {s['blocks_out_of_order']} cam-angle discontinuities (sim_node resynchronised)"
                     if s["blocks_out_of_order"] else ""))
+    lines += _publication_lines(s)
     ev = s.get("events") or []
     lines.append(f"monitor: {len(ev)} event(s)" + (": " + ", ".join(f"{k} {n}" for k, n in sorted(s["event_counts"].items()))
                                                    if ev else ""))
@@ -701,10 +742,15 @@ def format_summary(s: dict) -> str:
             fin = (s.get("diagnostics_final") or {}).get(name) or st
             lines.append(f"{name}: worst {worst or st['level']}, last {fin['level']} ({fin['message'][:80]})")
     x = s.get("extras") or {}
+    lines += list(x.get("recording_lines") or [])
     if "live_events_found_offline" in x:
         sep = x.get("separation_speed_rpm")
-        lines.append(f"offline: analyze of the bag ({x.get('monitor_config', '?')} monitor settings) found "
-                     f"{x['live_events_found_offline']} live events again"
+        found, _, live = str(x["live_events_found_offline"]).partition("/")
+        pub_ev = (s.get("published") or {}).get("events")
+        in_bag = x.get("live_events_in_bag")
+        lines.append(f"offline: analyze of the bag ({x.get('monitor_config', '?')} monitor settings) found {found} of the "
+                     f"{pub_ev if pub_ev is not None else live} events the monitor published live (heard live {live}"
+                     + (f", in the bag {in_bag}" if in_bag is not None else "") + ")"
                      + (f"; separation (float) speed ~{sep:.0f} rpm" if sep else ""))
     for key in ("bag_error", "error"):
         if x.get(key):

@@ -60,6 +60,12 @@ class BagData:
     #: (index of the first sample block after it, JSON) of each ``valvetrain/monitor_params`` message:
     #: the live monitor's effective configuration, in recorded order
     monitor_params: list[tuple[int, dict]] = field(default_factory=list)
+    #: the last key-values of each ``diagnostics`` status in the bag, by status name, with its bag
+    #: time [s]: the publishers' own counts (crank_publisher ``published``, sim_node ``blocks_published``,
+    #: the monitor's ``events published``), compared with the bag by :func:`completeness`
+    status_values: dict[str, tuple[float, dict]] = field(default_factory=dict)
+    #: ``custom_data`` of the bag's metadata (the recorder's ``recorder_stats``)
+    custom_data: dict[str, str] = field(default_factory=dict)
 
     def block_arrays(self):
         for a, b in self.blocks:
@@ -100,6 +106,7 @@ def load_bag(path: str | Path) -> BagData:
     live: list[dict] = []
     mparams: list[tuple[int, dict]] = []
     diags: list[tuple[float, str, str]] = []
+    status_values: dict[str, tuple[float, dict]] = {}
     crank: list[tuple[float, float, float]] = []
     n = 0
     layouts_bad = 0
@@ -159,6 +166,8 @@ def load_bag(path: str | Path) -> BagData:
                 lv = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
                 diags.append((t_ns * 1e-9, {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(lv, str(lv)),
                               f"{st.name}: {st.message}"))
+                if len(st.values):
+                    status_values[st.name] = (t_ns * 1e-9, {kv.key: kv.value for kv in st.values})
         elif r == "crank_angle":
             try:
                 i = list(msg.name).index("crankshaft") if len(msg.name) else 0
@@ -180,7 +189,7 @@ def load_bag(path: str | Path) -> BagData:
     reader.close()
     return BagData(Path(path), samples, blocks, derived, live, diags,
                    np.array(crank, dtype=float).reshape(-1, 3), topics, sorted(present), warnings,
-                   reader.recovered, start_ns or 0, mparams)
+                   reader.recovered, start_ns or 0, mparams, status_values, dict(reader.custom_data))
 
 
 # --------------------------------------------------------------------------- per-cycle arrays
@@ -421,6 +430,244 @@ def compare_events(live: list[dict], offline: list[dict], tol_rad: float = math.
             "tolerance": {"cam_angle_deg": math.degrees(tol_rad), "speed_rpm": speed_tol_rpm}}
 
 
+# --------------------------------------------------------------------------------- completeness
+
+#: a stamp step longer than this many stamp periods is a gap in the crank stream (stamps on the
+#: publisher's grid; stamps of an unknown publisher: 3 median steps, and no count of readings)
+CRANK_GAP_PERIODS = 1.5
+#: a cam-angle step between two blocks longer than this many spacings is a hole in the samples
+HOLE_SPACINGS = 1.5
+
+
+def _num(values: dict, key: str) -> float | None:
+    try:
+        v = float(values[key])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def publisher_counts(statuses: dict) -> dict:
+    """What the twin's publishers say they published, from their own ``diagnostics`` key-values:
+    ``crank`` (crank_publisher ``published``), ``crank_skipped`` / ``crank_dropped_on_purpose`` (readings it
+    did not send: late beyond its catch-up / imperfections), ``crank_period_s`` (its stamp grid),
+    ``crank_rate_hz`` / ``crank_achieved_hz``, ``blocks`` / ``samples`` (sim_node), ``restarts``
+    (sim_node) and ``events`` (the monitor's ``events published``, its verdicts without sim_node's
+    restarts). None where no status said it. ``statuses``: {name: (t, values)} (a bag's
+    :attr:`BagData.status_values`) or {name: {"values": {...}}} (what the demo heard live)."""
+    out: dict[str, float | None] = dict.fromkeys(
+        ("crank", "crank_skipped", "crank_dropped_on_purpose", "crank_period_s", "crank_rate_hz", "crank_achieved_hz",
+         "blocks", "samples", "restarts", "events"))
+    for name, st in (statuses or {}).items():
+        values = st[1] if isinstance(st, tuple) else (st or {}).get("values", {})
+        if name.endswith("crank_publisher: output"):
+            for k, key in (("crank", "published"), ("crank_skipped", "skipped_late"),
+                           ("crank_dropped_on_purpose", "dropped_on_purpose"), ("crank_period_s", "stamp_period_s"),
+                           ("crank_rate_hz", "rate_hz"), ("crank_achieved_hz", "achieved_rate_hz")):
+                out[k] = _num(values, key)
+        elif name.endswith("sim_node: dynamics"):
+            out["blocks"], out["samples"] = _num(values, "blocks_published"), _num(values, "samples_published")
+            out["restarts"] = _num(values, "restarts")
+        elif "valvetrain monitor" in name:
+            out["events"] = _num(values, "events published")
+    return {k: (int(v) if v is not None and k not in ("crank_period_s", "crank_rate_hz", "crank_achieved_hz") else v)
+            for k, v in out.items()}
+
+
+def _missing(published, recorded) -> int | None:
+    """published − recorded; None when unknown, or when the count is older than the recording (a
+    publisher's last report came before its last messages: fewer published than recorded)."""
+    if published is None or int(published) < int(recorded):
+        return None
+    return int(published) - int(recorded)
+
+
+def completeness(bag: BagData, spacing_rad: float | None = None, published: dict | None = None,
+                 max_listed: int = 8) -> dict:
+    """What of the published stream is in the bag, and where the rest is missing.
+
+    * crank: stamp gaps longer than :data:`CRANK_GAP_PERIODS` stamp periods (crank_publisher stamps
+      on a grid of ``stamp_period_s``, so a gap of n periods is n − 1 readings not recorded, unless
+      the publisher itself counts them ``skipped_late`` / ``dropped_on_purpose``);
+    * samples: holes in cam angle between consecutive blocks (samples are at uniform cam-angle
+      spacing Δθ: a step of n Δθ is n − 1 samples missing), a hole that holds one of sim_node's
+      restart events (``valvetrain/events``, ``kind: restart``, at ``cam_angle_rad``) being the
+      restart's deliberate break, not a loss; also the samples between the first restart (the
+      dynamics' start) and the first recorded block;
+    * counts: recorded against what the publishers say they published (:func:`publisher_counts`,
+      from the bag's diagnostics, or ``published`` — e.g. what the demo heard live — where given),
+      the monitor's verdict events and sim_node's restarts apart; the recorder's own counts of
+      messages it dropped or the middleware reported lost (``recorder_stats`` in the metadata).
+
+    ``spacing_rad``: Δθ (default: the bag's derived ``spacing_rad``, else the median step).
+    Returns a JSON-able dict with ``complete`` (nothing known to be missing) and ``lines`` (text)."""
+    pub = publisher_counts(bag.status_values)
+    for k, v in (published or {}).items():
+        if v is not None:
+            pub[k] = v
+    rec_count = lambda topic: sum(n for name, (_t, n) in bag.topics.items() if _match(name, topic))  # noqa: E731
+    out: dict[str, Any] = {"published": pub}
+
+    # ---- crank readings: stamp gaps against the publisher's grid
+    ct = bag.crank[:, 0] if bag.crank.size else np.zeros(0)
+    n_crank = rec_count("crank_angle")
+    d = np.diff(ct)
+    grid = pub.get("crank_period_s")
+    period = grid or (float(np.median(d[d > 0])) if (d > 0).any() else None)
+    gaps = []
+    if period and d.size:
+        idx = np.flatnonzero(d > (CRANK_GAP_PERIODS if grid else 3.0) * period)
+        n_miss = np.rint(d[idx] / period).astype(np.int64) - 1
+        order = np.argsort(d[idx])[::-1]
+        gaps = [{"at_s": float(ct[idx[j]] - ct[0]), "gap_ms": float(d[idx[j]] * 1e3),
+                 "readings": int(n_miss[j]) if grid else None} for j in order]
+    in_gaps = int(sum(g["readings"] or 0 for g in gaps))
+    not_sent = int((pub.get("crank_skipped") or 0) + (pub.get("crank_dropped_on_purpose") or 0))
+    out["crank"] = {"recorded": n_crank, "published": pub.get("crank"), "missing": _missing(pub.get("crank"), n_crank),
+                    "stamp_period_s": period, "stamps_on_grid": bool(grid), "gaps": len(gaps),
+                    "readings_in_gaps": in_gaps if grid else None,
+                    "not_sent_by_publisher": not_sent, "largest_gaps": gaps[:max_listed]}
+
+    # ---- sample blocks: holes in cam angle, restarts apart
+    th = bag.samples[:, CI["cam_angle"]] if bag.samples.size else np.zeros(0)
+    tt = bag.samples[:, CI["time"]] if bag.samples.size else np.zeros(0)
+    sp = spacing_rad or float((bag.derived or {}).get("spacing_rad") or 0.0) or None
+    if sp is None and th.size > 1:
+        dd = np.diff(th)
+        sp = float(np.median(dd[dd > 0])) if (dd > 0).any() else None
+    restarts = [e for e in bag.live_events if e.get("kind") == "restart"]
+    r_ang = np.array([float(e["cam_angle_rad"]) for e in restarts if e.get("cam_angle_rad") is not None])
+    holes, breaks, backs = [], 0, 0
+    before_first = 0
+    if sp and bag.blocks:
+        starts = np.array([th[a] for a, b in bag.blocks if b > a])
+        ends = np.array([th[b - 1] for a, b in bag.blocks if b > a])
+        t0s = np.array([tt[a] for a, b in bag.blocks if b > a])
+        t_ref = float(tt[0])
+        step = starts[1:] - ends[:-1]
+        for i in np.flatnonzero((step > HOLE_SPACINGS * sp) | (step < -0.5 * sp)):
+            a, b = float(ends[i]), float(starts[i + 1])
+            lo_, hi_ = min(a, b) - 0.5 * sp, max(a, b) + 0.5 * sp
+            if r_ang.size and np.any((r_ang >= lo_) & (r_ang <= hi_)):
+                breaks += 1
+            elif b < a:
+                backs += 1
+            else:
+                holes.append({"cam_from_deg": math.degrees(a), "cam_to_deg": math.degrees(b),
+                              "samples": int(round((b - a) / sp)) - 1, "at_s": float(t0s[i + 1] - t_ref)})
+        if r_ang.size:  # the dynamics started at the first restart at or before the first block
+            first = r_ang[r_ang <= starts[0] + 0.5 * sp]
+            if first.size and starts[0] - first.max() > HOLE_SPACINGS * sp:
+                before_first = int(round((starts[0] - first.max()) / sp)) - 1
+    n_blocks, n_samples = len(bag.blocks), int(bag.samples.shape[0])
+    miss_s = _missing(pub.get("samples"), n_samples)
+    located = int(sum(h["samples"] for h in holes)) + before_first
+    out["samples"] = {"blocks_recorded": n_blocks, "blocks_published": pub.get("blocks"),
+                      "blocks_missing": _missing(pub.get("blocks"), n_blocks), "samples_recorded": n_samples,
+                      "samples_published": pub.get("samples"), "samples_missing": miss_s, "spacing_deg":
+                      math.degrees(sp) if sp else None, "holes": len(holes), "samples_in_holes": located - before_first,
+                      "missing_before_first_block": before_first, "restart_breaks": breaks, "steps_back": backs,
+                      "not_located": (max(0, miss_s - located) if miss_s is not None else None),
+                      "largest_holes": sorted(holes, key=lambda h: -h["samples"])[:max_listed]}
+
+    # ---- events: the monitor's verdicts and sim_node's restarts
+    n_ev = sum(1 for e in bag.live_events if e.get("kind") != "restart")
+    out["events"] = {"recorded": n_ev, "published": pub.get("events"), "missing": _missing(pub.get("events"), n_ev),
+                     "restarts_recorded": len(restarts), "restarts_published": pub.get("restarts")}
+    out["events"]["restarts_missing"] = _missing(pub.get("restarts"), out["events"]["restarts_recorded"])
+
+    # ---- what the recorder itself counted
+    rs = {}
+    try:
+        rs = json.loads(bag.custom_data.get("recorder_stats", "") or "{}")
+    except ValueError:
+        rs = {}
+    out["recorder"] = {"dropped": int(sum((rs.get("dropped_queue_full") or {}).values())),
+                       "lost_in_middleware": int(sum((rs.get("lost_in_middleware") or {}).values())),
+                       "stats": rs or None}
+
+    known = [out["crank"]["missing"], miss_s, out["samples"]["blocks_missing"], out["events"]["missing"],
+             out["events"]["restarts_missing"]]
+    problems = (bool(holes) or bool(before_first) or any(bool(m) for m in known)
+                or bool(out["recorder"]["dropped"]) or bool(out["recorder"]["lost_in_middleware"]))
+    # a count the bag cannot check: the topic was recorded but its publisher's count is not in the bag
+    unchecked = [name for name, n, p in (("crank_angle", n_crank, pub.get("crank")), ("samples", n_blocks, pub.get("blocks")),
+                                         ("events", n_ev, pub.get("events"))) if n and p is None]
+    out["unchecked"] = unchecked
+    #: True: every published message is in the bag; False: some are missing (see lines); None: no hole
+    #: found, but the publishers' counts to check against are not all in the bag
+    out["complete"] = False if problems else (None if unchecked else True)
+    out["lines"] = completeness_lines(out)
+    return out
+
+
+def _of(rec: int, pub) -> str:
+    if pub is None:
+        return f"{rec:,} (published: not reported)"
+    if int(pub) < rec:
+        return f"{rec:,} (the publisher's last count in the bag, {int(pub):,}, came before its last messages)"
+    return f"{rec:,} of {int(pub):,}"
+
+
+def completeness_lines(c: dict) -> list[str]:
+    """The text of :func:`completeness` (shared by ``analyze`` and the demo's report)."""
+    cr, sm, ev, rc = c["crank"], c["samples"], c["events"], c["recorder"]
+    if c["complete"] is not False:
+        parts = [f"crank readings {_of(cr['recorded'], cr['published'])}",
+                 f"sample blocks {_of(sm['blocks_recorded'], sm['blocks_published'])}"
+                 + (f" ({sm['samples_recorded']:,} samples)" if sm["samples_recorded"] else ""),
+                 f"monitor events {_of(ev['recorded'], ev['published'])}"]
+        if ev["restarts_recorded"] or ev["restarts_published"]:
+            parts.append(f"restarts {_of(ev['restarts_recorded'], ev['restarts_published'])}")
+        if c["complete"]:
+            return ["recording: complete, nothing published is missing: " + "; ".join(parts)]
+        return ["recording: no hole found, but not checked against the publishers' counts of "
+                + ", ".join(c.get("unchecked") or []) + " (not in the bag): " + "; ".join(parts)
+                + (f"; {cr['gaps']} crank stamp gap(s), the largest {cr['largest_gaps'][0]['gap_ms']:.0f} ms"
+                   if cr["gaps"] else "")]
+    L = ["recording: INCOMPLETE: what was published and is not in the bag:"]
+    per = f"{cr['stamp_period_s'] * 1e3:.3g} ms" if cr.get("stamp_period_s") else "?"
+    unexplained = (cr["readings_in_gaps"] or 0) > cr["not_sent_by_publisher"] if cr.get("stamps_on_grid") else cr["gaps"]
+    if cr["missing"] or unexplained:
+        txt = f"  crank_angle: {_of(cr['recorded'], cr['published'])} readings recorded"
+        if cr["missing"]:
+            txt += f", {cr['missing']:,} missing"
+        if cr["gaps"]:
+            txt += (f"; {cr['gaps']} gap(s) in the stamps "
+                    + (f"({per} grid, {cr['readings_in_gaps']:,} readings)" if cr.get("stamps_on_grid")
+                       else f"(> 3 x the median step {per}; the publisher's grid is unknown)")
+                    + ", the largest " + ", ".join(f"{g['gap_ms']:.0f} ms at {g['at_s']:.2f} s"
+                                                   for g in cr["largest_gaps"][:4]))
+        if cr["not_sent_by_publisher"]:
+            txt += f"; {cr['not_sent_by_publisher']:,} not sent by the publisher itself (late or imperfections)"
+        L.append(txt)
+    elif cr["gaps"]:
+        L.append(f"  crank_angle: all {cr['recorded']:,} published readings recorded (its {cr['gaps']} stamp gap(s) are "
+                 f"the {cr['not_sent_by_publisher']:,} readings the publisher did not send: late or imperfections)")
+    if sm["samples_missing"] or sm["holes"] or sm["missing_before_first_block"] or sm["blocks_missing"]:
+        txt = (f"  samples: {_of(sm['samples_recorded'], sm['samples_published'])} recorded"
+               + (f" ({sm['blocks_missing']:,} of {sm['blocks_published']:,} blocks missing)" if sm["blocks_missing"] else ""))
+        if sm["holes"]:
+            txt += (f"; {sm['holes']} hole(s) in cam angle ({sm['samples_in_holes']:,} samples): "
+                    + ", ".join(f"cam {h['cam_from_deg']:.1f}–{h['cam_to_deg']:.1f}° ({h['samples']:,}, at {h['at_s']:.2f} s)"
+                                for h in sm["largest_holes"][:4]))
+        if sm["missing_before_first_block"]:
+            txt += f"; {sm['missing_before_first_block']:,} before the first recorded block (from the dynamics' start)"
+        if sm["not_located"]:
+            txt += f"; {sm['not_located']:,} after the last recorded block or not located"
+        L.append(txt)
+    if ev["missing"] or ev["restarts_missing"]:
+        L.append(f"  events: {_of(ev['recorded'], ev['published'])} monitor events recorded"
+                 + (f", {ev['missing']:,} missing" if ev["missing"] else "")
+                 + (f"; restarts {_of(ev['restarts_recorded'], ev['restarts_published'])}" if ev["restarts_missing"] else ""))
+    if rc["dropped"] or rc["lost_in_middleware"]:
+        L.append(f"  recorder: {rc['dropped']:,} messages dropped by it (writer behind), {rc['lost_in_middleware']:,} "
+                 "reported lost by the middleware")
+    if sm["restart_breaks"]:
+        L.append(f"  (not losses: {sm['restart_breaks']} cam-angle break(s) at sim_node restarts)")
+    return L
+
+
 # --------------------------------------------------------------------------------- the analysis
 
 @dataclass
@@ -451,6 +698,7 @@ def analyze_bag(path: str | Path, monitor_config=None, model_config: str | None 
     if s.shape[0] == 0:
         summary["note"] = "no sample blocks: only the speed trace and recorded events are reported"
         summary["live_events"] = bag.live_events
+        summary["completeness"] = completeness(bag)
         if bag.crank.size:
             summary["speed_rpm"] = {"min": float(np.nanmin(bag.crank[:, 2]) * 60 / TWO_PI),
                                     "max": float(np.nanmax(bag.crank[:, 2]) * 60 / TWO_PI)}
@@ -476,6 +724,7 @@ def analyze_bag(path: str | Path, monitor_config=None, model_config: str | None 
         "status": status.to_dict() if hasattr(status, "to_dict") else None,
         "live_events": bag.live_events,
         "live_vs_offline": compare_events(bag.live_events, ev, tol_rad=cyc.spacing * 1.000001),
+        "completeness": completeness(bag, cyc.spacing),
         "monitor": {"source": setup["source"], "params": setup["params"], "runtime_changes": setup["runtime_changes"],
                     "cam_orders_source": setup["cam_orders_source"],
                     "cam_orders_relative": (None if not setup["cam_orders"] else
@@ -526,13 +775,15 @@ def summary_text(a: Analysis) -> str:
     if len(s["warnings"]) > 8:
         L.append(f"... {len(s['warnings']) - 8} more warnings in summary.json")
     L += valvetrain_line(s.get("derived"))
+    comp = (s.get("completeness") or {}).get("lines") or []
     if not s["samples"]:
         L.append(f"samples: none; {s.get('note', '')}")
-        return "\n".join(L)
+        return "\n".join(L + comp)
     sp = s["speed_rpm"]
     L.append(f"samples: {s['samples']:,} in {s['blocks']:,} blocks, spacing {s['spacing_deg']:.3g} cam°, "
              f"{s['cycles']} cycles ({s['complete_cycles']} complete), {s['duration_s']:.1f} s, "
              f"{sp['min']:.0f}–{sp['max']:.0f} rpm")
+    L += comp
     m = s.get("monitor") or {}
     src = {"recorded": "the live monitor's recorded settings (valvetrain/monitor_params)",
            "override": "--monitor-params", "defaults": "the defaults (no valvetrain/monitor_params in the bag)"}
@@ -540,8 +791,10 @@ def summary_text(a: Analysis) -> str:
              + (f", {m['runtime_changes']} runtime change(s) applied" if m.get("runtime_changes") else "") + "):")
     L += ["  " + x for x in findings_lines(s["events"], s.get("derived"), m.get("params"), sp["max"])]
     c = s["live_vs_offline"]
-    if c["live"]:
-        L.append(f"live monitor: {c['live']} events recorded, {c['matched']} found again offline "
+    pub_ev = ((s.get("completeness") or {}).get("events") or {}).get("published")
+    if c["live"] or pub_ev:
+        L.append(f"live monitor: {pub_ev if pub_ev is not None else '?'} events published (its own count), "
+                 f"{c['live']} recorded, {c['matched']} found again offline "
                  f"(kind, cam range within {c['tolerance']['cam_angle_deg']:.2g}°, speed within "
                  f"{c['tolerance']['speed_rpm']:g} rpm); {c['offline_only']} offline only")
     sep = s["separation"]

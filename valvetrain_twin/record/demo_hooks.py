@@ -6,8 +6,11 @@
   optionally showing the run live in Rerun (``rerun="spawn"`` starts a viewer, ``"serve"`` serves
   gRPC for a viewer elsewhere);
 * a post-run hook: ``analyze`` of that bag (the live monitor's code run again offline) writing the
-  report and ``demo.rrd`` (checked with ``rerun rrd verify``) to ``<run folder>/analysis``, and
-  comparing the events found offline with those the live monitor published during the run.
+  report and ``demo.rrd`` (checked with ``rerun rrd verify``) to ``<run folder>/analysis``,
+  comparing the events found offline with those the live monitor published during the run (as the
+  demo heard them, not as they reached the bag), and the bag with what the publishers said they
+  published (:func:`~valvetrain_twin.analysis.bag_analysis.completeness`: crank gaps, cam-angle
+  holes of the sample blocks, missing events; ``recording_lines`` in the summary).
 """
 
 from __future__ import annotations
@@ -54,12 +57,18 @@ def _post_run(ctx, summary: dict) -> dict | None:
         return out
     if not _installed.get("analyze"):
         return out
-    from ..analysis.bag_analysis import analyze_bag
+    from ..analysis.bag_analysis import analyze_bag, compare_events, completeness
     from ..analysis.report import write_report
     from ..config import load_config
     from .rerun_log import rrd_verify
 
     a = analyze_bag(bag)
+    # the bag against what the publishers said they published, as this process heard it live (their
+    # last diagnostics before the recorder stopped may be older), and the live events this process
+    # heard against those analyze finds offline: nothing lost without a word
+    comp = completeness(a.bag, a.cycles.spacing if a.cycles is not None else None,
+                        published=summary.get("published") or {})
+    a.summary["completeness"] = comp
     files = write_report(a, Path(ctx.out_dir) / "analysis", config=load_config(None)[0])
     rrd = files.get("analysis.rrd")
     if rrd is not None:
@@ -69,10 +78,17 @@ def _post_run(ctx, summary: dict) -> dict | None:
         out["rrd"] = str(demo_rrd)
         out["rrd_verify"] = "ok" if ok else text.splitlines()[-1:]
     c = a.summary.get("live_vs_offline", {})
+    heard = summary.get("events") or []
+    if a.cycles is not None:
+        c = compare_events(heard, a.summary.get("events") or [], tol_rad=a.cycles.spacing * 1.000001)
     out["bag_samples"] = a.summary.get("samples")
     out["bag_recovered"] = a.summary.get("recovered")
     out["offline_events"] = a.summary.get("event_counts")
     out["live_events_found_offline"] = f"{c.get('matched', 0)}/{c.get('live', 0)}"
+    out["live_events_in_bag"] = comp["events"]["recorded"]
+    out["recording_complete"] = comp["complete"]
+    out["recording_lines"] = comp["lines"]
+    out["recording"] = {k: comp[k] for k in ("crank", "samples", "events", "recorder")}
     out["monitor_config"] = a.summary.get("monitor", {}).get("source")
     sep = a.summary.get("separation", {})
     if sep.get("separation_speed_rpm"):
