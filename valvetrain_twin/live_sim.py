@@ -80,7 +80,9 @@ class LiveSim:
     settle:     restart on the settled cycle (False: from rest, the behaviour before; for comparison)
     late_s:     a span longer than this [s] is counted ``late`` (diagnostics)
     piece_rad:  largest cam angle of one piece [rad]: longer spans follow the Hermite curve (this
-                also bounds the memory of a long span)
+                also bounds the memory of a long span). The firing-order ripple needs it: on the
+                demo's sweep with the ripple (ohc, 1 kHz readings), pieces of 22.5° floated from
+                2511 rpm, of 5.6° / 2.8° / 1.4° / 0.7° from 2625 / 2624 / 2629 / 2629 rpm.
     """
 
     def __init__(self, stepper, guard: CrankInputGuard | None = None, settle: bool = True,
