@@ -81,7 +81,8 @@ def test_in_kernel_flags_and_torque_against_references(vt, model):
     else:   # torsion cascade I1 φ̈ + c_t φ̇ + k_t φ = −F·x', torque k_t φ + c_t φ̇, from rest at the start
         from scipy.signal import lsim
         I1, ct, kt = st.model.torsion
-        t = b[:, C["time"]] - b[0, C["time"]]
+        # the torsion steps at the speed of the physics (the propagators' quantised speed, ≤ 0.05 % off)
+        t = (th - th[0]) / st._quantise(engine_rpm_to_cam_rad_s(2700.0))
         T = np.concatenate([[tq[0]], tq])
         tt = np.concatenate([[0.0], t + (t[1] - t[0])])
         y0 = [0.0, 0.0]                                          # reset on the base circle: no load

@@ -498,8 +498,8 @@ class Stepper:
         else:
             T = np.ascontiguousarray(np.stack(self.tables.at_nodes(k0, k1)))
             idx, N = 0, nsteps + 1
-        if self._has_tor and om != self._tor_om:
-            self._torsion_table(om)
+        if self._has_tor and omq != self._tor_om:   # at the cached speed, as the propagators
+            self._torsion_table(omq)
         tl = self._t_last
         mode, rows, nsw, self._landed, tl, tl_ok = run_block(
             self._z, self._ty, tab.Phi, tab.H, tab.E0, tab.PE, self._MR, self._CV, self._ca, self._outf, self._tor, T,
