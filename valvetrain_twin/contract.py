@@ -65,7 +65,10 @@ class Topic:
 
 QOS = {
     # reliability, durability, history depth
-    "sensor": ("reliable", "volatile", 200),
+    # sensor: 2 s of crank at 1 kHz = sim_node's gap_s, so that a reader stalled for less than the
+    # silence that restarts the dynamics still gets every reading (with 200, sim_node stalled ~2 s on a
+    # busy machine, lost 1.8 s of readings from its history and restarted on a "gap" the stamps did not have)
+    "sensor": ("reliable", "volatile", 2000),
     "samples": ("reliable", "volatile", 200),
     "latched": ("reliable", "transient_local", 1),
     "diagnostics": ("reliable", "volatile", 50),
