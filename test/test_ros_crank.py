@@ -134,7 +134,11 @@ def test_imperfections_on_demand(ros_env):
 def test_sigint_stops_cleanly_and_bad_parameter_is_one_line(ros_env):
     p = spawn("crank", ros_env, {"profile": "constant"})
     try:
-        time.sleep(2.0)
+        # SIGINT once it runs (its first log line), not while a loaded machine still imports rclpy
+        end = time.monotonic() + 60.0
+        while time.monotonic() < end and "profile constant" not in (p.stdout.readline() or "profile constant"):
+            pass
+        time.sleep(0.5)
         assert p.poll() is None
         p.send_signal(signal.SIGINT)
         p.wait(10)
@@ -210,7 +214,7 @@ def test_late_wakeups_publish_the_readings_of_their_own_instants(monkeypatch):
 
     params = {"profile": "ramp", "low_rpm": 600.0, "high_rpm": 1800.0, "ramp_s": 2.0, "rate_hz": 1000.0,
               "fluctuation_orders": [3.0], "fluctuation_amplitudes_deg": [0.15], "publish_clock": False,
-              "duration": 0.75, "wait_for_subscribers": 5, "wait_timeout_s": 3600.0}
+              "duration": 0.75, "wait_for_subscribers": 5, "wait_timeout_s": 3600.0, "catch_up_s": 0.1}
     ctx = Context()
     rclpy.init(context=ctx)
     node = mod.CrankPublisher(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])

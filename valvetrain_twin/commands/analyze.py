@@ -14,9 +14,11 @@ from ..errors import ConfigError, InputError
 def register(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="analyse a bag: events, peaks per cycle, separation speed, plots, .rrd",
                        description="Read a bag of the twin's topics (its own or a bench's; also one cut by a "
-                                   "kill), fold the samples per cam cycle, run the live monitor's code over it "
-                                   "and write summary.txt, summary.json, cycles.png, peaks.png, harmonics.png "
-                                   "and analysis.rrd to --out.")
+                                   "kill), say what of the published stream is missing from it (against the "
+                                   "publishers' own counts in its diagnostics: crank stamp gaps, cam-angle holes "
+                                   "of the sample blocks, events), fold the samples per cam cycle, run the live "
+                                   "monitor's code over it and write summary.txt, summary.json, cycles.png, "
+                                   "peaks.png, harmonics.png and analysis.rrd to --out.")
     p.add_argument("bag", metavar="BAG", help="bag folder (metadata.yaml + .mcap/.db3) or one .mcap/.db3 file")
     p.add_argument("--out", metavar="DIR", help="output folder (default: <BAG>_analysis)")
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout instead of the text")

@@ -18,8 +18,9 @@ of profile time, like an encoder sampled by hardware. A thread of its own sleeps
 wall time and publishes the reading *of that instant*: ``header.stamp`` = start epoch + t_k and the
 angle and speed of the profile at t_k, always the same instant. When the process wakes late (the
 CPU was taken), the instants that passed meanwhile are published at once, each with its own stamp
-and angle (a late, consistent reading, never a wrong angle), up to ``catch_up_s`` [s wall] back;
-older ones are skipped and counted. (An rclpy timer dropped such ticks silently: 600-780 Hz instead
+and angle (a late, consistent reading, never a wrong angle), up to ``catch_up_s`` [s wall, 0.5]
+back (a burst of at most 500 readings at 1 kHz: a quarter of the 2000-deep crank history); older
+ones are skipped and counted. (An rclpy timer dropped such ticks silently: 600-780 Hz instead
 of 1 kHz under two CPU burners on 2 cores.) So the stamps are on the grid and a stamp gap in a
 recording is a lost message unless the node reports a skip.
 
@@ -101,7 +102,7 @@ class CrankPublisher(Node):
         self.wait_timeout = g("wait_timeout_s", 10.0, "give up waiting for subscribers after [s wall]",
                               lo=0.0, hi=3600.0)
         seed = g("seed", 0, "random seed of the imperfections", lo=0, hi=2**31 - 1)
-        self.catch_up = g("catch_up_s", 0.1, "a late wake-up publishes the readings of the instants it missed, "
+        self.catch_up = g("catch_up_s", 0.5, "a late wake-up publishes the readings of the instants it missed, "
                           "up to this far back [s wall]; older ones are skipped and counted", lo=0.0, hi=10.0)
         if self.get_parameter("use_sim_time").value:
             raise ConfigError("crank_publisher is the time source: use_sim_time must be false")
