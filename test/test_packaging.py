@@ -191,6 +191,10 @@ def test_installed_sim_node_starts_from_the_colcon_prefix(colcon_install, ros_en
             if not line:
                 break
             lines.append(line)
+            if "loading the dynamics kernels" in line:
+                # the installed copy compiles its own numba cache on a first start (15-45 s idle, minutes
+                # on a loaded machine): the node says so, and the wait is for that progress, not a clock
+                deadline = max(deadline, time.monotonic() + 900)
             if "spacing" in line and "config" in line:
                 break
         started = "".join(lines)

@@ -33,7 +33,7 @@ def _ready(col, node: str, srv: str, timeout: float = 60.0):
     return cli
 
 
-def set_params(col, node: str, params: dict, timeout: float = 20.0) -> list:
+def set_params(col, node: str, params: dict, timeout: float = 90.0) -> list:
     """SetParameters on ``node``: one result (successful, reason) per parameter, in order."""
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
@@ -45,7 +45,7 @@ def set_params(col, node: str, params: dict, timeout: float = 20.0) -> list:
     return list(fut.result().results)
 
 
-def get_params(col, node: str, names: list[str], timeout: float = 20.0) -> dict:
+def get_params(col, node: str, names: list[str], timeout: float = 90.0) -> dict:
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
 

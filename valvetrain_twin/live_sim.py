@@ -5,13 +5,14 @@ and the dynamics (:class:`valvetrain_twin.dynamics.stepper.Stepper`) under two r
 alarm trustworthy (an engine does not stop because a message came late):
 
 * **Continuity.** A reading that the guard accepts is integrated through, however late it comes.
-  Each span between two readings runs at the speed its stamps give: one piece at the mean speed
-  Δθ/Δt (the physics takes the time the stamps say; holding a span at the reported end speed put
-  the firing-order ripple in the wrong place when readings came irregularly, and a demo bag floated
-  2.6 % below the separation speed), or, for a span longer than ``piece_rad`` cam angle, pieces along
-  the cubic Hermite curve of angle through both readings (angle and speed at each end), each piece at
-  its own mean speed. Every sample of the span comes out, in cam-angle order, with no hole; a span
-  longer than ``late_s`` is counted as ``late``.
+  Each span between two readings runs at the speeds its readings give: the angle follows the cubic
+  Hermite curve through both readings (angle and speed at each end) in pieces, each piece at its
+  own mean speed, so that angle, speed and time agree with the stamps (holding a span at the
+  reported end speed put the firing-order ripple in the wrong place when readings came irregularly:
+  a demo bag floated 2.6 % below the separation speed). A span on time (≤ ``late_s``) is cut by
+  cam angle (``piece_rad``: the ripple needs it, see there); a late span by the speed change along
+  its smooth curve (``speed_tol``). Every sample of the span comes out, in cam-angle order, with no
+  hole; late spans are counted.
 * **Restart from the settled cycle.** Only what the guard calls a discontinuity (first reading, jump
   back, a skip that disagrees with the speed, a silence longer than its ``gap_s``, the end of a
   stall, a failed step) or a change of model restarts the dynamics, and then on the periodic steady
@@ -30,6 +31,9 @@ from dataclasses import asdict, dataclass, field
 from .crank_input import CrankInputGuard, Decision
 from .errors import TwinError
 from .units import DEG, cam_rad_s_to_engine_rpm
+
+#: largest piece of a late span [rad cam] (bounds the rows of one Stepper call: 360 000 at 0.001°)
+LONG_PIECE_RAD = 2.0 * math.pi
 
 #: restart reasons (``Restart.reason``)
 REASONS = ("first_reading", "jump_back", "skip", "gap", "stall_ended", "sim_error", "model_change", "stopped")
@@ -79,19 +83,24 @@ class LiveSim:
                 that restarts; every other late reading is integrated through)
     settle:     restart on the settled cycle (False: from rest, the behaviour before; for comparison)
     late_s:     a span longer than this [s] is counted ``late`` (diagnostics)
-    piece_rad:  largest cam angle of one piece [rad]: longer spans follow the Hermite curve (this
-                also bounds the memory of a long span). The firing-order ripple needs it: on the
-                demo's sweep with the ripple (ohc, 1 kHz readings), pieces of 22.5° floated from
-                2511 rpm, of 5.6° / 2.8° / 1.4° / 0.7° from 2625 / 2624 / 2629 / 2629 rpm.
+    piece_rad:  a span on time (≤ ``late_s``) is cut into pieces of at most this cam angle [rad]. The
+                firing-order ripple needs it: on the demo's sweep with the ripple (ohc, 1 kHz
+                readings) one piece per 1 ms reading at its mean speed floated from 2511 rpm; pieces
+                of 5.6° / 2.8° / 1.4° / 0.7° from 2625 / 2624 / 2629 / 2629 rpm (separation speed at
+                constant speed 2605 rpm). At constant speed every piece count gives the same samples.
+    speed_tol:  a late span follows the smooth Hermite curve in pieces within which its speed changes
+                by at most this fraction of the mean speed [-] (and of at most ``LONG_PIECE_RAD``:
+                memory); the readings say nothing of the ripple inside it.
     """
 
     def __init__(self, stepper, guard: CrankInputGuard | None = None, settle: bool = True,
-                 late_s: float = 0.02, piece_rad: float = math.pi / 32):
+                 late_s: float = 0.02, piece_rad: float = math.pi / 32, speed_tol: float = 3e-3):
         self.stepper = stepper
         self.guard = guard if guard is not None else CrankInputGuard()
         self.settle = bool(settle)
         self.late_s = float(late_s)
         self.piece_rad = float(piece_rad)
+        self.speed_tol = float(speed_tol)
         self.started = False
         self.restarts: list[Restart] = []
         self.counts = {"restarts": 0, "late": 0}
@@ -172,14 +181,20 @@ class LiveSim:
             self.counts["late"] += 1
             self.late_max_s = max(self.late_max_s, dt)
         mean = dth / dt
-        n = max(1, int(math.ceil(dth / self.piece_rad)))
+        om0 = om0 if (math.isfinite(om0) and om0 > 0.0) else mean
+        om1v = om1 if (math.isfinite(om1) and om1 > 0.0) else mean
+        # pieces: the speed along the Hermite curve changes by at most speed_tol·mean within one,
+        # and no piece is longer than piece_rad (memory)
+        if dt <= self.late_s:   # a span on time: the readings resolve the ripple; pieces by angle
+            n = max(1, int(math.ceil(dth / self.piece_rad)))
+        else:                   # a late span: the smooth Hermite curve, pieces by its speed change
+            var = _hermite_speed_range(om0, om1v, mean)
+            n = max(1, int(math.ceil(var / (self.speed_tol * mean))), int(math.ceil(dth / LONG_PIECE_RAD)))
         if n == 1:  # one piece: at the mean speed of the step (the physics takes the time the stamps give)
             b = st.advance(cam_angle=th1, cam_speed=mean, time=t1)
             return [b] if len(b) else []
-        # a long span: the angle on the cubic Hermite of the two readings (angle and speed at both ends),
-        # each piece at its own mean speed, so that angle, speed and time agree with both readings
-        om0 = om0 if (math.isfinite(om0) and om0 > 0.0) else mean
-        om1v = om1 if (math.isfinite(om1) and om1 > 0.0) else mean
+        # the angle on the cubic Hermite of the two readings (angle and speed at both ends), each piece
+        # at its own mean speed, so that angle, speed and time agree with both readings
         n = min(n, 1_000_000)
         blocks = []
         th_prev = th0
@@ -220,6 +235,19 @@ def _hermite(s: float, w0: float, w1: float, mean: float) -> float:
     h01 = -2 * s ** 3 + 3 * s * s
     h11 = s ** 3 - s * s
     return h10 * w0 + h01 * mean + h11 * w1
+
+
+def _hermite_speed_range(w0: float, w1: float, mean: float) -> float:
+    """max − min of the speed along the Hermite curve of :func:`_hermite` over the span [rad/s]:
+    ω(s) = (3s² − 4s + 1) w0 + (6s − 6s²) mean + (3s² − 2s) w1, a quadratic in s."""
+    a = 3.0 * (w0 + w1) - 6.0 * mean
+    b = -4.0 * w0 + 6.0 * mean - 2.0 * w1
+    vals = [w0, w1]
+    if a != 0.0:
+        s = -b / (2.0 * a)
+        if 0.0 < s < 1.0:
+            vals.append(a * s * s + b * s + w0)
+    return max(vals) - min(vals)
 
 
 def _reason(d: Decision) -> str:
