@@ -384,7 +384,7 @@ def main(argv=None):
         procs["sim_node"] = spawn("sim_node", env, sim_params)
         if not args.no_monitor:
             procs["monitor_node"] = spawn("monitor_node", env, {})
-        need = 2 if args.no_monitor else 3
+        need = 2                          # crank_angle subscribers: sim_node and this process
         bench.spin(90, until=lambda: bench.node.count_subscribers("crank_angle") >= need
                    and bench.node.count_publishers("valvetrain/samples") >= 1)
         procs["crank_publisher"] = spawn("crank_publisher", env, {

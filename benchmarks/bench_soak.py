@@ -239,7 +239,8 @@ def run_soak(engine_s: float, time_scale: float, out_dir: Path, env: dict, spaci
         if record:
             procs["recorder"] = _spawn("recorder_node", {"output": str(out_dir / "bag"), "compression": "zstd"},
                                        env, out_dir / "recorder.log")
-        need = 2 + (1 if record else 0)   # crank_angle subscribers: sim, monitor (+ recorder)
+        need = 2 + (1 if record else 0)   # samples subscribers: monitor, us (+ recorder)
+        need_crank = 1 + (1 if record else 0)   # crank_angle subscribers: sim (+ recorder)
         end = time.monotonic() + 90.0
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.1)
@@ -247,13 +248,13 @@ def run_soak(engine_s: float, time_scale: float, out_dir: Path, env: dict, spaci
                 if p.poll() is not None:
                     raise RuntimeError(f"{n} exited with {p.returncode}: {(out_dir / f'{n}.log').read_text()[-2000:]}")
             if node.count_subscribers("valvetrain/samples") >= need and \
-                    node.count_subscribers("crank_angle") >= need:   # samples: monitor, us (+ recorder)
+                    node.count_subscribers("crank_angle") >= need_crank:
                 break
         else:
             raise RuntimeError("sim_node / monitor_node did not come up in 90 s")
         crank = {"profile": "sweep", "low_rpm": float(low_rpm), "high_rpm": float(high_rpm),
                  "period_s": float(period_s), "cycles": cycles, "duration": float(duration),
-                 "time_scale": float(time_scale), "rate_hz": float(rate_hz), "wait_for_subscribers": need,
+                 "time_scale": float(time_scale), "rate_hz": float(rate_hz), "wait_for_subscribers": need_crank,
                  "wait_timeout_s": 60.0}
         procs["crank_publisher"] = _spawn("crank_publisher", crank, env, out_dir / "crank_publisher.log")
         ps = {n: psutil.Process(p.pid) for n, p in procs.items()}

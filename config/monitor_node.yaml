@@ -30,3 +30,4 @@ monitor_node:
     diagnostics_period_s: 1.0               # diagnostics period [s] (and at once on a level change)
     hardware_id: "valvetrain_twin"          # hardware_id of the diagnostics status
     max_event_logs_per_s: 20                # events logged one by one per second at most (0: all; all are published)
+    crank_status: false                     # subscribe crank_angle for the crank speed / input age in the status (a callback per crank message)

@@ -18,7 +18,7 @@ sim_node:
     #     springs:
     #       "0":
     #         preload_n: 550.0
-    block_min_samples: 64           # send a block at this many samples ...
+    block_min_samples: 1024         # send a block at this many samples ...
     block_max_delay_s: 0.005        # ... or when its first sample waited this long [s]
     block_max_samples: 16384        # largest block; at 9 M samples/s (1 kHz crank) fewer, larger blocks cost less per sample (benchmarks/bench_e2e.py)
     jump_tol_deg: 10.0              # crank-angle step tolerance before skip / jump back [deg crank]
@@ -27,4 +27,5 @@ sim_node:
     late_s: 0.02                    # a reading later than this is integrated on a speed ramp and counted late [s]
     stale_s: 1.0                    # silence that makes the input STALE [s]
     publish_joint_states: true
+    joint_states_rate_hz: 50.0      # valvetrain/joint_states at most this often [Hz] (display; every sample is in the blocks)
     diagnostics_rate_hz: 1.0

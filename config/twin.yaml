@@ -21,7 +21,7 @@ sim_node:
     model: "ohc"                   # spring chain: the surge is simulated, not only predicted (1dof has no surge);
                                    # sim_node at ~17 % of one core in the 40 s demo (1dof ~11 %), 0 samples lost
     spacing_deg: 0.5
-    block_min_samples: 64
+    block_min_samples: 1024
     block_max_delay_s: 0.005
 monitor_node:
   ros__parameters:

@@ -81,7 +81,7 @@ class Twin:
         self.start("sim_node")
         self.start("monitor_node")
         n = self.col.node
-        assert self.col.spin(timeout, until=lambda: n.count_subscribers("crank_angle") >= 3
+        assert self.col.spin(timeout, until=lambda: n.count_subscribers("crank_angle") >= 2
                              and n.count_subscribers("valvetrain/samples") >= 2), self.logs()
         self.start("crank_publisher")
         assert self.spin_until(lambda: self.n_samples() > 5000 and self.events, 60), self.logs()
@@ -327,9 +327,9 @@ def test_crank_publisher_restarted_sim_resyncs_on_the_new_angle(ros_env, repo):
         tw.kill("crank_publisher")
         tw.col.spin(0.3)
         t_restart = time.time()
-        # a new encoder: its angle starts at 0 again. It holds t = 0 until sim, monitor and the collector have
+        # a new encoder: its angle starts at 0 again. It holds t = 0 until sim and the collector have
         # discovered it, so that a slow DDS discovery on a loaded machine cannot hide the jump back.
-        tw.start("crank_publisher", wait_for_subscribers=3)
+        tw.start("crank_publisher", wait_for_subscribers=2)
         assert tw.spin_until(lambda: sum(len(b) for t, b in tw.blocks if t > t_restart) > 3000, 60), tw.logs()
         tw.col.spin(1.5)
         a = _check_resynced(tw, t_restart + 0.2, "crank restart")

@@ -232,12 +232,12 @@ def _twin_run(ros_env, rpm: float, duration: float, monitor_params: dict | None 
         sim = spawn("sim", ros_env, {"spacing_deg": 0.5})
         mon = spawn("monitor", ros_env, monitor_params or {})
         up = col.spin(60, until=lambda: (col.node.count_subscribers("valvetrain/samples") >= 1
-                                         and col.node.count_subscribers("crank_angle") >= 2
+                                         and col.node.count_subscribers("crank_angle") >= 1
                                          and bool(derived) and any(p[1]["cam_orders"]["amplitude_m_rad2"] for p in params))
                       or sim.poll() is not None or mon.poll() is not None)
         assert up and sim.poll() is None and mon.poll() is None, output(sim) + output(mon)
         crank = spawn("crank", ros_env, {"profile": "constant", "rpm": float(rpm), "duration": float(duration),
-                                         "fluctuation_amplitudes_deg": [0.0, 0.0], "wait_for_subscribers": 2})
+                                         "fluctuation_amplitudes_deg": [0.0, 0.0], "wait_for_subscribers": 1})
         col.spin(60, until=lambda: crank.poll() is not None)
         col.spin(1.5)
         assert crank.returncode == 0, output(crank)

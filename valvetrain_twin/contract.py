@@ -69,7 +69,9 @@ QOS = {
     # silence that restarts the dynamics still gets every reading (with 200, sim_node stalled ~2 s on a
     # busy machine, lost 1.8 s of readings from its history and restarted on a "gap" the stamps did not have)
     "sensor": ("reliable", "volatile", 2000),
-    "samples": ("reliable", "volatile", 200),
+    # samples: ~5 s of blocks at the ~200 blocks/s of 5 ms blocks, so that a monitor stalled for seconds on a
+    # busy machine still gets every block (a writer holds only unacknowledged ones: memory only while a reader lags)
+    "samples": ("reliable", "volatile", 1000),
     "latched": ("reliable", "transient_local", 1),
     "diagnostics": ("reliable", "volatile", 50),
     "events": ("reliable", "transient_local", 100),
@@ -90,7 +92,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic("valvetrain/samples", "std_msgs/msg/Float64MultiArray", "samples",
           "block of N samples x C channels at uniform cam-angle spacing (see CHANNELS)"),
     Topic("valvetrain/joint_states", "sensor_msgs/msg/JointState", "sensor",
-          "latest state per block: camshaft [rad, rad/s, N*m], valve [m, m/s, N]"),
+          "latest state, at most 50 Hz: camshaft [rad, rad/s, N*m], valve [m, m/s, N]"),
     Topic("valvetrain/derived", "std_msgs/msg/String", "latched",
           "JSON: Ω [rad/s], f [Hz], surge [Hz], quasi-static separation speed [rpm], channels, model"),
     Topic("valvetrain/events", "std_msgs/msg/String", "events",

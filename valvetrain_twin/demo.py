@@ -524,10 +524,10 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
                                     f"its log {c.log_path} ends with:\n{c.tail()}")
 
         # wait until sim_node listens to the crank and the monitor (if any) to the samples
-        # samples: this listener + monitor; crank_angle: sim + monitor; + what extra processes wait for
+        # samples: this listener + monitor; crank_angle: sim; + what extra processes wait for
         expected: dict[str, list[str]] = {
             "valvetrain/samples": ["twin_demo"] + (["monitor_node"] if monitor else []),
-            "crank_angle": ["sim_node"] + (["monitor_node"] if monitor else [])}
+            "crank_angle": ["sim_node"]}     # the monitor reads the speed from the samples (crank_status off)
         for s in specs:
             for topic in s.waits_for:
                 expected.setdefault(topic, []).append(s.name)

@@ -3,9 +3,9 @@
 A thin adapter over :class:`valvetrain_twin.monitor.StreamMonitor` (the same code runs offline over
 bags). Topics (names relative, QoS keys of :data:`valvetrain_twin.contract.QOS`):
 
-* subscribes ``valvetrain/samples`` (``std_msgs/Float64MultiArray`` blocks, QoS ``samples``),
-  ``crank_angle`` (``sensor_msgs/JointState``, QoS ``sensor``: crank speed for the status) and the
-  latched ``valvetrain/derived`` (``std_msgs/String`` JSON: ``omega_n_rad_s``, ``surge_hz``, ...);
+* subscribes ``valvetrain/samples`` (``std_msgs/Float64MultiArray`` blocks, QoS ``samples``), the
+  latched ``valvetrain/derived`` (``std_msgs/String`` JSON: ``omega_n_rad_s``, ``surge_hz``, ...) and, with ``crank_status``
+  (off by default: a callback per crank message for two status values), ``crank_angle``;
 * publishes ``diagnostics`` (``diagnostic_msgs/DiagnosticArray``, one status named
   ``<node>: valvetrain monitor``) every ``diagnostics_period_s`` (1 s) and at once when the level
   changes (OK / WARN / ERROR / STALE; STALE when no block arrived for ``stale_timeout_s``), and
@@ -75,6 +75,9 @@ class MonitorNode(Node):
         self.hardware_id = str(declare(self, "hardware_id", NODE_PARAMS["hardware_id"][0],
                                        NODE_PARAMS["hardware_id"][3], read_only=True))
         self.max_logs = int(declare(self, "max_event_logs_per_s", *_np("max_event_logs_per_s"), read_only=True))
+        self.crank_status = bool(declare(self, "crank_status", False, "also subscribe crank_angle to show the crank "
+                                         "speed and input age in the status (costs a callback per crank message; "
+                                         "the engine speed is shown from the samples either way)", read_only=True))
         cfg = MonitorConfig.from_params(values, path="monitor_node")   # ConfigError -> exit 2, one line
         self.mon = StreamMonitor(cfg, clock=time.monotonic)
         self.status_name = f"{self.get_name()}: valvetrain monitor"
@@ -83,7 +86,8 @@ class MonitorNode(Node):
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.pub_params = self.create_publisher(String, "valvetrain/monitor_params", qos_profile("latched"))
         self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
-        self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
+        if self.crank_status:
+            self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
         self.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -226,8 +230,10 @@ class MonitorNode(Node):
         if not force and st.level == self._last_level and now - self._last_pub < self.period:
             return
         values = dict(st.values)
-        values["crank speed [rpm]"] = f"{rad_s_to_rpm(self._crank_speed):.1f}" if math.isfinite(self._crank_speed) else "n/a"
-        values["crank input age [s]"] = f"{now - self._crank_wall:.2f}" if self._crank_wall is not None else "never"
+        if self.crank_status:
+            values["crank speed [rpm]"] = (f"{rad_s_to_rpm(self._crank_speed):.1f}" if math.isfinite(self._crank_speed)
+                                           else "n/a")
+            values["crank input age [s]"] = f"{now - self._crank_wall:.2f}" if self._crank_wall is not None else "never"
         values["events published"] = str(self.events_published)
         if self.bad_blocks:
             values["rejected blocks"] = str(self.bad_blocks)

@@ -9,7 +9,8 @@ with :class:`valvetrain_twin.crank_input.CrankInputGuard`, advances the dynamics
   once it holds ``block_min_samples`` samples or its first sample waited ``block_max_delay_s``
   (wall), never more than ``block_max_samples`` rows; a block never spans a model change or a
   resynchronisation (the dynamics restarted at a new angle).
-* ``valvetrain/joint_states`` (``sensor_msgs/JointState``) — the last sample of each block:
+* ``valvetrain/joint_states`` (``sensor_msgs/JointState``) — the last sample of the newest block, at
+  most ``joint_states_rate_hz`` (50 Hz):
   ``camshaft`` (θ [rad], ω [rad/s], drive torque [N·m]), ``valve`` (lift [m], velocity [m/s],
   contact force [N]).
 * ``valvetrain/derived`` (``std_msgs/String``, JSON, transient local = latched) — Ω, f, surge
@@ -117,8 +118,8 @@ class SimNode(Node):
                                    hi=SPACING_DEG[1]),
             "set": declare(self, "set", [], "overrides yaml.path=value of the dynamics YAML", array_type="string"),
         }
-        self.block_min = declare(self, "block_min_samples", 64, "send a block once it holds this many samples",
-                                 lo=1, hi=100000, read_only=True)
+        self.block_min = declare(self, "block_min_samples", 1024, "send a block once it holds this many samples "
+                                 "(or at block_max_delay_s)", lo=1, hi=100000, read_only=True)
         self.block_max = declare(self, "block_max_samples", 16384, "largest block [samples] (16384 x 14 "
                                  "doubles = 1.8 MB)", lo=1, hi=1000000, read_only=True)
         self.block_delay = declare(self, "block_max_delay_s", 0.005, "send a block once its first sample "
@@ -135,6 +136,11 @@ class SimNode(Node):
         )
         self.publish_js = declare(self, "publish_joint_states", True, "publish valvetrain/joint_states",
                                   read_only=True)
+        js_rate = declare(self, "joint_states_rate_hz", 50.0, "largest rate of valvetrain/joint_states [Hz, wall]: "
+                          "the last sample of the newest block (a display topic; every sample is in the blocks)",
+                          lo=0.1, hi=10000.0, read_only=True)
+        self._js_period = 1.0 / js_rate
+        self._js_next = 0.0
         diag_rate = declare(self, "diagnostics_rate_hz", 1.0, "diagnostics rate [Hz]", lo=0.1, hi=100.0,
                             read_only=True)
         for k in ("model",):
@@ -406,7 +412,9 @@ class SimNode(Node):
             self.pub_samples.publish(pack_block(part, CHANNELS, self._msg))
             self.samples_published += len(part)
             self.blocks_published += 1
-        if self.publish_js:
+        now = time.monotonic()
+        if self.publish_js and now >= self._js_next:
+            self._js_next = max(self._js_next + self._js_period, now)
             last = block[-1]
             js = JointState()
             sec_to_stamp(float(last[_I["time"]]), js.header.stamp)
