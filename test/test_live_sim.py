@@ -211,3 +211,14 @@ def test_irregular_crank_timing_does_not_move_the_float_onset(vt):
         onset[irregular] = min(e.speed_rpm for e in floats)
     assert onset[True] == pytest.approx(onset[False], rel=0.02)
     assert min(onset.values()) > 0.98 * 2605.0       # the ohc model's separation speed (float-speed)
+
+
+def test_restart_events_are_reported_apart_from_the_verdicts():
+    from valvetrain_twin.analysis.findings import findings_lines
+
+    ev = [{"kind": "restart", "reason": "first_reading", "start_state": "settled cycle"},
+          {"kind": "restart", "reason": "jump_back", "start_state": "settled cycle"}]
+    lines = findings_lines(ev)
+    assert lines[0].startswith("events     none")
+    assert any(x.startswith("restarts   2 of the dynamics by sim_node (first_reading 1, jump_back 1), from the "
+                            "settled cycle") for x in lines), lines

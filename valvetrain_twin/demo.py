@@ -723,8 +723,10 @@ def format_summary(s: dict) -> str:
                     if s["blocks_out_of_order"] else ""))
     lines += _publication_lines(s)
     ev = s.get("events") or []
-    lines.append(f"monitor: {len(ev)} event(s)" + (": " + ", ".join(f"{k} {n}" for k, n in sorted(s["event_counts"].items()))
-                                                   if ev else ""))
+    verdicts = {k: n for k, n in sorted(s["event_counts"].items()) if k != "restart"}
+    n_ver = sum(verdicts.values())
+    lines.append(f"monitor: {n_ver} event(s)" + (": " + ", ".join(f"{k} {n}" for k, n in verdicts.items())
+                                                 if n_ver else ""))
     lines += ["  " + x for x in findings_lines(ev, d, mp.get("params"), s.get("max_engine_rpm", math.nan))]
     mon = [n for n in (s.get("diagnostics") or {}) if "valvetrain monitor" in n]
     for name in mon:

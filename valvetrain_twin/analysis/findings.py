@@ -187,12 +187,22 @@ def valvetrain_line(derived: Mapping | None) -> list[str]:
     return [f"valvetrain: {d.get('valve', '?')} valve, {d.get('model', '?')} model; " + ", ".join(bits)]
 
 
+def restart_line(ev: list[Mapping]) -> str:
+    """sim_node's restarts (not monitor verdicts): how many, why, and from which state."""
+    why: dict[str, int] = {}
+    for e in ev:
+        why[str(e.get("reason", "?"))] = why.get(str(e.get("reason", "?")), 0) + 1
+    states = sorted({str(e.get("start_state", "?")) for e in ev})
+    return (f"restarts   {len(ev)} of the dynamics by sim_node ({', '.join(f'{k} {n}' for k, n in sorted(why.items()))}),"
+            f" from the {' / '.join(states)}; not a verdict")
+
+
 def findings_lines(events: Iterable[Mapping], derived: Mapping | None = None, params: Mapping | None = None,
                    top_rpm: float = math.nan) -> list[str]:
     """The grouped summary of ``events`` (see module docstring) as lines."""
     g = _by_kind(events)
     L: list[str] = []
-    if not any(g.values()):
+    if not any(v for k, v in g.items() if k != "restart"):
         L.append("events     none (no float, bounce or resonance)")
     if g.get("float"):
         L += float_lines(g["float"])
@@ -204,7 +214,9 @@ def findings_lines(events: Iterable[Mapping], derived: Mapping | None = None, pa
         e = g["omega_ratio"][0]
         L.append(f"Ω/ω low    {len(g['omega_ratio'])} event(s), first at {_f(e.get('speed_rpm')):.0f} rpm "
                  f"(Ω/ω = {_f(e.get('omega_ratio')):.2f} < {_f(e.get('threshold')):g})")
-    other = [k for k in g if k not in ("float", "bounce", "resonance", "omega_ratio")]
+    if g.get("restart"):
+        L.append(restart_line(g["restart"]))
+    other = [k for k in g if k not in ("float", "bounce", "resonance", "omega_ratio", "restart")]
     for k in other:
         L.append(f"{k:<10} {len(g[k])} event(s)")
     L += ratio_lines(derived, top_rpm, params)
