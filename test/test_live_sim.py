@@ -106,9 +106,9 @@ def test_late_reading_is_integrated_through_without_a_hole(vt):
 
 
 def test_late_span_on_a_speed_ramp_follows_the_ramp(vt):
-    """A 0.5 s hole while the engine accelerates 1500 -> 2300 rpm: the span's samples follow the ramp
-    (speed channel within 0.2 % of the uninterrupted stream, lift within 2 µm: the 1 kHz stream holds
-    each 1 ms at its end speed, the span each piece at its mid speed; both approximate the ramp)."""
+    """A 0.5 s hole while the engine accelerates 1500 -> 2300 rpm (+53 %): the span's samples follow the
+    ramp (speed channel within 0.6 % of the uninterrupted stream: pieces of ≤ 1 % speed change, each at
+    its mean speed; lift within 5 µm, 4e-4 of the 13 mm peak)."""
     readings = _stream(1500.0, 2300.0, 0.0, 2.0)
     keep = np.ones(len(readings[0]), bool)
     keep[(readings[0] > 0.8) & (readings[0] < 1.3)] = False
@@ -117,8 +117,8 @@ def test_late_span_on_a_speed_ramp_follows_the_ramp(vt):
     assert len(restarts) == 1 and live.counts["late"] == 1
     assert s.shape == s_ref.shape
     rel = np.abs(s[:, CI["cam_speed"]] / s_ref[:, CI["cam_speed"]] - 1.0)
-    assert rel.max() < 2e-3
-    assert np.abs(s[:, CI["valve_lift"]] - s_ref[:, CI["valve_lift"]]).max() < 2e-6
+    assert rel.max() < 6e-3
+    assert np.abs(s[:, CI["valve_lift"]] - s_ref[:, CI["valve_lift"]]).max() < 5e-6
 
 
 def test_span_of_hundreds_of_revolutions_does_not_fail(vt):

@@ -90,11 +90,13 @@ class LiveSim:
                 constant speed 2605 rpm). At constant speed every piece count gives the same samples.
     speed_tol:  a late span follows the smooth Hermite curve in pieces within which its speed changes
                 by at most this fraction of the mean speed [-] (and of at most ``LONG_PIECE_RAD``:
-                memory); the readings say nothing of the ripple inside it.
+                memory); the readings say nothing of the ripple inside it. Each piece at a new speed
+                can cost a propagator build (ohc ~0.5 ms): an accelerated soak (x50, 0.1 s spans, 1°)
+                took 1.7 cores at 3e-3 (4.5 pieces a span), 0.6 at 1e-2 (2.2), 0.5 with one piece.
     """
 
     def __init__(self, stepper, guard: CrankInputGuard | None = None, settle: bool = True,
-                 late_s: float = 0.02, piece_rad: float = math.pi / 32, speed_tol: float = 3e-3):
+                 late_s: float = 0.02, piece_rad: float = math.pi / 32, speed_tol: float = 1e-2):
         self.stepper = stepper
         self.guard = guard if guard is not None else CrankInputGuard()
         self.settle = bool(settle)
