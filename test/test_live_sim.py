@@ -222,3 +222,17 @@ def test_restart_events_are_reported_apart_from_the_verdicts():
     assert lines[0].startswith("events     none")
     assert any(x.startswith("restarts   2 of the dynamics by sim_node (first_reading 1, jump_back 1), from the "
                             "settled cycle") for x in lines), lines
+
+
+def test_a_first_reading_without_speed_starts_settled_at_the_next(vt):
+    """An encoder that sends no velocity: the first reading has no speed for the settled cycle, so the
+    dynamics start at the second one (speed from the angle step), on the settled cycle, not at rest."""
+    live = LiveSim(Stepper(vt, "1dof", 0.25))
+    w = 2000 * RPM
+    r0 = live.feed(0.0, 0.0, None)
+    assert r0.restart is None and not r0.blocks and not live.started
+    r1 = live.feed(0.001, w * 0.001, None)
+    assert r1.restart is not None and r1.restart.settled and r1.restart.reason == "first_reading"
+    assert r1.restart.cam_speed_rad_s == pytest.approx(w / 2)
+    r2 = live.feed(0.002, w * 0.002, None)
+    assert r2.blocks and not r2.error

@@ -129,7 +129,17 @@ class LiveSim:
         out = FeedResult(d)
         try:
             if d.action == "resync":
-                out.restart = self._restart(d, self._why or _reason(d))
+                if self.settle and not (math.isfinite(d.cam_speed) and d.cam_speed > 0.0):
+                    # no speed yet (an encoder without velocity, or stopped): the settled cycle needs one;
+                    # start at the next reading, whose speed the angle step gives
+                    self._why = self._why or _reason(d)
+                    self.started = False
+                    self._prev = None
+                else:
+                    out.restart = self._restart(d, self._why or _reason(d))
+                    self._why = ""
+            elif d.action == "advance" and not self.started and self._why:
+                out.restart = self._restart(d, self._why)
                 self._why = ""
             elif d.action == "advance" and self.started:
                 if self._why:           # a forced restart (model change) at this reading
