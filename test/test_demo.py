@@ -195,7 +195,10 @@ def test_short_demo_runs_end_to_end_and_exits_0(tmp_path, ros_env):
     assert c["matched"] == c["live"] == len(verdicts), c["unmatched_live"][:3]
     assert c["tolerance"]["cam_angle_deg"] <= 0.5 + 1e-6
     assert s["extras"]["live_events_found_offline"] == f"{len(verdicts)}/{len(verdicts)}"
-    assert a["samples"] == s["samples"]
+    # the bag holds every sample sim_node published (its own count); the demo's listener is only an
+    # observer that may miss the last blocks on a loaded machine (seen: 42,270 heard of 43,495 recorded)
+    assert a["samples"] == s["published"]["samples"] >= s["samples"]
+    assert s["extras"]["recording_complete"] is True
     assert s["samples"] > 1000 and s["blocks_out_of_order"] == 0
     assert s["derived"]["f_n_hz"] > 0
     assert set(s["exit_codes"]) >= {"sim_node", "crank_publisher"} and all(v == 0 for v in s["exit_codes"].values())
