@@ -10,6 +10,7 @@ from __future__ import annotations
 import difflib
 import math
 import os
+import reprlib
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -40,6 +41,45 @@ def default_config_path(name: str = "dmu_engine.yaml") -> Path:
                       "pass --config FILE explicitly")
 
 
+#: largest config file read [bytes] (the shipped ones are a few kB; a bench file of many events stays far below)
+MAX_YAML_BYTES = 4 * 2 ** 20
+#: longest repr of a user value in an error message [characters]
+MAX_REPR = 120
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxtuple = 3, 6, 6, 6
+_REPR.maxstring = _REPR.maxother = 60
+
+
+def brepr(value: Any) -> str:
+    """Bounded repr of a user value for an error message: nesting, items and length cut (``...``), so a
+    value built of shared references (a YAML alias bomb) never expands without bound."""
+    r = _REPR.repr(value)
+    return r if len(r) <= MAX_REPR else r[:MAX_REPR - 3] + "..."
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """safe_load without anchors and aliases: a few hundred bytes of nested aliases (a "billion laughs"
+    document) would expand into a structure that every later walk or repr of it cannot finish.
+    The twin's configs do not need them."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            ev = self.peek_event()
+            raise ConfigError(f"YAML alias *{str(ev.anchor)[:40]} at line {ev.start_mark.line + 1}: aliases are not "
+                              "accepted in the twin's YAML", "write the value out instead of &anchor / *alias")
+        return super().compose_node(parent, index)
+
+
+def safe_yaml(text: str) -> Any:
+    """``yaml.safe_load`` that refuses aliases (see :class:`_NoAliasLoader`); ConfigError names the alias."""
+    loader = _NoAliasLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def load_yaml(path: str | os.PathLike) -> dict:
     """Read a YAML mapping from ``path``; a missing file or malformed YAML raises ConfigError."""
     p = Path(path)
@@ -48,6 +88,13 @@ def load_yaml(path: str | os.PathLike) -> dict:
     if not p.is_file():
         raise ConfigError(f"config path {str(p)!r} is not a file")
     try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {str(p)!r}: {exc.strerror}") from None
+    if size > MAX_YAML_BYTES:
+        raise ConfigError(f"config file {str(p)!r} is {size / 2 ** 20:.1f} MiB: larger than the "
+                          f"{MAX_YAML_BYTES / 2 ** 20:.0f} MiB a twin config may be", "give the valvetrain YAML itself")
+    try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read config file {str(p)!r}: {exc.strerror}") from None
@@ -55,7 +102,7 @@ def load_yaml(path: str | os.PathLike) -> dict:
         raise ConfigError(f"config file {str(p)!r} is not UTF-8 text (byte {exc.start})",
                           "give a YAML text file") from None
     try:
-        data = yaml.safe_load(text)
+        data = safe_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
@@ -71,13 +118,13 @@ def load_yaml(path: str | os.PathLike) -> dict:
 def parse_override(item: str) -> tuple[list[str], Any]:
     """Parse one ``--set`` item ``a.b.c=value``; the value is parsed as YAML (``1.5``, ``true``, ``[1, 2]``)."""
     if "=" not in item:
-        raise ConfigError(f"--set {item!r}: expected key=value", "e.g. --set valvetrains.exhaust.valve.mass_kg=0.25")
+        raise ConfigError(f"--set {brepr(item)}: expected key=value", "e.g. --set valvetrains.exhaust.valve.mass_kg=0.25")
     key, _, raw = item.partition("=")
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
-        raise ConfigError(f"--set {item!r}: empty key or key part")
+        raise ConfigError(f"--set {brepr(item)}: empty key or key part")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = safe_yaml(raw) if raw.strip() else ""
     except yaml.YAMLError:
         value = raw
     return key.split("."), value
@@ -104,7 +151,7 @@ def apply_overrides(data: dict, overrides: Iterable[str] | None) -> dict:
                     idx = int(part)
                     node[idx]  # noqa: B018 - bounds check
                 except (ValueError, IndexError):
-                    raise ConfigError(f"--set {'.'.join(parts)}: {here!r} is not a valid list index",
+                    raise ConfigError(f"--set {'.'.join(parts)}: {brepr(here)} is not a valid list index",
                                       path=here) from None
                 if last:
                     node[idx] = value
@@ -115,7 +162,7 @@ def apply_overrides(data: dict, overrides: Iterable[str] | None) -> dict:
                 raise ConfigError(f"--set {'.'.join(parts)}: {'.'.join(parts[:i])!r} is a value, not a section",
                                   path=here)
             if part not in node and not allow_new:
-                raise ConfigError(f"--set {'.'.join(parts)}: unknown key {here!r}{did_you_mean(part, node.keys())}",
+                raise ConfigError(f"--set {'.'.join(parts)}: unknown key {brepr(here)}{did_you_mean(part, node.keys())}",
                                   path=here)
             if last:
                 node[part] = value
@@ -140,7 +187,7 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
 def check_keys(section: Mapping, allowed: Iterable[str], path: str, required: Iterable[str] = ()) -> None:
     """Reject unknown keys (with did-you-mean) and missing required keys of a mapping at ``path``."""
     if not isinstance(section, Mapping):
-        raise ConfigError(f"{path}: expected a mapping, found {type(section).__name__} {section!r}", path=path)
+        raise ConfigError(f"{path}: expected a mapping, found {type(section).__name__} {brepr(section)}", path=path)
     allowed = list(allowed)
     for key in section:
         if key not in allowed:
@@ -161,7 +208,7 @@ def get_section(data: Mapping, key: str, path: str, required: bool = True) -> di
     value = data[key]
     full = f"{path}.{key}" if path else key
     if not isinstance(value, Mapping):
-        raise ConfigError(f"{full}: expected a mapping, found {type(value).__name__} {value!r}", path=full)
+        raise ConfigError(f"{full}: expected a mapping, found {type(value).__name__} {brepr(value)}", path=full)
     return dict(value)
 
 
@@ -192,13 +239,13 @@ def check_number(value: Any, path: str, *, lo: float | None = None, hi: float | 
     """
     u = f" {unit}" if unit else ""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{path} = {value!r}: expected a number{' [' + unit + ']' if unit else ''}, "
+        raise ConfigError(f"{path} = {brepr(value)}: expected a number{' [' + unit + ']' if unit else ''}, "
                           f"found {type(value).__name__}", path=path)
     v = float(value)
     if not math.isfinite(v):
-        raise ConfigError(f"{path} = {value!r}{u}: must be a finite number (NaN/inf given)", path=path)
+        raise ConfigError(f"{path} = {brepr(value)}{u}: must be a finite number (NaN/inf given)", path=path)
     if integer and (not v.is_integer()):
-        raise ConfigError(f"{path} = {value!r}: expected a whole number", path=path)
+        raise ConfigError(f"{path} = {brepr(value)}: expected a whole number", path=path)
     bad = (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and (v >= hi if hi_open else v > hi))
     if bad:
         parts = []
@@ -222,7 +269,7 @@ def check_engine_rpm(value: Any, name: str, overspeed_rpm: float | None = None) 
     from .errors import InputError
 
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise InputError(f"{name} {value!r}: the engine speed must be a finite number > 0 rpm")
+        raise InputError(f"{name} {brepr(value)}: the engine speed must be a finite number > 0 rpm")
     v = float(value)
     if overspeed_rpm and 2.0 * overspeed_rpm < MAX_ENGINE_RPM:
         hi, why = 2.0 * overspeed_rpm, f"2 x the engine's overspeed {overspeed_rpm:g} rpm (engine.overspeed_rpm)"
@@ -238,6 +285,6 @@ def check_choice(value: Any, path: str, choices: Iterable[str]) -> str:
     """Check that ``value`` is one of ``choices`` (with did-you-mean)."""
     choices = list(choices)
     if not isinstance(value, str) or value not in choices:
-        raise ConfigError(f"{path} = {value!r}: unknown value{did_you_mean(str(value), choices)}",
+        raise ConfigError(f"{path} = {brepr(value)}: unknown value{did_you_mean(str(value), choices)}",
                           f"choose one of: {', '.join(choices)}", path=path)
     return value

@@ -46,7 +46,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..config import check_choice, check_keys, check_number, did_you_mean, get_named_section, get_section
+from ..config import brepr, check_choice, check_keys, check_number, did_you_mean, get_named_section, get_section
 from ..errors import CompositionError, ConfigError, LawError
 from ..units import CRANK_PER_CAM, DEG, MM
 from .laws import TWO_PI, Kinematics, Law, _mirror_half, get_law, law_names
@@ -360,7 +360,7 @@ def _law_from_config(value: Any, path: str, ramp: bool = False, blend: float | N
 
         return law_from_config(value, path)
     if not isinstance(value, str):
-        raise ConfigError(f"{path} = {value!r}: expected a law name or a mapping with 'segments'", path=path)
+        raise ConfigError(f"{path} = {brepr(value)}: expected a law name or a mapping with 'segments'", path=path)
     if ramp and value == CONSTANT_VELOCITY:
         b = 0.25 if blend is None else blend
         return constant_velocity_carry_law(b) if carry else constant_velocity_law(b)
@@ -368,7 +368,7 @@ def _law_from_config(value: Any, path: str, ramp: bool = False, blend: float | N
         return get_law(value)
     except LawError:
         choices = law_names() + ([CONSTANT_VELOCITY] if ramp else [])
-        raise ConfigError(f"{path} = {value!r}: unknown cam law{did_you_mean(value, choices)}",
+        raise ConfigError(f"{path} = {brepr(value)}: unknown cam law{did_you_mean(value, choices)}",
                           f"choose one of: {', '.join(choices)}", path=path) from None
 
 
@@ -399,7 +399,7 @@ def _ramp(section: Mapping, path: str) -> _RampSpec | None:
     cv = law_value == CONSTANT_VELOCITY
     end = check_choice(section.get("end", "carry" if cv else "rest"), f"{path}.end", RAMP_ENDS)
     if end == "carry" and not cv:
-        raise ConfigError(f"{path}.end = carry needs law: {CONSTANT_VELOCITY} (the {law_value!r} ramp ends at rest)",
+        raise ConfigError(f"{path}.end = carry needs law: {CONSTANT_VELOCITY} (the {brepr(law_value)} ramp ends at rest)",
                           f"set {path}.end: rest or {path}.law: {CONSTANT_VELOCITY}", path=f"{path}.end")
     cf = check_number(section.get("carry_fraction", 1.0), f"{path}.carry_fraction", lo=0.05, hi=1.0)
     law = _law_from_config(law_value, f"{path}.law", ramp=True, blend=blend, carry=end == "carry")
@@ -511,7 +511,7 @@ def _table_event_from_config(sec: Mapping, valve: str, path: str) -> ValveEvent:
              if "noise_mm" in sec else None)
     raw = sec["lift_table"]
     if not isinstance(raw, str) or not raw:
-        raise ConfigError(f"{path}.lift_table = {raw!r}: expected a CSV file name", path=f"{path}.lift_table")
+        raise ConfigError(f"{path}.lift_table = {brepr(raw)}: expected a CSV file name", path=f"{path}.lift_table")
     p = Path(raw)
     if not p.is_absolute() and not p.is_file() and (PACKAGE_CONFIG_DIR / p).is_file():
         p = PACKAGE_CONFIG_DIR / p  # relative names also resolve against the shipped config folder

@@ -26,6 +26,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..config import brepr
+
 #: orders computed (the highest ``harmonic_max`` allowed is 200)
 N_ORDERS = 200
 #: samples per revolution of the FFT (0.05° cam; the 200th order has 36 samples per period)
@@ -60,4 +62,4 @@ def cam_orders_from_derived(derived: Mapping[str, Any] | None, n_orders: int = N
         ev = load_event(data, str(valve))
         return cam_order_amplitudes(ev, n_orders), f"{d.get('config_file') or 'shipped config'}: {valve}"
     except Exception as exc:  # noqa: BLE001 - any failure: the monitor runs unweighted and says so
-        return None, f"cam event of {valve!r} not loadable ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+        return None, f"cam event of {brepr(valve)} not loadable ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"

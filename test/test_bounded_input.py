@@ -1,0 +1,83 @@
+"""Bounded parsing (issue 11 item 1): a few hundred bytes of YAML aliases must not hang anything.
+
+The "billion laughs" document below is 9 levels of 9 aliases: safe_load builds it at once out of
+shared references, but any walk or repr of it (an error message with {value!r}) visits 9^9 leaves.
+Every entry point that parses YAML refuses aliases in one line, and error messages show a bounded
+repr, so each case below ends in well under a second.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from valvetrain_twin.config import MAX_REPR, brepr, load_config, parse_override, safe_yaml
+from valvetrain_twin.errors import ConfigError
+
+BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join([f'*{chr(97 + i)}'] * 9)}]\n" for i in range(8))
+
+
+def test_the_bomb_is_small_and_would_blow_up():
+    import yaml
+
+    assert len(BOMB) < 400
+    data = yaml.safe_load(BOMB)          # plain safe_load accepts it: shared references, 9^9 leaves
+    assert data["i"][0][0][0][0][0][0][0][0][0] == "x"
+
+
+def test_safe_yaml_refuses_aliases_with_one_line():
+    t = time.monotonic()
+    with pytest.raises(ConfigError, match=r"YAML alias \*a at line 2: aliases are not accepted"):
+        safe_yaml(BOMB)
+    assert time.monotonic() - t < 1.0
+    assert safe_yaml("a: [1, 2]\nb: {c: 3}") == {"a": [1, 2], "b": {"c": 3}}
+
+
+def test_bomb_config_file_and_override_are_refused(tmp_path):
+    p = tmp_path / "bomb.yaml"
+    p.write_text(BOMB, encoding="utf-8")
+    with pytest.raises(ConfigError, match="aliases are not accepted"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="aliases are not accepted"):
+        parse_override("valvetrains.exhaust.valve.mass_kg=" + BOMB.replace("\n", "\n"))
+    big = tmp_path / "big.yaml"
+    big.write_bytes(b"a: 1\n" + b"#" * (5 * 2 ** 20))
+    with pytest.raises(ConfigError, match="larger than the 4 MiB"):
+        load_config(big)
+
+
+def test_bounded_repr_of_a_shared_structure():
+    x: list = ["x"] * 9
+    for _ in range(8):
+        x = [x] * 9                       # 9^9 leaves by reference, as the bomb builds
+    t = time.monotonic()
+    r = brepr({"overrides": x})
+    assert time.monotonic() - t < 0.1 and len(r) <= MAX_REPR and "..." in r
+
+
+def test_simulate_with_a_bomb_config_is_one_line_and_quick(tmp_path):
+    p = tmp_path / "bomb.yaml"
+    p.write_text(BOMB, encoding="utf-8")
+    t = time.monotonic()
+    out = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "simulate", "--rpm", "2100", "--config", str(p)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stderr
+    assert "aliases are not accepted" in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) <= 3
+    assert time.monotonic() - t < 60.0         # was > 120 s and 2.19 GB
+
+
+def test_a_derived_message_carrying_the_bomb_does_not_hang_the_monitor():
+    """monitor_node loads the cam event named by valvetrain/derived (config_file, overrides): the bomb in
+    an override is refused there, and the monitor runs unweighted and says why."""
+    from valvetrain_twin.monitor.harmonics import cam_orders_from_derived
+
+    t = time.monotonic()
+    amps, why = cam_orders_from_derived({"valve": "exhaust",
+                                         "overrides": ["valvetrains.exhaust.valve.mass_kg=" + BOMB]})
+    assert amps is None and "aliases are not accepted" in why
+    assert time.monotonic() - t < 2.0
