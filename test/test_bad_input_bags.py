@@ -25,6 +25,8 @@ from valvetrain_twin.analysis.bag_analysis import load_bag
 from valvetrain_twin.record.bag import BagWriter, typestore
 from valvetrain_twin.record.synthetic import twin_messages, write_synthetic_bag
 
+from test_record_bag import interrupt_sqlite_write, snapshot
+
 CUSTOM = "bench_msgs/msg/ValveLift"
 CUSTOM_DEF = "builtin_interfaces/Time stamp\nfloat64 lift_m\nfloat64 cam_angle_rad\n"
 
@@ -115,6 +117,29 @@ def test_missing_metadata_loses_nothing(storage, tmp_path):
     got = load_bag(tmp_path / "bag")
     np.testing.assert_array_equal(got.samples, ref.samples)
     assert got.derived == ref.derived and got.crank.shape == ref.crank.shape
+
+
+def test_sqlite_hot_journal_is_analysed_and_repaired_untouched(tmp_path):
+    """Issue 11 item 4: a .db3 left with a hot -journal by a kill mid-transaction was "nothing could
+    be recovered (attempt to write a readonly database)" for analyze and record --repair. Both now
+    read a rolled-back temporary copy: the committed messages (as counted by Python's sqlite3 on a
+    copy), the intact bag's samples, and the bag's files keep their bytes and mtimes."""
+    msgs = twin_messages(rpm_start=1500, duration=0.6)
+    write_synthetic_bag(tmp_path / "bag", msgs, storage="sqlite3")
+    ref = load_bag(tmp_path / "bag")
+    (tmp_path / "bag" / "metadata.yaml").unlink()  # the recorder was killed
+    n_ref = interrupt_sqlite_write(next((tmp_path / "bag").glob("*.db3")))
+    assert n_ref == len(msgs)
+    before = snapshot(tmp_path / "bag")
+    r, s = analyze(tmp_path / "bag", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert s["recovered"] and any("-journal" in w and "unchanged" in w for w in s["warnings"]), s["warnings"]
+    got = load_bag(tmp_path / "bag")
+    np.testing.assert_array_equal(got.samples, ref.samples)
+    assert got.derived == ref.derived and got.crank.shape == ref.crank.shape
+    rp = cli("record", "--repair", tmp_path / "bag", "--out", tmp_path / "fixed", cwd=tmp_path)
+    assert rp.returncode == 0 and f"repaired {n_ref} messages" in rp.stdout, rp.stdout + rp.stderr
+    assert snapshot(tmp_path / "bag") == before
 
 
 def test_empty_and_non_bag_inputs(tmp_path):

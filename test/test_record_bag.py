@@ -272,3 +272,129 @@ def test_full_disk_is_a_clear_error_and_keeps_what_was_written(tmp_path):
     kept = int(p.stdout.split("; ")[1].split()[0])
     assert 0 < n <= kept
     assert n > 0.8 * kept - 200  # flushed every 10 ms: little is lost
+
+
+# --------------------------------------------------------------- sqlite3: a write killed mid-transaction
+_SQLITE_KILL_CHILD = textwrap.dedent("""
+    import sqlite3, sys, time
+    con = sqlite3.connect(sys.argv[1], isolation_level=None)
+    if sys.argv[2] == 'wal':  # committed frames stay in the -wal: the process dies before a checkpoint
+        con.execute("PRAGMA journal_mode=WAL")
+        con.execute("PRAGMA wal_autocheckpoint=0")
+        con.execute("INSERT INTO messages(topic_id, timestamp, data) SELECT topic_id, timestamp + 1, data FROM messages")
+    else:
+        con.execute("PRAGMA journal_mode=DELETE")
+    con.execute("PRAGMA cache_size=2")  # the transaction spills its pages into the .db3 before the kill
+    con.execute("BEGIN IMMEDIATE")
+    con.execute("UPDATE messages SET data = zeroblob(length(data))")
+    con.execute("INSERT INTO messages(topic_id, timestamp, data) SELECT topic_id, timestamp + 7, data FROM messages")
+    print('ready', flush=True)
+    time.sleep(120)
+""")
+
+
+def interrupt_sqlite_write(db: Path, mode: str = "delete") -> int:
+    """SIGKILL a process in the middle of a write transaction on ``db`` (as a kill of ``ros2 bag
+    record`` or of any tool editing the bag does): ``mode="delete"`` leaves a hot ``-journal``,
+    ``"wal"`` a ``-wal`` with committed and uncommitted frames. Returns the messages an independent
+    reader (Python's sqlite3 on a writable copy, which rolls back / replays) counts."""
+    p = subprocess.Popen([PY, "-c", _SQLITE_KILL_CHILD, str(db), mode], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == -signal.SIGKILL
+    side = Path(f"{db}-{'wal' if mode == 'wal' else 'journal'}")
+    assert side.is_file() and side.stat().st_size > 0, "no sidecar left"
+    import shutil
+    import sqlite3
+    ref = db.parent.parent / f"{db.parent.name}_independent_copy"
+    shutil.copytree(db.parent, ref)
+    con = sqlite3.connect(ref / db.name)
+    try:
+        n = con.execute("SELECT count(*) FROM messages").fetchone()[0]
+        assert con.execute("SELECT count(*) FROM messages WHERE data = zeroblob(length(data))").fetchone()[0] == 0
+    finally:
+        con.close()
+    shutil.rmtree(ref)
+    return n
+
+
+def snapshot(folder: Path) -> dict:
+    return {f.name: (f.read_bytes(), f.stat().st_mtime_ns) for f in sorted(folder.iterdir())}
+
+
+@pytest.mark.parametrize("mode", ["delete", "wal"])
+def test_sqlite_write_killed_mid_transaction_is_recovered_untouched(tmp_path, msgs, mode):
+    """Issue 11 item 4: a hot -journal made BagReader open the .db3 read-only and fail ("attempt to
+    write a readonly database"); it now reads a temporary copy (rolled back there), never the
+    user's files, and gets exactly the committed messages."""
+    write_synthetic_bag(tmp_path / "bag", msgs, storage="sqlite3")
+    (tmp_path / "bag" / "metadata.yaml").unlink()  # killed recorder
+    db = next((tmp_path / "bag").glob("*.db3"))
+    n_ref = interrupt_sqlite_write(db, mode)
+    assert n_ref == len(msgs) * (2 if mode == "wal" else 1)
+    before = snapshot(tmp_path / "bag")
+    for src in (tmp_path / "bag", db):  # the folder or the .db3 alone
+        r = BagReader(src)
+        assert r.recovered and r.message_count == n_ref, (r.message_count, n_ref, r.warnings)
+        assert any("temporary copy" in w and "unchanged" in w for w in r.warnings), r.warnings
+        got = [(t, ts, d) for t, _, ts, d in r.raw_messages()]
+        assert len(got) == n_ref and all(any(d) for _, _, d in got)  # no page of the killed transaction
+        if mode == "delete":  # exactly the bag as written
+            assert [(t, ts) for t, ts, _ in got] == [(t, ts) for t, ts, _ in msgs]
+    fixed, _ = repair_bag(tmp_path / "bag", tmp_path / "fixed")
+    r2 = BagReader(fixed)
+    assert not r2.recovered and r2.message_count == n_ref
+    assert snapshot(tmp_path / "bag") == before  # bytes and mtimes of the .db3 and its sidecars
+
+
+def test_sqlite_hot_journal_beside_a_complete_bag(tmp_path, msgs):
+    """With metadata.yaml present, rosbags (immutable open) ignored the hot journal and returned the
+    killed transaction's zeroed pages as messages; the bag is now recovered from a rolled-back copy."""
+    write_synthetic_bag(tmp_path / "bag", msgs, storage="sqlite3")
+    db = next((tmp_path / "bag").glob("*.db3"))
+    n_ref = interrupt_sqlite_write(db)
+    before = snapshot(tmp_path / "bag")
+    r = BagReader(tmp_path / "bag")
+    assert r.recovered and r.message_count == n_ref == len(msgs)
+    assert any("-journal" in w for w in r.warnings), r.warnings
+    assert [(t, ts, d) for t, _, ts, d in r.raw_messages()] == [(t, ts, bytes(d)) for t, _, ts, d in
+                                                                   BagReader(_clean_copy(msgs, tmp_path)).raw_messages()]
+    assert snapshot(tmp_path / "bag") == before
+
+
+def _clean_copy(msgs, tmp_path) -> Path:
+    write_synthetic_bag(tmp_path / "clean", msgs, storage="sqlite3")
+    return tmp_path / "clean"
+
+
+def test_sqlite_no_room_for_the_temporary_copy_is_one_line(tmp_path, msgs, monkeypatch):
+    import errno
+    import shutil
+
+    from valvetrain_twin.record import bag as bagmod
+
+    write_synthetic_bag(tmp_path / "bag", msgs, storage="sqlite3")
+    (tmp_path / "bag" / "metadata.yaml").unlink()
+    interrupt_sqlite_write(next((tmp_path / "bag").glob("*.db3")))
+    before = snapshot(tmp_path / "bag")
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+
+    tdir = tmp_path / "tmpdir"
+    tdir.mkdir()
+    monkeypatch.setattr(bagmod.tempfile, "tempdir", str(tdir))
+    monkeypatch.setattr(bagmod.shutil, "copyfile", full)
+    with pytest.raises(BagError) as ei:
+        BagReader(tmp_path / "bag")
+    msg = str(ei.value)
+    assert "\n" not in msg and "bag_0.db3-journal" in msg and "No space left on device" in msg and "TMPDIR" in msg, msg
+    monkeypatch.setattr(bagmod.shutil, "copyfile", shutil.copyfile)
+    assert snapshot(tmp_path / "bag") == before
+    assert not any(tdir.iterdir())  # the temporary folder is removed

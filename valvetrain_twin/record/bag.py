@@ -11,10 +11,11 @@ the pending chunk and flushes the file to the kernel every ``flush_period`` seco
 default; sqlite3: a COMMIT), so that after a hard kill of the process the file holds every message
 received up to at most ``flush_period`` (plus one write) before the kill. Such a bag has no summary,
 no footer and no ``metadata.yaml``; :class:`BagReader` then scans the MCAP records one by one
-(:func:`scan_mcap`, stopping at the first incomplete record) or reads the sqlite3 tables directly,
-and :func:`repair_bag` rewrites what was recovered into a clean bag. (``flush`` hands the bytes to
-the kernel: they survive the death of the process; surviving a power cut would need ``fsync``,
-which ``fsync=True`` adds.)
+(:func:`scan_mcap`, stopping at the first incomplete record) or reads the sqlite3 tables directly
+(a ``.db3`` left with a ``-journal`` / ``-wal`` by a kill mid-transaction: from a temporary copy,
+where sqlite can roll it back, the bag's own files only read), and :func:`repair_bag` rewrites
+what was recovered into a clean bag. (``flush`` hands the bytes to the kernel: they survive the
+death of the process; surviving a power cut would need ``fsync``, which ``fsync=True`` adds.)
 
 A full or unwritable disk: the ``OSError`` becomes a :class:`~valvetrain_twin.errors.BagError`
 naming the bag and the count of messages kept; the part already flushed stays readable.
@@ -32,6 +33,7 @@ import os
 import shutil
 import sqlite3
 import struct
+import tempfile
 import time
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -540,7 +542,9 @@ class BagReader:
     * A complete bag (``metadata.yaml`` present, files intact) is read with rosbags.
     * A bag without ``metadata.yaml`` (the recorder was killed), with an unfinished split, or whose
       file is truncated, is recovered: MCAP files are scanned record by record (:func:`scan_mcap`),
-      sqlite3 files read table by table. ``recovered`` is then True and ``warnings`` say what was lost.
+      sqlite3 files read table by table (with a ``-journal`` / ``-wal`` beside them, even with
+      ``metadata.yaml``: from a temporary copy rolled back there). ``recovered`` is then True and
+      ``warnings`` say what was lost.
     * Types come from the definitions embedded in the bag (so a bench's bag of other types is
       readable), else from the Kilted typestore. A message that cannot be decoded is skipped with a
       warning, not an exception.
@@ -577,7 +581,14 @@ class BagReader:
                 raise BagError(f"{str(p)!r} holds no bag (no metadata.yaml, .mcap or .db3 file)",
                                "give the folder written by `valvetrain-twin record` or `ros2 bag record`")
         staging = [f for f in files if f.parent != folder]
-        if p.is_dir() and (p / "metadata.yaml").exists() and not staging:
+        pending = [s.name for f in files if f.suffix == ".db3" for s in _sqlite_sidecars(f)
+                   if not s.name.endswith("-shm") and s.stat().st_size > 0]
+        if p.is_dir() and (p / "metadata.yaml").exists() and not staging and pending:
+            # rosbags opens .db3 files immutable: it would ignore the journal / WAL and could
+            # read pages of a transaction that never committed (or miss committed WAL frames)
+            self.warnings.append(f"{', '.join(pending)} beside the bag (a write was interrupted): "
+                                 "recovering from a temporary copy instead of the index")
+        elif p.is_dir() and (p / "metadata.yaml").exists() and not staging:
             try:
                 self._open_rosbags(p)
                 return
@@ -695,44 +706,67 @@ class BagReader:
                            + (f" ({'; '.join(self.warnings)})" if self.warnings else ""))
 
     def _recover_sqlite(self, f, defs, types, qos_by_topic):
-        con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
-        try:
-            cols = [r[1] for r in con.execute("PRAGMA table_info(topics)")]
-            rows = con.execute("SELECT * FROM topics").fetchall()
-            topic_by_id = {}
-            for row in rows:
-                d = dict(zip(cols, row))
-                topic_by_id[d["id"]] = (d["name"], d["type"])
-                types[d["name"]] = d["type"]
-                qos_by_topic[d["name"]] = d.get("offered_qos_profiles", "")
+        sidecars = _sqlite_sidecars(f)
+        if not sidecars:  # nothing to roll back or replay: read the file in place, read-only
+            con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
             try:
-                for t, enc, text in con.execute("SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"):
-                    defs.append((t, text, enc))
-            except sqlite3.DatabaseError:
-                pass
-            comp = self._sqlite_message_compressed(f)
-            out = []
-            for tid, ts, data in con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
-                name, typ = topic_by_id.get(tid, (None, None))
-                if name is None:
-                    continue
-                data = bytes(data)
-                if comp:
-                    data = _decompress(data, "zstd", 0)
-                out.append((name, typ, int(ts), data))
-            return out
-        finally:
-            con.close()
-
-    @staticmethod
-    def _sqlite_message_compressed(f: Path) -> bool:
-        # zstd frame magic 28 b5 2f fd at the start of a message: CDR never starts like that
-        con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+                return self._read_sqlite(con, defs, types, qos_by_topic)
+            finally:
+                con.close()
+        # A -journal left by a kill mid-transaction is "hot": sqlite must roll it back before any
+        # read, which a read-only connection cannot do ("attempt to write a readonly database"),
+        # and a -wal holds committed frames not yet in the .db3. Copy the file and its sidecars to
+        # a temporary folder and open the copy writable there: the user's files are never touched.
+        names = ", ".join(s.name for s in sidecars)
+        tmp = None
         try:
-            row = con.execute("SELECT data FROM messages LIMIT 1").fetchone()
+            tmp = Path(tempfile.mkdtemp(prefix="vt_bag_"))
+            for src in (f, *sidecars):
+                shutil.copyfile(src, tmp / src.name)
+            con = sqlite3.connect(tmp / f.name)
+            try:
+                out = self._read_sqlite(con, defs, types, qos_by_topic)
+            finally:
+                con.close()
+        except OSError as exc:
+            raise sqlite3.DatabaseError(f"cannot copy it with its {names} to a temporary folder "
+                                        f"({tmp or tempfile.gettempdir()}: {exc.strerror or exc}) to roll back "
+                                        f"the interrupted write; free space there or set TMPDIR") from exc
         finally:
-            con.close()
-        return bool(row) and bytes(row[0][:4]) == b"\x28\xb5\x2f\xfd"
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+        self.warnings.append(f"{f.name}: read from a temporary copy with its {names} "
+                             f"(an interrupted write, rolled back there; the bag's files are unchanged): "
+                             f"{len(out)} messages recovered")
+        return out
+
+    def _read_sqlite(self, con, defs, types, qos_by_topic):
+        cols = [r[1] for r in con.execute("PRAGMA table_info(topics)")]
+        rows = con.execute("SELECT * FROM topics").fetchall()
+        topic_by_id = {}
+        for row in rows:
+            d = dict(zip(cols, row))
+            topic_by_id[d["id"]] = (d["name"], d["type"])
+            types[d["name"]] = d["type"]
+            qos_by_topic[d["name"]] = d.get("offered_qos_profiles", "")
+        try:
+            for t, enc, text in con.execute("SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"):
+                defs.append((t, text, enc))
+        except sqlite3.DatabaseError:
+            pass
+        # zstd frame magic 28 b5 2f fd at the start of a message: CDR never starts like that
+        first = con.execute("SELECT data FROM messages LIMIT 1").fetchone()
+        comp = bool(first) and bytes(first[0][:4]) == b"\x28\xb5\x2f\xfd"
+        out = []
+        for tid, ts, data in con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
+            name, typ = topic_by_id.get(tid, (None, None))
+            if name is None:
+                continue
+            data = bytes(data)
+            if comp:
+                data = _decompress(data, "zstd", 0)
+            out.append((name, typ, int(ts), data))
+        return out
 
     # ------------------------------------------------------------------ access
     def close(self) -> None:
@@ -790,6 +824,11 @@ class BagReader:
             yield topic, msgtype, t, msg
         for topic, n in bad.items():
             self.warnings.append(f"topic {topic!r}: {n} undecodable message{'s' if n > 1 else ''} skipped")
+
+
+def _sqlite_sidecars(f: Path) -> list[Path]:
+    """The ``-journal`` / ``-wal`` / ``-shm`` files sqlite keeps beside ``f`` (left by an interrupted write)."""
+    return [s for s in (Path(f"{f}-journal"), Path(f"{f}-wal"), Path(f"{f}-shm")) if s.is_file()]
 
 
 def _file_order(p: Path) -> tuple:
