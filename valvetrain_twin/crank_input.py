@@ -29,7 +29,12 @@ from dataclasses import dataclass, field
 
 from .units import CRANK_PER_CAM, DEG
 
-FAULTS = ("nonfinite", "duplicate", "out_of_order", "jump_back", "skip", "stall", "gap", "speed_spike", "sim_error")
+FAULTS = ("nonfinite", "duplicate", "out_of_order", "jump_back", "skip", "stall", "gap", "speed_spike", "sim_error",
+          "implausible")
+
+#: largest |crank angle| accepted [rad]: beyond, float64 cannot tell 0.001° cam steps apart (the ulp of
+#: 1e9 rad is 1.2e-7 rad); 1e9 rad is 37 days of unwrapped angle at 3000 rpm
+MAX_ANGLE_RAD = 1.0e9
 
 
 @dataclass
@@ -54,6 +59,9 @@ class CrankInputGuard:
     stall_s:       angle unchanged for this long while moving before = stall [s]
     gap_s:         a silence longer than this restarts the dynamics [s]
     stale_s:       no reading for this long = STALE (checked by :meth:`status`) [s]
+    max_speed_rad_s: a reported speed, or an angle step's mean speed, above this [rad/s crank] is not an
+                   engine: the reading is dropped and counted ``implausible`` (sim_node: 2 x the engine's
+                   overspeed, as the CLI's limit); a |crank angle| above MAX_ANGLE_RAD likewise
     """
 
     jump_tol_rad: float = 10.0 * DEG
@@ -61,6 +69,7 @@ class CrankInputGuard:
     stall_s: float = 0.05
     gap_s: float = 2.0
     stale_s: float = 1.0
+    max_speed_rad_s: float = math.inf
     counts: dict = field(default_factory=lambda: {f: 0 for f in FAULTS})
     readings: int = 0
     last_fault: str = ""
@@ -96,6 +105,9 @@ class CrankInputGuard:
         if not (math.isfinite(t) and math.isfinite(phi)) or (w is not None and not math.isfinite(w)):
             self._fault("nonfinite", f"t={t!r} angle={phi!r} speed={w!r}")
             return Decision("drop", fault="nonfinite")
+        if abs(phi) > MAX_ANGLE_RAD:
+            self._fault("implausible", f"crank angle {phi:.6g} rad beyond the plausible (|angle| <= {MAX_ANGLE_RAD:g} rad)")
+            return Decision("drop", fault="implausible")
         if self._t is None:
             return self._resync(t, phi, w, "", "first reading")
         dt = t - self._t
@@ -150,6 +162,11 @@ class CrankInputGuard:
         if self._stalled:
             self._stalled = False
             return self._resync(t, phi, w_rep, "", "stall ended")
+        if w_rep > self.max_speed_rad_s or dphi / dt > 2.0 * self.max_speed_rad_s:
+            # consistent angle and speed, but no engine turns this fast (a skip or jump resynced above)
+            self._fault("implausible", f"speed {w_rep:.6g} rad/s (angle steps: {dphi / dt:.6g} rad/s) above "
+                        f"{self.max_speed_rad_s:.6g} rad/s")
+            return Decision("drop", fault="implausible")
         self._t, self._phi, self._w = t, phi, w_rep
         if w_rep <= 0.0:  # moving while reported stopped: the mean speed of the step
             w_rep = dphi / dt
@@ -157,6 +174,9 @@ class CrankInputGuard:
 
     def _resync(self, t, phi, w, fault, detail) -> Decision:
         w = w if (w is not None and math.isfinite(w) and w >= 0.0) else 0.0
+        if w > self.max_speed_rad_s:   # never restart the dynamics at a speed no engine turns
+            self._fault("implausible", f"speed {w:.6g} rad/s above {self.max_speed_rad_s:.6g} rad/s")
+            return Decision("drop", fault="implausible")
         self._t, self._phi, self._w = t, phi, w
         self._stall_since = None
         self._stalled = False

@@ -60,13 +60,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
-from ..config import load_config
+from ..config import MAX_ENGINE_RPM, load_config
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label
 from ..crank_input import CrankInputGuard
 from ..live_sim import LiveSim
 from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
-from ..units import DEG
+from ..units import DEG, RPM
 from . import vt_params
 from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, run_node, sec_to_stamp, \
     stamp_to_sec
@@ -169,6 +169,12 @@ class SimNode(Node):
             self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"])
         self._pending_vt = None
         self._vt = vt                   # the valvetrain in force (the stepper takes it at its next step)
+        max_rpm = declare(self, "max_engine_rpm", 0.0, "crank readings faster than this are dropped as implausible "
+                          "[rpm]; 0 = 2 x the engine's overspeed (engine.overspeed_rpm), as the CLI's limit",
+                          lo=0.0, hi=MAX_ENGINE_RPM, read_only=True)
+        over = float(vt.engine.get("overspeed_rpm", 0.0) or 0.0)
+        self.max_engine_rpm = max_rpm or (min(2.0 * over, MAX_ENGINE_RPM) if over > 0 else MAX_ENGINE_RPM)
+        self.guard.max_speed_rad_s = self.max_engine_rpm * RPM
         self._derived_cache = None
         self._warm_up()
         self.live = LiveSim(self.stepper, self.guard, settle=True,
