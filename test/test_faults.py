@@ -304,7 +304,8 @@ def test_monitor_node_killed_and_restarted_events_and_diagnostics_resume(ros_env
         tw.col.spin(0.5)
         assert tw.p["sim_node"].poll() is None
         tw.start("monitor_node")
-        assert tw.spin_until(lambda: any(t > t_restart for t, _ in tw.events) and
+        # wait for what is asserted: a float from the new monitor (its first event may be a resonance)
+        assert tw.spin_until(lambda: any(t > t_restart and e["kind"] == "float" for t, e in tw.events) and
                              any(lv in ("OK", "WARN", "ERROR") for _, lv in _monitor_levels(tw.diag, t_restart)),
                              60), tw.logs()
         new = [e for t, e in tw.events if t > t_restart]
