@@ -24,7 +24,8 @@ sim_node:
     jump_tol_deg: 10.0              # crank-angle step tolerance before skip / jump back [deg crank]
     stall_s: 0.05                   # angle frozen this long = stall [s]
     gap_s: 2.0                      # silence that restarts the dynamics (an engine stop) [s]; a shorter one is integrated through
-    late_s: 0.02                    # a reading later than this is integrated on a speed ramp and counted late [s]
+    late_s: 0.02                    # a reading later than this is counted late (integrated through on its Hermite curve) [s]
+    max_engine_rpm: 0.0             # readings faster than this are dropped as implausible [rpm]; 0 = 2 x engine.overspeed_rpm
     stale_s: 1.0                    # silence that makes the input STALE [s]
     publish_joint_states: true
     joint_states_rate_hz: 50.0      # valvetrain/joint_states at most this often [Hz] (display; every sample is in the blocks)
