@@ -65,27 +65,12 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from benchmarks._load import start_burners  # noqa: E402
+
 ONSET_TOL = 0.02          # float onset within ±2 % of the dynamic separation speed
 BELOW = 0.98              # no float below 0.98 x the dynamic separation speed
 GAP_S = 0.005             # crank stamp gaps counted above this [s]
 MATCH_KINDS = ("float", "bounce")
-
-# a busy loop that ends by itself when this process is gone (polls the parent's pid once a second)
-_BURN = (
-    "import os, sys, time\n"
-    "parent = int(sys.argv[1])\n"
-    "t = time.monotonic()\n"
-    "while True:\n"
-    "    for _ in range(200000):\n"
-    "        pass\n"
-    "    if time.monotonic() - t > 1.0:\n"
-    "        t = time.monotonic()\n"
-    "        try:\n"
-    "            os.kill(parent, 0)\n"
-    "        except OSError:\n"
-    "            break\n"
-)
-
 
 # ----------------------------------------------------------------------------------- machinery
 
@@ -99,8 +84,7 @@ class Burners:
         self.cpu_pct: list[float] = []
 
     def __enter__(self):
-        self.procs = [subprocess.Popen([sys.executable, "-c", _BURN, str(os.getpid())], stdin=subprocess.DEVNULL,
-                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(self.n)]
+        self.procs = start_burners(self.n)
         self.t0 = time.monotonic()
         return self
 
