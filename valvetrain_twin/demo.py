@@ -608,7 +608,9 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        for c in reversed(children):
+        # the producers first (the crank, then sim and monitor: their last blocks, events and diagnostics
+        # at shutdown), the processes that record them (waits_for: the recorder) last, so they keep all
+        for c in sorted(reversed(children), key=lambda c: bool(c.spec.waits_for)):
             codes[c.spec.name] = c.stop()
         summary = _summary(ctx, listener, codes, time.monotonic() - t_start, interrupted)
         if listener is not None:
