@@ -42,6 +42,13 @@ def _check_samples(blocks_in, blocks_out):
 
 @pytest.mark.parametrize("storage,compression", [("mcap", "none"), ("mcap", "zstd"), ("sqlite3", "none"),
                                                  ("sqlite3", "zstd")])
+
+def _sigkill(p) -> None:
+    """SIGKILL ``p`` (once) and reap it."""
+    if p.poll() is None:
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=10)
+
 def test_roundtrip_rosbags(tmp_path, msgs, storage, compression):
     w = write_synthetic_bag(tmp_path / "bag", msgs, storage=storage, compression=compression)
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
@@ -183,13 +190,10 @@ def test_hard_kill_keeps_all_but_the_last_second(tmp_path, storage):
             progress.append((float(t), int(n)))
             if progress[-1][0] - progress[0][0] > 3.5:
                 break
-        p.send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
-        p.wait(timeout=10)
+        _sigkill(p)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        _sigkill(p)
     assert p.returncode == -signal.SIGKILL
     assert not (bag / "metadata.yaml").exists()  # it really died without closing
     r = BagReader(bag)
@@ -301,12 +305,9 @@ def interrupt_sqlite_write(db: Path, mode: str = "delete") -> int:
     p = subprocess.Popen([PY, "-c", _SQLITE_KILL_CHILD, str(db), mode], stdout=subprocess.PIPE, text=True)
     try:
         assert p.stdout.readline().strip() == "ready"
-        p.send_signal(signal.SIGKILL)
-        p.wait(timeout=10)
+        _sigkill(p)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        _sigkill(p)
     assert p.returncode == -signal.SIGKILL
     side = Path(f"{db}-{'wal' if mode == 'wal' else 'journal'}")
     assert side.is_file() and side.stat().st_size > 0, "no sidecar left"
