@@ -40,15 +40,15 @@ def _check_samples(blocks_in, blocks_out):
     assert np.all(np.diff(th) > 0)  # every sample in cam-angle order
 
 
-@pytest.mark.parametrize("storage,compression", [("mcap", "none"), ("mcap", "zstd"), ("sqlite3", "none"),
-                                                 ("sqlite3", "zstd")])
-
 def _sigkill(p) -> None:
     """SIGKILL ``p`` (once) and reap it."""
     if p.poll() is None:
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=10)
 
+
+@pytest.mark.parametrize("storage,compression", [("mcap", "none"), ("mcap", "zstd"), ("sqlite3", "none"),
+                                                 ("sqlite3", "zstd")])
 def test_roundtrip_rosbags(tmp_path, msgs, storage, compression):
     w = write_synthetic_bag(tmp_path / "bag", msgs, storage=storage, compression=compression)
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
