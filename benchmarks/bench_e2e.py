@@ -133,6 +133,7 @@ class Bench:
         self.spacing = None
         self.node.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_block, qos_profile("samples"))
         self.node.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
+        self.node.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"))
         self.ex = make_executor()
         self.ex.add_node(self.node)
 
@@ -151,6 +152,13 @@ class Bench:
 
     def _on_crank(self, m):
         self.crank.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.position[0]))
+
+    def _on_crank_batch(self, m):
+        from valvetrain_twin.contract import parse_crank_batch
+
+        a = parse_crank_batch(m)
+        if len(a):
+            self.crank.append((float(a[-1, 0]), float(a[-1, 1])))
 
     def spin(self, seconds, until=None):
         end = time.monotonic() + seconds
@@ -250,6 +258,13 @@ def raw_rate(bench, env, kind, n, seconds):
             "sub_cpu_per_msg": (got[4] - got[3]) / (got[0] - 1) if got[0] > 1 else float("nan")}
 
 
+def demo_params(node):
+    """``node``'s ros__parameters in the demo's params file config/twin.yaml."""
+    import yaml
+
+    return yaml.safe_load((REPO / "config" / "twin.yaml").read_text()).get(node, {}).get("ros__parameters", {})
+
+
 def demo_model() -> str:
     """sim_node's model in the demo's params file config/twin.yaml (the benchmark measures what the demo runs)."""
     import yaml
@@ -329,7 +344,8 @@ def search_ceiling(bench, procs, env, args, need, best, best_block, best_cpu):
     def at_rpm(rpm):
         stop(procs.pop("crank_publisher"))
         procs["crank_publisher"] = spawn("crank_publisher", env, {
-            "profile": "constant", "rpm": rpm, "duration": 3 * args.search + 30, "wait_for_subscribers": need})
+            "profile": "constant", "rpm": rpm, "duration": 3 * args.search + 30, "wait_for_subscribers": need,
+            "readings_per_message": args.batch})
         bench.spin(20, until=lambda: len(bench.blocks) > 0)
         bench.spin(1.5)
         return step(sp_ok, rpm)
@@ -367,8 +383,15 @@ def main(argv=None):
                     help="sim_node's block_max_samples (default: the node's own)")
     ap.add_argument("--model", default=None, choices=("1dof", "2dof", "ohc"),
                     help="sim_node's dynamics model (default: the demo's, config/twin.yaml)")
+    ap.add_argument("--readings-per-message", dest="batch", type=int, default=None, metavar="N",
+                    help="crank_publisher's readings_per_message (default: the demo's, config/twin.yaml; "
+                         "1 = crank_angle, one JointState a reading)")
+    ap.add_argument("--record", action="store_true",
+                    help="also run recorder_node (a bag of every contract topic, in a temporary folder)")
     args = ap.parse_args(argv)
     args.model = args.model or demo_model()
+    args.batch = args.batch or int(demo_params("crank_publisher").get("readings_per_message", 1))
+    crank_topic = "crank_readings" if args.batch > 1 else "crank_angle"
 
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
@@ -384,11 +407,19 @@ def main(argv=None):
         procs["sim_node"] = spawn("sim_node", env, sim_params)
         if not args.no_monitor:
             procs["monitor_node"] = spawn("monitor_node", env, {})
-        need = 2                          # crank_angle subscribers: sim_node and this process
-        bench.spin(90, until=lambda: bench.node.count_subscribers("crank_angle") >= need
-                   and bench.node.count_publishers("valvetrain/samples") >= 1)
+        need = 2                          # crank subscribers: sim_node and this process (+ the recorder)
+        if args.record:
+            import tempfile
+
+            tmp = tempfile.mkdtemp(prefix="bench_e2e_")
+            procs["recorder_node"] = spawn("recorder_node", env, {"output": str(Path(tmp) / "bag")})
+            need += 1
+        bench.spin(90, until=lambda: bench.node.count_subscribers(crank_topic) >= need
+                   and bench.node.count_publishers("valvetrain/samples") >= 1
+                   and bench.node.count_subscribers("valvetrain/samples") >= 1 + (not args.no_monitor) + args.record)
         procs["crank_publisher"] = spawn("crank_publisher", env, {
-            "profile": "constant", "rpm": args.rpm, "duration": total, "wait_for_subscribers": need})
+            "profile": "constant", "rpm": args.rpm, "duration": total, "wait_for_subscribers": need,
+            "readings_per_message": args.batch})
         bench.phase(args.spacing)
         bench.spin(30, until=lambda: len(bench.blocks) > 10)
         time.sleep(0)  # warm: drop the start-up
@@ -403,15 +434,23 @@ def main(argv=None):
 
         me = psutil.Process().cpu_times()
         print(f"\n== end to end: {args.rpm:g} rpm engine, {args.spacing:g} cam deg, {args.duration:g} s, "
-              f"sim_node model {args.model} (monitor {'off' if args.no_monitor else 'on'}) ==")
+              f"sim_node model {args.model} (monitor {'off' if args.no_monitor else 'on'}, recorder "
+              f"{'on' if args.record else 'off'}), crank 1 kHz on {crank_topic}"
+              + (f", {args.batch} readings a message" if args.batch > 1 else "") + " ==")
         print(f"samples {main_res.get('samples')} in {main_res.get('blocks')} blocks "
               f"(mean {main_res.get('mean_block', 0):.1f}/block), {main_res.get('samples_per_s', 0):.0f} samples/s")
         print(f"samples lost: {main_res.get('lost_inside')} inside the stream ({main_res.get('gaps')} gaps), "
               f"{main_res.get('not_produced_at_end')} still in flight at the window's end (sim_node's open block, not lost)")
         print(f"latency crank stamp -> block received: p50 {main_res.get('lat_p50_ms', 0):.2f} ms, "
               f"p99 {main_res.get('lat_p99_ms', 0):.2f} ms, max {main_res.get('lat_max_ms', 0):.1f} ms (target p99 <= 10)")
+        if args.batch > 1:
+            print(f"  + the batch: a batch's first reading waits {args.batch - 1} ms for its last "
+                  f"(the latency above counts from the last); from the first, p99 "
+                  f"{main_res.get('lat_p99_ms', 0) + args.batch - 1:.2f} ms at most")
         print("CPU per node [% of one core]: " + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
               + f" (bench subscriber process, whole life: {me.user + me.system:.1f} s CPU)")
+        print(f"CPU of the twin's processes together: {sum(cpu.values()):.0f} % of one core (target <= 100, "
+              f"the machine has {os.cpu_count()} cores)")
         print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (other work shares them)")
 
         best = (args.spacing, main_res.get("samples_per_s", 0.0), args.rpm) if (

@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_soak.py [--hours 1.0] [--time-scale 50] [--spacing 1.0]
                                               [--period 60] [--low 700] [--high 2700] [--record]
+                                              [--rate 500] [--readings-per-message 5]
                                               [--reference-cycles 6] [--out DIR]
 
 crank_publisher (up/down sweep ``--low`` → ``--high`` → ``--low`` every ``--period`` s of engine
@@ -200,7 +201,7 @@ def _warmup_index(v: list, engine_s: float) -> int:
 
 def run_soak(engine_s: float, time_scale: float, out_dir: Path, env: dict, spacing_deg: float = 1.0,
              period_s: float = 60.0, low_rpm: float = 700.0, high_rpm: float = 2700.0, rate_hz: float = 500.0,
-             record: bool = False, rss_period_s: float = 1.0, warmup_fraction: float = 0.2,
+             readings_per_message: int = 5, record: bool = False, rss_period_s: float = 1.0, warmup_fraction: float = 0.2,
              printer=print) -> SoakResult:
     """One soak run (see module docstring); ``engine_s`` is rounded up to whole sweep cycles."""
     import psutil
@@ -240,7 +241,9 @@ def run_soak(engine_s: float, time_scale: float, out_dir: Path, env: dict, spaci
             procs["recorder"] = _spawn("recorder_node", {"output": str(out_dir / "bag"), "compression": "zstd"},
                                        env, out_dir / "recorder.log")
         need = 2 + (1 if record else 0)   # samples subscribers: monitor, us (+ recorder)
-        need_crank = 1 + (1 if record else 0)   # crank_angle subscribers: sim (+ recorder)
+        need_crank = 1 + (1 if record else 0)   # crank subscribers: sim (+ recorder)
+        batch = int(readings_per_message)
+        crank_topic = "crank_readings" if batch > 1 else "crank_angle"
         end = time.monotonic() + 90.0
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.1)
@@ -248,13 +251,14 @@ def run_soak(engine_s: float, time_scale: float, out_dir: Path, env: dict, spaci
                 if p.poll() is not None:
                     raise RuntimeError(f"{n} exited with {p.returncode}: {(out_dir / f'{n}.log').read_text()[-2000:]}")
             if node.count_subscribers("valvetrain/samples") >= need and \
-                    node.count_subscribers("crank_angle") >= need_crank:
+                    node.count_subscribers(crank_topic) >= need_crank:
                 break
         else:
             raise RuntimeError("sim_node / monitor_node did not come up in 90 s")
         crank = {"profile": "sweep", "low_rpm": float(low_rpm), "high_rpm": float(high_rpm),
                  "period_s": float(period_s), "cycles": cycles, "duration": float(duration),
                  "time_scale": float(time_scale), "rate_hz": float(rate_hz), "wait_for_subscribers": need_crank,
+                 "readings_per_message": batch,
                  "wait_timeout_s": 60.0}
         procs["crank_publisher"] = _spawn("crank_publisher", crank, env, out_dir / "crank_publisher.log")
         ps = {n: psutil.Process(p.pid) for n, p in procs.items()}
@@ -416,7 +420,9 @@ def main(argv=None) -> int:
     ap.add_argument("--period", type=float, default=60.0, help="sweep cycle [s of engine time] (default 60)")
     ap.add_argument("--low", type=float, default=700.0, help="sweep low engine speed [rpm]")
     ap.add_argument("--high", type=float, default=2700.0, help="sweep high engine speed [rpm]")
-    ap.add_argument("--rate", type=float, default=500.0, help="crank_angle rate [Hz wall] (default 500)")
+    ap.add_argument("--rate", type=float, default=500.0, help="crank readings per wall second (default 500)")
+    ap.add_argument("--readings-per-message", dest="batch", type=int, default=5,
+                    help="crank readings a message (default 5, as the demo; 1 = crank_angle, one a message)")
     ap.add_argument("--record", action="store_true", help="run the recorder too (bag in --out)")
     ap.add_argument("--reference-cycles", type=int, default=6, help="cycles of the short reference run (0: none)")
     ap.add_argument("--out", default=None, help="folder for logs and soak.json (default a temp folder)")
@@ -426,7 +432,7 @@ def main(argv=None) -> int:
     out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="soak_"))
     env = soak_env()
     kw = dict(time_scale=a.time_scale, spacing_deg=a.spacing, period_s=a.period, low_rpm=a.low, high_rpm=a.high,
-              rate_hz=a.rate)
+              rate_hz=a.rate, readings_per_message=a.batch)
     print(f"soak: {a.hours:g} h engine at x{a.time_scale:g}, sweep {a.low:g}-{a.high:g}-{a.low:g} rpm every "
           f"{a.period:g} s, spacing {a.spacing:g} cam deg, crank {a.rate:g} Hz, record {a.record}; out {out}")
     ref = None

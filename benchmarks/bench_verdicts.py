@@ -574,7 +574,7 @@ def analyze_run(run: Run) -> dict:
     f["crank_log"] = ""
     try:
         txt = (d / "crank_publisher.log").read_text(errors="replace")
-        m = re.search(r"(\d+) messages published", txt)
+        m = re.search(r"(\d+) (?:messages|readings) published", txt)
         crank_pub = int(m.group(1)) if m else None
         m = re.search(r"reached: (.*?)(; exiting|$)", txt, re.M)
         f["crank_log"] = m.group(1) if m else ""
@@ -586,7 +586,7 @@ def analyze_run(run: Run) -> dict:
     if mon.get("events published") is not None and dyn.get("restarts") is not None:
         ev_pub = int(mon["events published"]) + int(dyn["restarts"])
     f["complete"] = {
-        "crank": (crank_pub, topics.get("crank_angle")),
+        "crank": (crank_pub, int(bag.crank.shape[0])),   # readings (crank_angle or crank_readings)
         "samples": (samples_pub, int(bag.samples.shape[0])),
         "blocks": (blocks_pub, topics.get("valvetrain/samples")),
         "events": (ev_pub if ev_pub is not None else len(events), topics.get("valvetrain/events")),
@@ -611,7 +611,7 @@ def analyze_run(run: Run) -> dict:
             tot = {k: sum((rs.get(k) or {}).values()) for k in ("received", "dropped_queue_full", "lost_in_middleware")}
             f["recorder_stats"] = (f"received {tot['received']}, dropped (queue full) {tot['dropped_queue_full']}, "
                                    f"lost in the middleware {tot['lost_in_middleware']}, crank received "
-                                   f"{(rs.get('received') or {}).get('/crank_angle')}")
+                                   f"{(rs.get('received') or {}).get('/crank_angle') or (rs.get('received') or {}).get('/crank_readings')}")
     except Exception:  # noqa: BLE001 - optional
         pass
     f["bag_recovered"], f["bag_warnings"] = bag.recovered, bag.warnings
@@ -640,7 +640,7 @@ def analyze_run(run: Run) -> dict:
     lc, oc, _, _ = match_events(live_ev, off, tol, same_cycle=True)
     f["match_cycle"] = (lc, oc)
     f["sensitivity"] = None
-    n_bag = topics.get("crank_angle") or 0
+    n_bag = int(bag.crank.shape[0])
     got = int(f["sim_readings"]) if str(f.get("sim_readings") or "").isdigit() else None
     if (ml < f["match"]["live"] or mo < f["match"]["offline"]) and got is not None and 0 < got < n_bag:
         frac = 1.0 - got / n_bag

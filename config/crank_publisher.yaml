@@ -4,7 +4,8 @@
 # All parameters are read-only at runtime (a profile change would break angle continuity).
 crank_publisher:
   ros__parameters:
-    rate_hz: 1000.0                 # crank_angle messages per wall second
+    rate_hz: 1000.0                 # encoder readings per wall second
+    readings_per_message: 1         # 1: crank_angle (JointState); N > 1: crank_readings, N readings a message
     profile: "sweep"                # constant | ramp | sweep | steps | csv
     rpm: 1500.0                     # constant: engine speed [rpm]
     low_rpm: 700.0                  # ramp/sweep: start / low speed [rpm] (idle of config/dmu_engine.yaml)
@@ -34,6 +35,6 @@ crank_publisher:
     duration: 0.0                   # exit after this much profile time [s]; 0.0 = until stopped
     publish_clock: true             # /clock for nodes started with use_sim_time
     clock_rate_hz: 100.0
-    wait_for_subscribers: 0         # hold t = 0 until this many crank_angle subscribers
+    wait_for_subscribers: 0         # hold t = 0 until this many subscribers of its topic
     wait_timeout_s: 10.0
     seed: 0

@@ -4,7 +4,8 @@
 # config/monitor_node.yaml.
 crank_publisher:
   ros__parameters:
-    rate_hz: 1000.0
+    rate_hz: 1000.0                # encoder readings per second
+    readings_per_message: 5        # on crank_readings, 200 messages/s: 1/5 of the DDS cost of one a message
     profile: "sweep"               # idle -> past overspeed -> idle
     low_rpm: 700.0                 # idle_speed_rpm of config/dmu_engine.yaml
     high_rpm: 2925.0               # past overspeed_rpm (2300) so that float and a resonance show up: as the demo's

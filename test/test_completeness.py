@@ -166,7 +166,7 @@ def test_a_bag_without_the_publishers_counts_is_not_called_complete(tmp_path):
     msgs, _, _ = _run()
     msgs = [m for m in msgs if m[0] != "diagnostics"]
     c = completeness(load_bag(_write(tmp_path / "b", msgs)))
-    assert c["complete"] is None and set(c["unchecked"]) == {"crank_angle", "samples", "events"}
+    assert c["complete"] is None and set(c["unchecked"]) == {"crank", "samples", "events"}
     assert c["lines"][0].startswith("recording: no hole found, but not checked")
     # the caller may give what the publishers said live (the demo heard their diagnostics)
     b = load_bag(tmp_path / "b")

@@ -53,7 +53,7 @@ def _collect(ros_env, params, seconds, clock=False, recv=None, diag=None):
 
 
 def _count(out: str, label: str) -> int:
-    """The number before ``label`` in the node's end-of-run log line ('... 1500 messages published, ...')."""
+    """The number before ``label`` in the node's end-of-run log line ('... 1500 readings published (1500 messages), ...')."""
     import re
 
     m = re.search(r"(\d+) " + re.escape(label), out)
@@ -67,11 +67,11 @@ def test_constant_speed_stream_and_exit_after_duration(ros_env):
                                             "fluctuation_amplitudes_deg": [0.0, 0.0]}, 30, clock=True, diag=diag)
     assert rc == 0, out
     # its own count, published before it exits: what it sent, readings skipped when it was too late
-    assert diag and int(diag[-1]["published"]) == _count(out, "messages published")
+    assert diag and int(diag[-1]["published"]) == _count(out, "readings published")
     assert int(diag[-1]["published"]) + int(diag[-1]["skipped_late"]) == 1499   # the 1 ms grid below 1.5 s
     assert diag[-1]["stamps"] == "grid" and float(diag[-1]["stamp_period_s"]) == pytest.approx(1e-3)
     assert "duration 1.5 s reached" in out
-    published = _count(out, "messages published")
+    published = _count(out, "readings published")
     # a 1 kHz timer never publishes more than 1 + 1500 in 1.5 s (a loaded machine publishes fewer),
     # and nothing is lost on the way or sent after the end: stamps span at most the duration
     assert 300 <= len(msgs) <= published <= 1501, (len(msgs), published)
@@ -119,7 +119,7 @@ def test_imperfections_on_demand(ros_env):
                                           "jump_at_s": 0.7, "jump_deg": -20.0}, 30)
     assert rc == 0, out
     # the node's own counts: ~10 % of the ticks silent (stall), then ~20 % dropped: ~28 % of the ticks
-    published, dropped = _count(out, "messages published"), _count(out, "dropped on purpose")
+    published, dropped = _count(out, "readings published"), _count(out, "dropped on purpose")
     assert 0.15 <= dropped / (published + dropped) <= 0.45, (published, dropped)
     assert 0.8 * published <= len(msgs) <= published
     nan = [m for m in msgs if math.isnan(m[2])]

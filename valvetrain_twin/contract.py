@@ -88,7 +88,11 @@ RECORD_DEPTH = {"sensor": 10000, "samples": 2000, "latched": 100, "diagnostics":
 
 TOPICS: tuple[Topic, ...] = (
     Topic("crank_angle", "sensor_msgs/msg/JointState", "sensor",
-          "joint 'crankshaft': position = unwrapped crank angle [rad], velocity [rad/s]; header.stamp"),
+          "one encoder reading a message: joint 'crankshaft': position = unwrapped crank angle [rad], "
+          "velocity [rad/s]; header.stamp = the reading's instant"),
+    Topic("crank_readings", "std_msgs/msg/Float64MultiArray", "sensor",
+          "several encoder readings a message (the same content as crank_angle, in time order): N x 3 "
+          "time [s], crank_angle [rad], crank_speed [rad/s] (NaN: unknown); an encoder publishes one of the two"),
     Topic("valvetrain/samples", "std_msgs/msg/Float64MultiArray", "samples",
           "block of N samples x C channels at uniform cam-angle spacing (see CHANNELS)"),
     Topic("valvetrain/joint_states", "sensor_msgs/msg/JointState", "sensor",
@@ -107,3 +111,40 @@ TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 
 #: joint names in crank_angle and valvetrain/joint_states
 CRANK_JOINT = "crankshaft"
+
+#: the two topics a crank reading arrives on (sim_node, the recorder, ``analyze`` and ``replay`` take both)
+CRANK_TOPICS: tuple[str, ...] = ("crank_angle", "crank_readings")
+#: columns of one reading in a ``crank_readings`` batch (``layout`` as a sample block: dim[0] "reading")
+CRANK_READING_CHANNELS: tuple[tuple[str, str], ...] = (("time", "s"), ("crank_angle", "rad"),
+                                                       ("crank_speed", "rad/s"))
+
+
+def crank_batch_label() -> str:
+    """``layout.dim[1].label`` of a ``crank_readings`` message: ``"time[s],crank_angle[rad],crank_speed[rad/s]"``."""
+    return channel_label(CRANK_READING_CHANNELS)
+
+
+def parse_crank_batch(msg):
+    """The (N, 3) float64 array (time [s], crank angle [rad], crank speed [rad/s]) of a ``crank_readings``
+    message (an rclpy or a rosbags ``Float64MultiArray``). Raises ``ValueError`` naming what is wrong
+    when the layout does not describe the data or the columns are not the contract's (checked by name,
+    so that the columns may come in any order)."""
+    import numpy as np
+
+    dims = list(msg.layout.dim)
+    if len(dims) != 2:
+        raise ValueError(f"layout has {len(dims)} dims, expected 2 (reading, channel)")
+    n, c = int(dims[0].size), int(dims[1].size)
+    names = [x for x, _ in parse_channel_label(dims[1].label)]
+    if len(names) != c:
+        raise ValueError(f"channel label {dims[1].label[:80]!r} names {len(names)} columns, dim[1].size is {c}")
+    want = [x for x, _ in CRANK_READING_CHANNELS]
+    missing = [x for x in want if x not in names]
+    if missing:
+        raise ValueError(f"no column {missing[0]!r} (label {dims[1].label[:80]!r})")
+    off = int(msg.layout.data_offset)
+    data = np.asarray(msg.data, dtype=np.float64)
+    if n < 0 or c <= 0 or data.size < off + n * c:
+        raise ValueError(f"layout {n} x {c} at offset {off} needs {off + n * c} values, data has {data.size}")
+    a = data[off:off + n * c].reshape(n, c)
+    return a if names[:3] == want else a[:, [names.index(x) for x in want]]

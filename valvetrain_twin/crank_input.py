@@ -186,6 +186,16 @@ class CrankInputGuard:
     def stalled(self) -> bool:
         return self._stalled
 
+    def level(self, wall_now: float | None = None) -> str:
+        """The level of :meth:`status` alone (cheap: called once per crank message)."""
+        if self.readings == 0:
+            return "STALE"
+        if wall_now is not None and self.last_input_wall is not None and wall_now - self.last_input_wall > self.stale_s:
+            return "STALE"
+        if self._stalled:
+            return "WARN"
+        return "WARN" if any(self.counts.values()) else "OK"
+
     def status(self, wall_now: float | None = None) -> tuple[str, str, dict]:
         """(level, message, key-values) of the input: STALE when silent for ``stale_s`` (needs
         ``wall_now`` and the ``wall`` of readings), WARN while stalled or after faults, else OK."""
@@ -194,9 +204,9 @@ class CrankInputGuard:
         if self.last_fault:
             values["last_fault"] = f"{self.last_fault}: {self.last_fault_detail}"
         if self.readings == 0:
-            return "STALE", "no crank_angle input yet", values
+            return "STALE", "no crank reading yet", values
         if wall_now is not None and self.last_input_wall is not None and wall_now - self.last_input_wall > self.stale_s:
-            return "STALE", f"no crank_angle input for {wall_now - self.last_input_wall:.1f} s", values
+            return "STALE", f"no crank reading for {wall_now - self.last_input_wall:.1f} s", values
         if self._stalled:
             return "WARN", "crank angle stalled", values
         if any(v for v in self.counts.values()):

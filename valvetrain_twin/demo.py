@@ -525,9 +525,11 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
 
         # wait until sim_node listens to the crank and the monitor (if any) to the samples
         # samples: this listener + monitor; crank_angle: sim; + what extra processes wait for
+        # the crank's topic: one reading a message (crank_angle) or several (crank_readings)
+        crank_topic = "crank_readings" if int(cparams.get("readings_per_message", 1) or 1) > 1 else "crank_angle"
         expected: dict[str, list[str]] = {
             "valvetrain/samples": ["twin_demo"] + (["monitor_node"] if monitor else []),
-            "crank_angle": ["sim_node"]}     # the monitor reads the speed from the samples (crank_status off)
+            crank_topic: ["sim_node"]}     # the monitor reads the speed from the samples (crank_status off)
         for s in specs:
             for topic in s.waits_for:
                 expected.setdefault(topic, []).append(s.name)
@@ -582,9 +584,9 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
             raise TwinError(f"demo: {', '.join(absent) or 'the nodes'} not up after {ready.waited:.0f} s ({why}); "
                             f"missing subscribers: {'; '.join(ready.missing)}" + ("\n" + "\n".join(logs) if logs else ""),
                             f"see the logs in {out}")
-        # the crank's profile clock starts once sim_node and monitor_node (both subscribe crank_angle)
-        # are matched to it: otherwise the first seconds of the profile can be lost to discovery
-        cparams["wait_for_subscribers"] = need["crank_angle"]
+        # the crank's profile clock starts once its subscribers (sim_node, the recorder) are matched to
+        # it: otherwise the first seconds of the profile can be lost to discovery
+        cparams["wait_for_subscribers"] = need[crank_topic]
         crank = _Child(node_spec("crank_publisher", "crank_publisher", params, cparams, required=False), env, out)
         children.append(crank)
         wall = duration / time_scale

@@ -26,7 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..contract import CHANNEL_INDEX, CHANNEL_NAMES, CHANNELS, TOPICS, parse_channel_label
+from ..contract import CHANNEL_INDEX, CHANNEL_NAMES, CHANNELS, CRANK_TOPICS, TOPICS, parse_channel_label, parse_crank_batch
 from ..errors import BagError
 from ..units import cam_rad_s_to_engine_rpm
 
@@ -91,9 +91,11 @@ def load_bag(path: str | Path) -> BagData:
                     role[n] = t.name
                 break
     found = set(role.values())
-    for t in ("valvetrain/samples", "crank_angle"):
-        if t not in found:
-            warnings.append(f"topic {t!r} ({want[t].type}) is missing from the bag")
+    if "valvetrain/samples" not in found:
+        warnings.append(f"topic 'valvetrain/samples' ({want['valvetrain/samples'].type}) is missing from the bag")
+    if not found & set(CRANK_TOPICS):
+        warnings.append("no crank readings in the bag (topic 'crank_angle', sensor_msgs/msg/JointState, or "
+                        "'crank_readings', std_msgs/msg/Float64MultiArray)")
     if not role:
         typed = [w for w in warnings if " has type " in w]
         raise BagError(f"bag {str(path)!r} has none of the twin's topics (it has: {', '.join(topics) or 'none'}"
@@ -108,6 +110,7 @@ def load_bag(path: str | Path) -> BagData:
     diags: list[tuple[float, str, str]] = []
     status_values: dict[str, tuple[float, dict]] = {}
     crank: list[tuple[float, float, float]] = []
+    crank_bad, crank_why = 0, ""
     n = 0
     layouts_bad = 0
     colmaps: dict[str, list[tuple[int, int]]] = {}
@@ -176,6 +179,15 @@ def load_bag(path: str | Path) -> BagData:
                               float(msg.velocity[i]) if len(msg.velocity) > i else math.nan))
             except (ValueError, IndexError):
                 pass
+        elif r == "crank_readings":
+            try:
+                crank.extend(map(tuple, parse_crank_batch(msg).tolist()))
+            except ValueError as exc:
+                crank_bad += 1
+                crank_why = str(exc)
+    if crank_bad:
+        warnings.append(f"{crank_bad} crank_readings message(s) with a layout that does not match their data "
+                        f"({crank_why}): skipped")
     warnings.extend(w for w in reader.warnings if w not in warnings)
     if layouts_bad:
         warnings.append(f"{layouts_bad} sample blocks with a layout that does not match their data: skipped")
@@ -505,12 +517,11 @@ def completeness(bag: BagData, spacing_rad: float | None = None, published: dict
     for k, v in (published or {}).items():
         if v is not None:
             pub[k] = v
-    rec_count = lambda topic: sum(n for name, (_t, n) in bag.topics.items() if _match(name, topic))  # noqa: E731
     out: dict[str, Any] = {"published": pub}
 
     # ---- crank readings: stamp gaps against the publisher's grid
     ct = bag.crank[:, 0] if bag.crank.size else np.zeros(0)
-    n_crank = rec_count("crank_angle")
+    n_crank = int(bag.crank.shape[0])   # readings, whether one (crank_angle) or several (crank_readings) a message
     d = np.diff(ct)
     grid = pub.get("crank_period_s")
     period = grid or (float(np.median(d[d > 0])) if (d > 0).any() else None)
@@ -591,7 +602,7 @@ def completeness(bag: BagData, spacing_rad: float | None = None, published: dict
     problems = (bool(holes) or bool(before_first) or any(bool(m) for m in known)
                 or bool(out["recorder"]["dropped"]) or bool(out["recorder"]["lost_in_middleware"]))
     # a count the bag cannot check: the topic was recorded but its publisher's count is not in the bag
-    unchecked = [name for name, n, p in (("crank_angle", n_crank, pub.get("crank")), ("samples", n_blocks, pub.get("blocks")),
+    unchecked = [name for name, n, p in (("crank", n_crank, pub.get("crank")), ("samples", n_blocks, pub.get("blocks")),
                                          ("events", n_ev, pub.get("events"))) if n and p is None]
     out["unchecked"] = unchecked
     #: True: every published message is in the bag; False: some are missing (see lines); None: no hole
@@ -629,7 +640,7 @@ def completeness_lines(c: dict) -> list[str]:
     per = f"{cr['stamp_period_s'] * 1e3:.3g} ms" if cr.get("stamp_period_s") else "?"
     unexplained = (cr["readings_in_gaps"] or 0) > cr["not_sent_by_publisher"] if cr.get("stamps_on_grid") else cr["gaps"]
     if cr["missing"] or unexplained:
-        txt = f"  crank_angle: {_of(cr['recorded'], cr['published'])} readings recorded"
+        txt = f"  crank: {_of(cr['recorded'], cr['published'])} readings recorded"
         if cr["missing"]:
             txt += f", {cr['missing']:,} missing"
         if cr["gaps"]:
@@ -642,7 +653,7 @@ def completeness_lines(c: dict) -> list[str]:
             txt += f"; {cr['not_sent_by_publisher']:,} not sent by the publisher itself (late or imperfections)"
         L.append(txt)
     elif cr["gaps"]:
-        L.append(f"  crank_angle: all {cr['recorded']:,} published readings recorded (its {cr['gaps']} stamp gap(s) are "
+        L.append(f"  crank: all {cr['recorded']:,} published readings recorded (its {cr['gaps']} stamp gap(s) are "
                  f"the {cr['not_sent_by_publisher']:,} readings the publisher did not send: late or imperfections)")
     if sm["samples_missing"] or sm["holes"] or sm["missing_before_first_block"] or sm["blocks_missing"]:
         txt = (f"  samples: {_of(sm['samples_recorded'], sm['samples_published'])} recorded"

@@ -18,6 +18,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..contract import CRANK_TOPICS
+
 _installed: dict = {}
 
 
@@ -44,7 +46,7 @@ def _recorder_process(ctx):
     if _installed.get("rerun", "off") != "off":
         argv += ["-p", f"rerun:={_installed['rerun']}"]
     return [ProcessSpec("recorder", argv, required=True,
-                        waits_for=("valvetrain/samples", "crank_angle"))]
+                        waits_for=("valvetrain/samples", *CRANK_TOPICS))]
 
 
 def _post_run(ctx, summary: dict) -> dict | None:

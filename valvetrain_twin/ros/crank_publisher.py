@@ -2,7 +2,11 @@
 
 Publishes ``crank_angle`` (``sensor_msgs/JointState``, joint ``crankshaft``: position = unwrapped
 crank angle [rad], velocity = crank speed [rad/s], ``header.stamp`` = sample instant) at ``rate_hz``
-and, when ``publish_clock``, ``/clock`` (``rosgraph_msgs/Clock``) so that other nodes may run with
+— or, with ``readings_per_message`` N > 1, the same readings N at a time on ``crank_readings``
+(``std_msgs/Float64MultiArray``, N x 3: time [s], angle [rad], speed [rad/s]; the layout of
+:func:`valvetrain_twin.contract.parse_crank_batch`), one message when the N-th reading's instant
+has come: the encoder's rate with 1/N of the messages (each DDS message costs every process on the
+path about as much as its content; the first reading of a batch waits (N-1)/``rate_hz``) — and, when ``publish_clock``, ``/clock`` (``rosgraph_msgs/Clock``) so that other nodes may run with
 ``use_sim_time``. The signal (speed profile, firing-order fluctuation, imperfections) is the ROS-free
 :class:`valvetrain_twin.crank_profile.CrankSignal`; this node only samples it on a timer.
 
@@ -47,9 +51,10 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .. import crank_profile as cp
-from ..contract import CRANK_JOINT
+from ..contract import CRANK_JOINT, CRANK_READING_CHANNELS, crank_batch_label
 from ..errors import ConfigError
 from .common import declare, diag_array, diag_status, qos_profile, run_node
 
@@ -61,7 +66,10 @@ class CrankPublisher(Node):
         super().__init__("crank_publisher", **kwargs)
         ro = dict(read_only=True)
         g = lambda *a, **k: declare(self, *a, **{**ro, **k})  # noqa: E731
-        rate = g("rate_hz", 1000.0, "publication rate of crank_angle [Hz, wall time]", lo=1.0, hi=20000.0)
+        rate = g("rate_hz", 1000.0, "encoder readings per second [Hz, wall time]", lo=1.0, hi=20000.0)
+        self.batch = int(g("readings_per_message", 1, "readings a message: 1 = crank_angle (sensor_msgs/JointState), "
+                           "N > 1 = crank_readings (std_msgs/Float64MultiArray, N x 3), a message every N readings",
+                           lo=1, hi=1000))
         profile = g("profile", "sweep", "speed profile: constant | ramp | sweep | steps | csv",
                     constraints="one of " + ", ".join(cp.PROFILE_NAMES))
         kw = dict(
@@ -110,7 +118,15 @@ class CrankPublisher(Node):
             cp.build_profile(profile)  # raises ConfigError with did-you-mean
         self.signal = cp.CrankSignal(cp.build_profile(profile, **kw), orders, amps, imp, seed=seed)
 
-        self.pub = self.create_publisher(JointState, "crank_angle", qos_profile("sensor"))
+        self.topic = "crank_angle" if self.batch == 1 else "crank_readings"
+        self.pub = self.create_publisher(JointState if self.batch == 1 else Float64MultiArray, self.topic,
+                                         qos_profile("sensor"))
+        self._buf: list[tuple[float, float, float]] = []       # readings of the batch being filled
+        self._batch_msg = Float64MultiArray()
+        self._batch_msg.layout.dim = [MultiArrayDimension(label="reading", size=0, stride=0),
+                                      MultiArrayDimension(label=crank_batch_label(), size=len(CRANK_READING_CHANNELS),
+                                                          stride=len(CRANK_READING_CHANNELS))]
+        self.messages = 0         # DDS messages sent (= readings published when readings_per_message is 1)
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         if self.publish_clock:
             from rosgraph_msgs.msg import Clock
@@ -140,7 +156,8 @@ class CrankPublisher(Node):
         self.get_logger().info(
             f"profile {profile}: {p.speeds.min() * 30 / 3.141592653589793:.0f}-"
             f"{p.speeds.max() * 30 / 3.141592653589793:.0f} rpm over {p.end_time:g} s, {rate:g} Hz, "
-            f"time_scale {self.time_scale:g}, duration {self.duration:g} s"
+            f"time_scale {self.time_scale:g}, duration {self.duration:g} s, on {self.topic}"
+            + (f" ({self.batch} readings a message)" if self.batch > 1 else "")
             + (f", waiting for {self.wait_for} subscriber(s)" if self.wait_for else ""))
 
     def _start(self) -> None:
@@ -161,7 +178,7 @@ class CrankPublisher(Node):
                     self._tick()
                     self._stop.wait(0.01)
                     continue
-                wake = self._wall0 + self._k / self.rate   # wall time of the next instant
+                wake = self._wall0 + self._k_wake() / self.rate   # wall time of the next instant to send
                 d = wake - time.monotonic()
                 if d > 0 and self._stop.wait(d):
                     return
@@ -170,6 +187,11 @@ class CrankPublisher(Node):
             self.get_logger().error(f"encoder thread failed: {type(exc).__name__}: {exc}")
             self.exit_code = 1
             self.done = True
+
+    def _k_wake(self) -> int:
+        """The grid instant of the next wake-up: the next one, or with batches the one that fills the batch
+        (the thread sleeps through the others: one wake-up a message, not a reading)."""
+        return self._k + max(0, self.batch - 1 - len(self._buf))
 
     def _tick(self) -> None:
         """Publish every grid instant that has passed (the latest ``catch_up_s`` of them)."""
@@ -189,10 +211,11 @@ class CrankPublisher(Node):
         k_due = int(now_wall * self.rate + 1e-9)               # last instant whose wall time has come
         if k_due < self._k:
             return
+        k_wake = self._k_wake()                                 # the instant this wake-up was for
         oldest = max(self._k, k_due - int(self.catch_up * self.rate))
         if oldest > self._k:
             self.skipped += oldest - self._k
-        if k_due > oldest:
+        if k_due > max(oldest, k_wake):
             self.late_wakeups += 1
         for k in range(oldest, k_due + 1):
             t = k * dt
@@ -200,7 +223,7 @@ class CrankPublisher(Node):
                 self._finish()
                 return
             self._publish(t)
-            late = now_wall - k / self.rate
+            late = now_wall - max(k, k_wake) / self.rate    # a batch's readings wait for its last by design
             if late > 1.0 / self.rate:
                 self.late_readings += 1
                 if late > self.late_max:
@@ -222,6 +245,13 @@ class CrankPublisher(Node):
         if s is None:
             self.dropped += 1
             return
+        self.published += 1
+        if self.batch > 1:
+            ns = self._epoch0_ns + int(round(s.time * 1e9))   # as _stamp, in float seconds like stamp_to_sec
+            self._buf.append((ns // 1_000_000_000 + 1e-9 * (ns % 1_000_000_000), s.angle, s.speed))
+            if len(self._buf) >= self.batch:
+                self._send_batch()
+            return
         m = JointState()
         self._stamp(s.time, m.header.stamp)
         m.header.frame_id = "crank"
@@ -229,13 +259,25 @@ class CrankPublisher(Node):
         m.position = [s.angle]
         m.velocity = [s.speed]
         self.pub.publish(m)
-        self.published += 1
+        self.messages += 1
+
+    def _send_batch(self) -> None:
+        """Publish the readings gathered so far as one ``crank_readings`` message (nothing when none)."""
+        if not self._buf:
+            return
+        m, n, c = self._batch_msg, len(self._buf), len(CRANK_READING_CHANNELS)
+        m.layout.dim[0].size, m.layout.dim[0].stride = n, n * c
+        m.data = [x for r in self._buf for x in r]
+        self._buf = []
+        self.pub.publish(m)
+        self.messages += 1
 
     def status_values(self) -> dict:
         """Key-values of the ``crank_publisher: output`` diagnostics (see module docstring)."""
         t = self._t_last
         wall = t / self.time_scale
-        return {"published": self.published, "dropped_on_purpose": self.dropped, "skipped_late": self.skipped,
+        return {"published": self.published, "messages": self.messages, "readings_per_message": self.batch,
+                "topic": self.topic, "dropped_on_purpose": self.dropped, "skipped_late": self.skipped,
                 "late_readings": self.late_readings, "late_wakeups": self.late_wakeups,
                 "late_max_ms": round(self.late_max * 1e3, 3), "rate_hz": self.rate,
                 "achieved_rate_hz": round((self.published + self.dropped) / wall, 3) if wall > 0 else 0.0,
@@ -252,12 +294,13 @@ class CrankPublisher(Node):
                                          stamp=self.get_clock().now().to_msg()))
 
     def _finish(self) -> None:
+        self._send_batch()
         v = self.status_values()
         self._publish_diagnostics(final=True)
         self.done = True
         self.get_logger().info(
-            f"duration {self.duration:g} s reached: {self.published} messages published, {self.dropped} dropped on "
-            f"purpose, {self.skipped} skipped late; achieved {v['achieved_rate_hz']:.1f} Hz of {self.rate:g} Hz "
+            f"duration {self.duration:g} s reached: {self.published} readings published ({self.messages} messages), "
+            f"{self.dropped} dropped on purpose, {self.skipped} skipped late; achieved {v['achieved_rate_hz']:.1f} Hz of {self.rate:g} Hz "
             f"(stamps on the {v['stamp_period_s'] * 1e3:g} ms grid); {v['late_readings']} readings published late "
             f"in {self.late_wakeups} late wake-ups, the latest {v['late_max_ms']:.1f} ms; exiting")
         # the last diagnostics (the run's counts) reach the subscribers before the process ends
@@ -271,9 +314,11 @@ class CrankPublisher(Node):
         self._stop.set()
         if self._thread is not threading.current_thread():
             self._thread.join(5.0)
+        if not self._thread.is_alive():
+            self._send_batch()   # the readings of a batch not yet full are published, not lost
         if not self.done and self._wall0 is not None:
-            self.get_logger().info(f"stopping: {self.published} messages published, {self.dropped} dropped on "
-                                   f"purpose, {self.skipped} skipped late, {self.late_wakeups} late wake-ups")
+            self.get_logger().info(f"stopping: {self.published} readings published ({self.messages} messages), "
+                                   f"{self.dropped} dropped on purpose, {self.skipped} skipped late, {self.late_wakeups} late wake-ups")
 
 
 def main(args: list[str] | None = None) -> int:

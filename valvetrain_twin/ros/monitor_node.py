@@ -42,7 +42,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
-from ..contract import CRANK_JOINT
+from ..contract import CRANK_JOINT, parse_crank_batch
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
@@ -75,7 +75,7 @@ class MonitorNode(Node):
         self.hardware_id = str(declare(self, "hardware_id", NODE_PARAMS["hardware_id"][0],
                                        NODE_PARAMS["hardware_id"][3], read_only=True))
         self.max_logs = int(declare(self, "max_event_logs_per_s", *_np("max_event_logs_per_s"), read_only=True))
-        self.crank_status = bool(declare(self, "crank_status", False, "also subscribe crank_angle to show the crank "
+        self.crank_status = bool(declare(self, "crank_status", False, "also subscribe crank_angle / crank_readings to show the crank "
                                          "speed and input age in the status (costs a callback per crank message; "
                                          "the engine speed is shown from the samples either way)", read_only=True))
         cfg = MonitorConfig.from_params(values, path="monitor_node")   # ConfigError -> exit 2, one line
@@ -88,6 +88,7 @@ class MonitorNode(Node):
         self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
         if self.crank_status:
             self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
+            self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"))
         self.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -146,6 +147,16 @@ class MonitorNode(Node):
             return
         self._crank_speed = w
         self._crank_wall = time.monotonic()
+
+    def _on_crank_batch(self, msg: Float64MultiArray) -> None:
+        try:
+            a = parse_crank_batch(msg)
+        except ValueError as exc:
+            self._warn_once("crank", f"crank_readings message ignored: {exc}")
+            return
+        if len(a):
+            self._crank_speed = float(a[-1, 2])
+            self._crank_wall = time.monotonic()
 
     def _on_derived(self, msg: String) -> None:
         try:

@@ -1,6 +1,8 @@
 """``sim_node`` — crank angle in, valvetrain samples out.
 
-Subscribes ``crank_angle`` (``sensor_msgs/JointState``, joint ``crankshaft``), checks every reading
+Subscribes ``crank_angle`` (``sensor_msgs/JointState``, joint ``crankshaft``, one reading a message)
+and ``crank_readings`` (``std_msgs/Float64MultiArray``, several readings a message: the encoder
+publishes on one of the two; the samples of a batch are sent when it has been run), checks every reading
 with :class:`valvetrain_twin.crank_input.CrankInputGuard`, advances the dynamics
 (:class:`valvetrain_twin.dynamics.Stepper`) to cam angle θ = crank angle / 2 and publishes:
 
@@ -61,7 +63,7 @@ from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from ..config import MAX_ENGINE_RPM, load_config
-from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label
+from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
 from ..crank_input import CrankInputGuard
 from ..live_sim import LiveSim
 from ..dynamics.stepper import SPACING_RANGE_DEG
@@ -188,6 +190,9 @@ class SimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
+        self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
+                                                  qos_profile("sensor"))
+        self._restarted = False
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
 
@@ -200,7 +205,7 @@ class SimNode(Node):
         self.dropped_nonfinite_rows = 0
         self._logged: set[str] = set()
         self._last_level = ""
-        self.create_timer(max(self.block_delay, 0.002), self._flush_if_old)
+        self.create_timer(max(self.block_delay, 0.02), self._flush_if_old)  # input stopped: the rest goes out
         self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
         self._publish_derived()
         d = self._derived()
@@ -363,6 +368,7 @@ class SimNode(Node):
             self.get_logger().warning(f"crank input: {text} (logged once; counted in diagnostics)")
 
     def _on_crank(self, msg: JointState) -> None:
+        """One reading (``crank_angle``)."""
         try:
             i = list(msg.name).index(CRANK_JOINT) if len(msg.name) else 0
             phi = float(msg.position[i])
@@ -370,7 +376,21 @@ class SimNode(Node):
         except (ValueError, IndexError):
             self._log_once("malformed", f"message without joint {CRANK_JOINT!r} position ignored")
             return
-        t = stamp_to_sec(msg.header.stamp)
+        self._feed(stamp_to_sec(msg.header.stamp), phi, w)
+        self._after_input(batch=False)
+
+    def _on_crank_batch(self, msg: Float64MultiArray) -> None:
+        """Several readings (``crank_readings``), fed in order; the samples are sent at the end of the message."""
+        try:
+            a = parse_crank_batch(msg)
+        except ValueError as exc:
+            self._log_once("malformed", f"crank_readings message ignored: {exc}")
+            return
+        for t, phi, w in a.tolist():
+            self._feed(t, phi, None if w != w else w)   # NaN speed: from the angle steps
+        self._after_input(batch=True)
+
+    def _feed(self, t: float, phi: float, w: float | None) -> None:
         r = self.live.feed(t, phi, w, wall=time.monotonic())
         d = r.decision
         if d.fault:
@@ -380,12 +400,22 @@ class SimNode(Node):
         if r.restart is not None:
             self._flush()  # a block never spans a restart
             self.pub_events.publish(json_msg(r.restart.to_event()))
+            self._restarted = True
         for block in r.blocks:
             self._add(block)
         if r.error:
             self._log_once("sim_error", f"dynamics failed ({r.error}); restarting at the next reading")
             self._pending, self._pending_n = [], 0
-        if self.guard.status(time.monotonic())[0] != self._last_level or r.restart is not None:
+
+    def _after_input(self, batch: bool) -> None:
+        """Once per message: the pending samples go out once they span ``block_max_delay_s`` of sample
+        time (a batch, or a slow encoder's reading, at once: waiting for the next message would only add
+        its period to the latency); diagnostics at once when the input's level changed."""
+        p = self._pending
+        if p and (batch or p[-1][-1, _I["time"]] - p[0][0, _I["time"]] >= self.block_delay):
+            self._flush()
+        if self._restarted or self.guard.level(time.monotonic()) != self._last_level:
+            self._restarted = False
             self._publish_diagnostics()
 
     # ----------------------------------------------------------------------------------- output
