@@ -467,13 +467,22 @@ def main(argv=None):
         mean_block = int(round(main_res.get("mean_block", 64)))
         sizes = [mean_block] + ([int(round(best_block))] if args.search > 0 and int(round(best_block)) != mean_block
                                 else [])
+        twin_cpu = sum(cpu.values())
     finally:
         stop(*procs.values())
     if args.raw > 0:
         print(f"\n== raw rclpy, same run, same QoS and executor ({args.raw:g} s each) ==")
-        for kind, n in [("block", n) for n in sizes] + [("jointstate", 1)]:
+        raws = {}
+        crank_kind = ("jointstate", 1) if args.batch == 1 else ("block", max(1, round(args.batch * 3 / N_CHANNELS)))
+        for kind, n in [("block", n) for n in sizes] + [("jointstate", 1)] + ([crank_kind] if args.batch > 1 else []):
             r = raw_rate(bench, env, kind, n, args.raw)
+            raws[(kind, n)] = r
             per = n if kind == "block" else 1
+            if args.batch > 1 and (kind, n) == crank_kind and n not in sizes:
+                print(f"crank batch ({n} x {N_CHANNELS} doubles, the size of {args.batch} readings): publish "
+                      f"{r['publish_per_s']:.0f} msg/s, deliver {r['deliver_per_s']:.0f} msg/s, lost {r['lost']} of "
+                      f"{r['sent']}")
+                continue
             print(f"{kind} ({n} x {N_CHANNELS} doubles)" if kind == "block" else "JointState (crank message)",
                   f": publish {r['publish_per_s']:.0f} msg/s, deliver {r['deliver_per_s']:.0f} msg/s "
                   f"({r['deliver_per_s'] * per:.0f} samples/s), lost {r['lost']} of {r['sent']}, "
@@ -498,6 +507,21 @@ def main(argv=None):
                           + f" (+ crank_publisher {100 * fixed:.0f} % of a core at any rate)")
                     print(f"  -> on {cores} cores at 100 % CPU the twin carries at most {cap:.0f} samples/s: "
                           f"raw / that = {raw_sps / cap:.2f}, the smallest ratio reachable on this machine")
+        # the twin's DDS messages at raw rclpy's CPU per message: the messaging floor under its CPU
+        rb, rc = raws.get(("block", mean_block)), raws.get(crank_kind)
+        if rb and rc:
+            n_crank_subs = 1 + bool(args.record)                         # sim_node (+ the recorder)
+            n_block_subs = (not args.no_monitor) + bool(args.record)      # monitor (+ the recorder)
+            crank_ps = 1000.0 / args.batch
+            blocks_ps = main_res.get("blocks", 0) / args.duration
+            floor = 100.0 * (crank_ps * (rc["pub_cpu_per_msg"] + n_crank_subs * rc["sub_cpu_per_msg"])
+                             + blocks_ps * (rb["pub_cpu_per_msg"] + n_block_subs * rb["sub_cpu_per_msg"]))
+            print(f"raw rclpy cost per message, same run: crank message publish {1e6 * rc['pub_cpu_per_msg']:.0f} µs + "
+                  f"take {1e6 * rc['sub_cpu_per_msg']:.0f} µs CPU; block of {mean_block} publish "
+                  f"{1e6 * rb['pub_cpu_per_msg']:.0f} µs + take {1e6 * rb['sub_cpu_per_msg']:.0f} µs")
+            print(f"  the twin's {crank_ps:.0f} crank messages/s to {n_crank_subs} and {blocks_ps:.0f} blocks/s to "
+                  f"{n_block_subs} subscriber(s) at that cost: {floor:.0f} % of one core, of the twin's "
+                  f"{twin_cpu:.0f} % (twin / raw messaging = {twin_cpu / floor:.1f})")
     bench.node.destroy_node()
 
 

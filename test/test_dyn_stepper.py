@@ -250,3 +250,26 @@ def test_spacing_that_does_not_divide_360_reads_a_multi_revolution_table(vt, mon
     # the same up to float rounding of the angle (k·Δθ against (k mod N)·Δθ): 1e-10 of each channel's range
     scale = np.maximum(np.abs(rows[1]).max(axis=0), 1e-30)
     assert np.all(np.abs(rows[0] - rows[1]).max(axis=0) <= 1e-10 * scale)
+
+
+def test_torsion_step_kept_per_speed_gives_the_rebuilt_result(vt, monkeypatch):
+    """The torsion step coefficients kept per quantised speed (a crank ripple revisits a few bins
+    every revolution) give bit for bit what a rebuild at every speed change gives; the cache is bounded."""
+    from valvetrain_twin.dynamics import stepper as mod
+
+    def run():
+        st = Stepper(vt, "ohc", 0.5)
+        st.reset(0.0, W, 0.0)
+        th, out = 0.0, []
+        for i in range(400):                      # ±1.5 % ripple: several speed bins, revisited
+            th += 3.0 * math.pi / 180.0
+            out.append(st.advance(th, W * (1.0 + 0.015 * math.sin(0.9 * i))))
+        return np.vstack(out), st
+
+    kept, st = run()
+    assert 5 < len(st._tor_cache) <= mod.TOR_CACHE
+    monkeypatch.setattr(mod, "TOR_CACHE", 0)      # every entry evicted at once: a rebuild at every change
+    rebuilt, st0 = run()
+    assert len(st0._tor_cache) == 0
+    assert np.array_equal(kept, rebuilt)
+    assert np.ptp(kept[:, C["drive_torque"]]) > 1.0   # the torsion channel moves (the test can see it)

@@ -23,6 +23,8 @@ from .models import MODELS, build_model
 TWO_PI = 2.0 * math.pi
 _C = CHANNEL_INDEX
 MAX_REVS_PER_CALL = 200
+#: quantised speeds whose torsion step coefficients are kept (8 floats each)
+TOR_CACHE = 4096
 #: columns of the kernel's sample rows (run_block writes all 14 channels)
 _OUT_COLS = np.array([CHANNEL_INDEX[c] for c in ("time", "cam_angle", "cam_speed", "valve_lift", "valve_velocity",
                                                  "valve_acceleration", "kinematic_lift", "contact_force",
@@ -235,6 +237,7 @@ class Stepper:
         self._has_tor = m.torsion is not None
         self._tor = np.zeros(10)
         self._tor_om = None
+        self._tor_cache: OrderedDict = OrderedDict()   # ω_q -> the 8 step coefficients (LRU, TOR_CACHE entries)
         if self._has_tor:
             I1, ct, kt = m.torsion
             At = np.array([[[0.0, 1.0], [-kt / I1, -ct / I1]]])
@@ -518,7 +521,15 @@ class Stepper:
 
     def _torsion_table(self, omega: float) -> None:
         """Exact first-order-hold step of the torsion cascade I1 φ̈ + c_t φ̇ + k_t φ = −T_load at the
-        output sample step hs = spacing/ω (the shaft torque k_t·φ + c_t·φ̇ is the drive-torque channel)."""
+        output sample step hs = spacing/ω (the shaft torque k_t·φ + c_t·φ̇ is the drive-torque channel).
+        Kept per quantised speed (LRU): a crank ripple moves ω across a few bins every revolution, and a
+        rebuild (~25 µs) cost more than the step of a 1 ms reading's samples."""
+        hit = self._tor_cache.get(omega)
+        if hit is not None:
+            self._tor_cache.move_to_end(omega)
+            self._tor[:8] = hit
+            self._tor_om = omega
+            return
         hs = math.radians(self.spacing_deg) / omega
         As, Bs, sc = self._tor_bal
         P, H, E0, T = self._tor_work           # T unused here (E0 is not needed): zeros
@@ -529,3 +540,6 @@ class Stepper:
         t[0], t[1], t[2], t[3] = P[0, 0, 0, 0], P[0, 0, 0, 1], P[0, 0, 1, 0], P[0, 0, 1, 1]
         t[4], t[5], t[6], t[7] = G0[0], G1[0], G0[1], G1[1]
         self._tor_om = omega
+        self._tor_cache[omega] = t[:8].copy()
+        if len(self._tor_cache) > TOR_CACHE:
+            self._tor_cache.popitem(last=False)
