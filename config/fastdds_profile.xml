@@ -8,7 +8,14 @@
   segment: 8 MiB instead of 512 KiB. A sample block of 3214 samples x 14 channels is 360 kB, so the
   default segment holds one block: at 1 kHz with two readers (monitor and recorder) delivery then
   stalls (measured with bare rclpy, 1 kHz, two subscribers: p99 16 ms at 360 kB, 200 ms and losses
-  at 720 kB; with 8 MiB: p99 0.85 ms and 0.93 ms). UDPv4 stays for discovery and other hosts.
+  at 720 kB; with 8 MiB: p99 0.85 ms and 0.93 ms).
+
+  Reachable from this host only: UDPv4 (discovery, and data where shared memory is not used) is
+  limited to the loopback interface. Without the allowlist the sockets bind to every interface: a
+  participant on another interface (eth0, UDP only, unicast initial peer) discovered sim_node and
+  crank_publisher and received 1,810 sample blocks in 12 s, whatever ROS_AUTOMATIC_DISCOVERY_RANGE
+  said; with it, none (test/test_dds_profile.py repeats this). To open the twin to a bench network,
+  use config/fastdds_profile_network.xml (README, "Middleware").
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -21,6 +28,11 @@
       <transport_descriptor>
         <transport_id>valvetrain_twin_udp4</transport_id>
         <type>UDPv4</type>
+        <interfaces>
+          <allowlist>
+            <interface name="lo"/>
+          </allowlist>
+        </interfaces>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="valvetrain_twin" is_default_profile="true">

@@ -47,13 +47,14 @@ from ..errors import ConfigError, InputError, TwinError
 __all__ = [
     "qos_profile", "pack_block", "unpack_block", "stamp_to_sec", "sec_to_stamp", "diag_status",
     "diag_array", "json_msg", "parse_json_msg", "make_executor", "spin_until", "Shutdown", "run_node",
-    "LEVELS", "declare", "level_name", "use_twin_dds_profile", "DDS_PROFILE_FILE",
+    "LEVELS", "declare", "level_name", "use_twin_dds_profile", "DDS_PROFILE_FILE", "dds_exposure",
 ]
 
 # ------------------------------------------------------------------------------------ middleware
 
 #: the twin's Fast DDS participant profile (shipped in config/, installed to share/valvetrain_twin/config)
-DDS_PROFILE_FILE = "fastdds_profile.xml"
+DDS_PROFILE_FILE = "fastdds_profile.xml"               # loopback only (the default)
+DDS_NETWORK_PROFILE_FILE = "fastdds_profile_network.xml"  # every interface (a bench network)
 _PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 
@@ -85,6 +86,30 @@ def use_twin_dds_profile(environ=None) -> str | None:
         return None
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = path
     return path
+
+
+def dds_exposure(environ=None) -> str:
+    """One line saying where this process's DDS participant can be reached (logged by every node at
+    start): the twin's loopback-only profile, the bench-network profile, the user's own profile, or
+    another RMW's defaults; with the domain and the discovery range."""
+    import os
+
+    env = os.environ if environ is None else environ
+    dom = f"ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0') or '0'}, discovery range " \
+          f"{env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or 'SUBNET (default)'}"
+    rmw = env.get("RMW_IMPLEMENTATION", "")
+    if rmw and "fastrtps" not in rmw and "fastdds" not in rmw:
+        return f"DDS: {rmw} with its own transports and interfaces ({dom})"
+    path = env.get("FASTDDS_DEFAULT_PROFILES_FILE") or env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or ""
+    name = os.path.basename(path)
+    if name == DDS_PROFILE_FILE:
+        return f"DDS: reachable from this host only (loopback; {path}; {dom})"
+    if name == DDS_NETWORK_PROFILE_FILE:
+        return (f"DDS: reachable on every interface ({path}): any host on the domain can subscribe and set "
+                f"parameters ({dom})")
+    if path:
+        return f"DDS: the Fast DDS profile {path} decides the interfaces ({dom})"
+    return f"DDS: Fast DDS defaults, reachable on every interface ({dom})"
 
 
 # --------------------------------------------------------------------------------------------- QoS
@@ -428,6 +453,7 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: st
         except TwinError as exc:
             print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
             return 2
+        node.get_logger().info(dds_exposure())
         executor = make_executor(executor_kind)
         executor.add_node(node)
         spin_until(executor, lambda: stop.requested or bool(getattr(node, "done", False)))

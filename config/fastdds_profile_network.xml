@@ -1,0 +1,38 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  Fast DDS participant profile of valvetrain_twin for a bench network: as config/fastdds_profile.xml
+  (the default, loopback only) without the interface allowlist, so that UDPv4 uses every interface
+  and other hosts on the ROS_DOMAIN_ID reach the nodes (and may set their parameters). Choose it with
+      export FASTDDS_DEFAULT_PROFILES_FILE=<share>/valvetrain_twin/config/fastdds_profile_network.xml
+  and, on a network you do not own, ROS 2 security (README, "Middleware").
+
+  The one change from Fast DDS's built-in transports (shared memory + UDPv4) is the shared-memory
+  segment: 8 MiB instead of 512 KiB. A sample block of 3214 samples x 14 channels is 360 kB, so the
+  default segment holds one block: at 1 kHz with two readers (monitor and recorder) delivery then
+  stalls (measured with bare rclpy, 1 kHz, two subscribers: p99 16 ms at 360 kB, 200 ms and losses
+  at 720 kB; with 8 MiB: p99 0.85 ms and 0.93 ms).
+-->
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>valvetrain_twin_net_shm</transport_id>
+        <type>SHM</type>
+        <segment_size>8388608</segment_size>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>valvetrain_twin_net_udp4</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="valvetrain_twin_network" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>valvetrain_twin_net_shm</transport_id>
+          <transport_id>valvetrain_twin_net_udp4</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
