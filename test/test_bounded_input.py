@@ -81,3 +81,54 @@ def test_a_derived_message_carrying_the_bomb_does_not_hang_the_monitor():
                                          "overrides": ["valvetrains.exhaust.valve.mass_kg=" + BOMB]})
     assert amps is None and "aliases are not accepted" in why
     assert time.monotonic() - t < 2.0
+
+
+def test_runtime_config_paths_only_under_the_allowed_roots(tmp_path):
+    """A config file named at runtime (a parameter change, a derived message) must lie under the
+    node's roots: the shipped config folder, the working directory, the extra roots; a symlink that
+    leads out is outside."""
+    from valvetrain_twin.config import PACKAGE_CONFIG_DIR, check_config_path, config_roots
+    from valvetrain_twin.errors import ConfigError
+
+    inside = tmp_path / "bench" / "engine.yaml"
+    inside.parent.mkdir()
+    inside.write_text("x: 1\n")
+    roots = config_roots([tmp_path / "bench"])
+    assert check_config_path(inside, roots) == inside.resolve()
+    assert check_config_path(PACKAGE_CONFIG_DIR / "dmu_engine.yaml", roots).name == "dmu_engine.yaml"
+    with pytest.raises(ConfigError, match="outside the folders this node reads configs from"):
+        check_config_path("/etc/passwd", roots)
+    (tmp_path / "bench" / "escape.yaml").symlink_to("/etc/passwd")
+    with pytest.raises(ConfigError, match="allowed_config_roots"):
+        check_config_path(tmp_path / "bench" / "escape.yaml", roots)
+    with pytest.raises(ConfigError, match="outside"):
+        check_config_path(tmp_path / "bench" / ".." / "other.yaml", roots)
+
+
+def test_override_lists_are_bounded():
+    """20,000 `set` items held sim_node's executor for 10.7 s: more than MAX_OVERRIDES are refused at once."""
+    from valvetrain_twin.config import MAX_OVERRIDE_CHARS, MAX_OVERRIDES, load_config
+    from valvetrain_twin.errors import ConfigError
+
+    t = time.monotonic()
+    with pytest.raises(ConfigError, match="20,000 overrides: more than the 1,000"):
+        load_config(None, ["valvetrains.exhaust.valve.mass_kg=0.2"] * 20000)
+    assert time.monotonic() - t < 1.0
+    assert MAX_OVERRIDES == 1000
+    with pytest.raises(ConfigError, match=f"at most {MAX_OVERRIDE_CHARS} characters"):
+        load_config(None, ["valvetrains.exhaust.valve.mass_kg=" + "1" * MAX_OVERRIDE_CHARS])
+    data, _ = load_config(None, ["valvetrains.exhaust.valve.mass_kg=0.2"] * MAX_OVERRIDES)
+    assert data["valvetrains"]["exhaust"]["valve"]["mass_kg"] == 0.2
+
+
+def test_a_derived_message_naming_a_file_outside_the_roots_is_not_read(tmp_path):
+    from valvetrain_twin.config import config_roots
+    from valvetrain_twin.monitor.harmonics import cam_orders_from_derived
+
+    roots = config_roots()
+    amps, why = cam_orders_from_derived({"valve": "exhaust", "config_file": "/etc/passwd"}, roots=roots)
+    assert amps is None and "outside the folders" in why
+    amps, why = cam_orders_from_derived({"valve": "exhaust", "overrides": "not a list"}, roots=roots)
+    assert amps is None and "not a list of strings" in why
+    amps, _ = cam_orders_from_derived({"valve": "exhaust"}, roots=roots)   # the shipped config: weighed
+    assert amps is not None and amps.size > 10

@@ -113,6 +113,8 @@ def test_sim_node_refuses_bad_changes_and_keeps_running_on_the_old_values(ros_en
             ({"set": ["valvetrains.exhaust.springs.0.rate_n_per_mm=0.0"]}, "rate_n_per_mm"),
             ({"set": ["valvetrains.exhaust.springs.0.rate_n_per_mm=abc"]}, "rate_n_per_mm"),
             ({"config_file": "/nonexistent/dmu.yaml"}, "dmu.yaml"),
+            # a file outside the allowed roots is not even read (anyone on the domain may send this)
+            ({"config_file": "/etc/hostname"}, "allowed_config_roots"),
             ({"model": "ohcc"}, "ohcc"),
             # read-only settings
             ({"jump_tol_deg": 5.0}, "read-only"),

@@ -41,6 +41,40 @@ def default_config_path(name: str = "dmu_engine.yaml") -> Path:
                       "pass --config FILE explicitly")
 
 
+#: most ``key.path=value`` overrides a config takes, and the longest one [characters]: 20,000 items
+#: held a node's executor for 10.7 s (issue 11 §7); the shipped tools use a handful
+MAX_OVERRIDES = 1000
+MAX_OVERRIDE_CHARS = 4096
+
+
+def config_roots(extra: Iterable[str | os.PathLike] = ()) -> list[Path]:
+    """Folders a node may read a config file from at runtime (a parameter change, a ``derived``
+    message): the shipped config folder, the working directory, and ``extra`` (resolved)."""
+    roots = [PACKAGE_CONFIG_DIR, Path.cwd()]
+    try:
+        roots.append(default_config_path().parent)
+    except ConfigError:
+        pass
+    roots.extend(Path(r) for r in extra if str(r).strip())
+    out: list[Path] = []
+    for r in roots:
+        r = Path(os.path.realpath(r))
+        if r not in out:
+            out.append(r)
+    return out
+
+
+def check_config_path(path: str | os.PathLike, roots: Iterable[Path], what: str = "config_file") -> Path:
+    """``path`` resolved (symlinks followed), or ConfigError when it lies under none of ``roots``."""
+    real = Path(os.path.realpath(os.fspath(path)))
+    roots = list(roots)
+    if not any(real == r or r in real.parents for r in roots):
+        raise ConfigError(f"{what} {brepr(str(path))} is outside the folders this node reads configs from "
+                          f"({', '.join(map(str, roots))})",
+                          "put the file there, or add its folder to the node's allowed_config_roots parameter")
+    return real
+
+
 #: largest config file read [bytes] (the shipped ones are a few kB; a bench file of many events stays far below)
 MAX_YAML_BYTES = 4 * 2 ** 20
 #: longest repr of a user value in an error message [characters]
@@ -138,8 +172,16 @@ def apply_overrides(data: dict, overrides: Iterable[str] | None) -> dict:
     """
     import copy
 
+    overrides = list(overrides or ())
+    if len(overrides) > MAX_OVERRIDES:
+        raise ConfigError(f"{len(overrides):,} overrides: more than the {MAX_OVERRIDES:,} a config may take",
+                          "put the values into a YAML file and name that file instead")
+    for item in overrides:
+        if not isinstance(item, str) or len(item) > MAX_OVERRIDE_CHARS:
+            raise ConfigError(f"override {brepr(item)}: not a string of at most {MAX_OVERRIDE_CHARS} characters",
+                              "write key.path=value")
     out = copy.deepcopy(data)
-    for item in overrides or ():
+    for item in overrides:
         allow_new = item.startswith("+")
         parts, value = parse_override(item[1:] if allow_new else item)
         node: Any = out

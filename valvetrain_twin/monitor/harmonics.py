@@ -47,18 +47,29 @@ def cam_order_amplitudes(event, n_orders: int = N_ORDERS, n: int = N_FFT) -> np.
     return spec[1:n_orders + 1].copy()
 
 
-def cam_orders_from_derived(derived: Mapping[str, Any] | None, n_orders: int = N_ORDERS) -> tuple[np.ndarray | None, str]:
+def cam_orders_from_derived(derived: Mapping[str, Any] | None, n_orders: int = N_ORDERS,
+                            roots=None) -> tuple[np.ndarray | None, str]:
     """The cam-order amplitudes of the valvetrain a sim_node describes on ``valvetrain/derived``
-    (its ``config_file``, ``overrides`` and ``valve``), or (None, reason) when that cannot be loaded."""
+    (its ``config_file``, ``overrides`` and ``valve``), or (None, reason) when that cannot be loaded.
+    ``roots``: the folders the config file must be in (a message from the network names it; None:
+    any). The overrides are data: a list of at most ``config.MAX_OVERRIDES`` strings."""
     d = dict(derived or {})
     valve = d.get("valve")
     if not valve:
         return None, "no valve named in the derived quantities"
     try:
         from ..cam.event import load_event
-        from ..config import load_config
+        from ..config import check_config_path, load_config
 
-        data, _ = load_config(d.get("config_file") or None, list(d.get("overrides") or []))
+        over = d.get("overrides") or []
+        if not isinstance(over, list) or not all(isinstance(o, str) for o in over):
+            raise ValueError("overrides is not a list of strings")
+        cfg = d.get("config_file") or None
+        if cfg is not None and not isinstance(cfg, str):
+            raise ValueError("config_file is not a string")
+        if cfg and roots is not None:
+            check_config_path(cfg, roots, "derived config_file")
+        data, _ = load_config(cfg, over)
         ev = load_event(data, str(valve))
         return cam_order_amplitudes(ev, n_orders), f"{d.get('config_file') or 'shipped config'}: {valve}"
     except Exception as exc:  # noqa: BLE001 - any failure: the monitor runs unweighted and says so

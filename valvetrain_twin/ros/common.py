@@ -259,6 +259,8 @@ def _declare(node, name, default, description, lo, hi, read_only, array_type, co
                      ParameterType.PARAMETER_INTEGER_ARRAY: Parameter.Type.INTEGER_ARRAY}[d.type]
             p = node.declare_parameter(name, ptype, d)
             if p.type_ == Parameter.Type.NOT_SET:
+                if read_only:   # a read-only parameter cannot be set after its declaration: it stays unset = []
+                    return []
                 node.set_parameters([Parameter(name, ptype, [])])
             return list(node.get_parameter(name).value)
     return node.declare_parameter(name, default, d).value

@@ -42,6 +42,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
+from ..config import config_roots
 from ..contract import CRANK_JOINT, parse_crank_batch
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
@@ -78,6 +79,10 @@ class MonitorNode(Node):
         self.crank_status = bool(declare(self, "crank_status", False, "also subscribe crank_angle / crank_readings to show the crank "
                                          "speed and input age in the status (costs a callback per crank message; "
                                          "the engine speed is shown from the samples either way)", read_only=True))
+        extra = declare(self, "allowed_config_roots", [], "folders the config_file named by valvetrain/derived may be "
+                        "in (read for the cam spectrum), besides the shipped config folder and the working directory",
+                        array_type="string", read_only=True)
+        self.config_roots = config_roots(extra)
         cfg = MonitorConfig.from_params(values, path="monitor_node")   # ConfigError -> exit 2, one line
         self.mon = StreamMonitor(cfg, clock=time.monotonic)
         self.status_name = f"{self.get_name()}: valvetrain monitor"
@@ -169,7 +174,7 @@ class MonitorNode(Node):
         self.mon.set_derived(d)
         from ..monitor import cam_orders_from_derived
 
-        amps, source = cam_orders_from_derived(d)
+        amps, source = cam_orders_from_derived(d, roots=self.config_roots)
         self.mon.set_cam_orders(amps, source)
         if amps is None:
             self._warn_once("cam_orders", f"resonance orders not weighed by the cam spectrum: {source}")

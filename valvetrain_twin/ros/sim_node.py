@@ -52,6 +52,7 @@ such a change cannot carry typed values in the same atomic call.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 
@@ -62,7 +63,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
-from ..config import MAX_ENGINE_RPM, load_config
+from ..config import MAX_ENGINE_RPM, check_config_path, config_roots, load_config
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
 from ..crank_input import CrankInputGuard
 from ..live_sim import LiveSim
@@ -120,6 +121,11 @@ class SimNode(Node):
                                    hi=SPACING_DEG[1]),
             "set": declare(self, "set", [], "overrides yaml.path=value of the dynamics YAML", array_type="string"),
         }
+        extra = declare(self, "allowed_config_roots", [], "folders a runtime config_file may be in, besides the "
+                        "shipped config folder, the working directory and the start config_file's folder",
+                        array_type="string", read_only=True)
+        start = [os.path.dirname(os.path.realpath(self.cfg["config_file"]))] if self.cfg["config_file"] else []
+        self.config_roots = config_roots([*extra, *start])
         self.block_min = declare(self, "block_min_samples", 1024, "send a block once it holds this many samples "
                                  "(or at block_max_delay_s)", lo=1, hi=100000, read_only=True)
         self.block_max = declare(self, "block_max_samples", 16384, "largest block [samples] (16384 x 14 "
@@ -309,6 +315,9 @@ class SimNode(Node):
             return SetParametersResult(successful=False, reason=f"spacing_deg = {sp!r}: must be a finite number "
                                        f">= {SPACING_DEG[0]:g} and <= {SPACING_DEG[1]:g} cam deg")
         try:
+            if new["config_file"] and new["config_file"] != self.cfg["config_file"]:
+                # a runtime change may come from anyone on the domain: only files under the allowed roots
+                check_config_path(new["config_file"], self.config_roots)
             load_valvetrain, _ = _dynamics()
             data, path = load_config(new["config_file"] or None, [o for o in new["set"] if o.strip()])
             leaves = None
