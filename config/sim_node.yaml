@@ -27,6 +27,8 @@ sim_node:
     late_s: 0.02                    # a reading later than this is counted late (integrated through on its Hermite curve) [s]
     max_engine_rpm: 0.0             # readings faster than this are dropped as implausible [rpm]; 0 = 2 x engine.overspeed_rpm
     stale_s: 1.0                    # silence that makes the input STALE [s]
+    warn_hold_s: 10.0               # the input's WARN lasts this long after its last fault, then OK with the counts [s]
+    # allowed_config_roots: ["/srv/bench/configs"]   # folders a runtime config_file may be in (besides config/, cwd)
     publish_joint_states: true
     joint_states_rate_hz: 50.0      # valvetrain/joint_states at most this often [Hz] (display; every sample is in the blocks)
     diagnostics_rate_hz: 1.0

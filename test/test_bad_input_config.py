@@ -284,7 +284,7 @@ def _cli_faults(cfg: dict, valve: str, section: str):
         yield "unknown-key-file", rename_key(cfg, mass, "mass_kgg"), [], [mass + "g", "unknown key", "did you mean 'mass_kg'"]
         yield "unknown-key-set", None, [f"{mass[:-3]}=0.2"], [mass[:-3], "unknown key", "did you mean 'mass_kg'"]
         yield "wrong-type", None, [f"{mass}=[0.2]"], [mass, "expected a number"]
-        yield "negative-mass", None, [f"{mass}=-0.2"], [mass, "out of range", "> 0"]
+        yield "negative-mass", None, [f"{mass}=-0.2"], [mass, "out of range", ">= 0.0001 kg"]
         yield "zero-stiffness", None, [f"{stiff}=0"], [stiff, "out of range", "> 0"]
         yield "nan-set", None, [f"{mass}=.nan"], [mass, "finite"]
         yield "inf-file", set_path(cfg, stiff, math.inf), [], [stiff, "finite"]
@@ -357,3 +357,17 @@ def test_cli_set_syntax_errors(tmp_path):
                           "events.exhuast", "did you mean 'exhaust'")
     assert_one_line_error(cli("profile", "--event", "exhuast", "--config", config_path("dmu_engine.yaml"),
                               cwd=tmp_path), "events.exhuast", "did you mean 'exhaust'")
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["simulate", "--rpm", "2.5e-300"], "below 1 rpm"),
+    (["simulate", "--rpm", "1500", "--set", "valvetrains.exhaust.valve.mass_kg=1.0e-30"], "mass_kg"),
+    (["simulate", "--rpm", "1500", "--set", "valvetrains.exhaust.springs.0.mass_kg=1.0e-9"], "mass_kg"),
+])
+def test_implausibly_small_speed_and_mass_are_refused(argv, needle, capsys):
+    """rpm 2.5e-300 and a valve mass of 1e-30 kg were accepted (issue 11 §8)."""
+    from valvetrain_twin.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err

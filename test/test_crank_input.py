@@ -108,3 +108,29 @@ def test_noisy_frozen_angle_with_zero_speed_is_a_stall_never_an_advance_at_zero_
     assert all(a.action in ("hold", "advance") for a in acts)
     assert all(a.cam_speed > 0 for a in acts if a.action == "advance")
     assert g.counts["stall"] == 1 and g.counts["skip"] == 0 and g.counts["jump_back"] == 0
+
+
+def test_warn_fades_after_warn_hold_s_live_and_latches_offline():
+    """A fault makes the live input WARN for warn_hold_s (wall) after the last one, then OK with the
+    counts still in the message; without wall times (offline) WARN stays once a fault was handled."""
+    from valvetrain_twin.crank_input import CrankInputGuard
+
+    g = CrankInputGuard(warn_hold_s=10.0)
+    w = 100.0 * 2 * math.pi / 60 * 20      # 2000 rpm [rad/s]
+    t = 0.0
+    for k in range(50):
+        t = k * 1e-3
+        g.check(t, w * t, w, wall=1000.0 + t)
+    assert g.level(1000.05) == "OK"
+    g.check(t + 3.0, w * (t + 3.0), w, wall=1003.0)           # a 3 s silence: gap (restart)
+    assert g.counts["gap"] == 1
+    assert g.level(1004.0) == "WARN" and g.status(1004.0)[0] == "WARN"
+    for k in range(1, 20):                                     # readings flow again, healthy
+        g.check(t + 3.0 + k * 1e-3, w * (t + 3.0 + k * 1e-3), w, wall=1003.0 + k * 1.0)
+    lv, msg, values = g.status(1022.0)
+    assert lv == "OK" and "faults handled earlier: gap 1" in msg and values["gap_count"] == "1"
+    assert g.level(1022.0) == "OK"
+    off = CrankInputGuard()
+    off.check(0.0, 0.0, w)
+    off.check(3.0, 3.0 * w, w)                                 # gap, no wall times
+    assert off.status()[0] == "WARN" and off.level() == "WARN"

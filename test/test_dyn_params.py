@@ -34,7 +34,7 @@ def _with(cfg, path, value):
 
 
 @pytest.mark.parametrize("path,value,needle", [
-    ("valvetrains.exhaust.valve.mass_kg", -0.1, "must be > 0 kg"),
+    ("valvetrains.exhaust.valve.mass_kg", -0.1, "must be >= 0.0001 kg"),
     ("valvetrains.exhaust.valve.mass_kg", float("nan"), "finite"),
     ("valvetrains.exhaust.springs.0.preload_n", 5000.0, "spring's solid force"),
     ("valvetrains.exhaust.springs.0.rate_n_per_mm", "stiff", "expected a number"),

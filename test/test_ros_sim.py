@@ -186,6 +186,21 @@ def test_bad_start_parameter_is_one_line(ros_env):
     assert p.returncode == 2 and "7dof" in out and "Traceback" not in out
 
 
+@pytest.mark.parametrize("node", ["sim", "monitor", "crank"])
+def test_malformed_params_file_is_one_error_naming_the_file(ros_env, tmp_path, node):
+    """Was an RCLError traceback and exit 1 (issue 11 §8)."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sim_node:\n  ros__parameters:\n    spacing_deg: [1, 2\n")
+    p = spawn(node, ros_env, params_file=bad)
+    try:
+        p.wait(60)
+        out = output(p)
+    finally:
+        stop(p)
+    assert p.returncode == 2, out
+    assert "Traceback" not in out and "error: the ROS arguments were refused" in out and str(bad) in out
+
+
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_clean_shutdown_on_signal(ros_env, sig):
     import signal

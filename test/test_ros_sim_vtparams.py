@@ -82,8 +82,8 @@ def test_describe_change_and_refuse_typed_valvetrain_parameters(ros_env):
                             "events.exhaust.lash_mm"])
         m = d[MASS]
         assert "[kg]" in m.description and MASS in m.description
-        assert m.floating_point_range[0].from_value == 0.0 and m.floating_point_range[0].to_value == 20.0
-        assert "> 0 kg" in m.additional_constraints
+        assert m.floating_point_range[0].from_value == 1e-4 and m.floating_point_range[0].to_value == 20.0
+        assert ">= 0.0001 kg" in m.additional_constraints
         assert "[N]" in d[PRELOAD].description and "solid force" in d[PRELOAD].additional_constraints
         se = d[f"{EX}.spring_elements"]
         assert se.type == 2 and (se.integer_range[0].from_value, se.integer_range[0].to_value) == (1, 64)
@@ -100,7 +100,7 @@ def test_describe_change_and_refuse_typed_valvetrain_parameters(ros_env):
         # refused with the loader's (or rclpy's range) reason, the old value kept, the node running
         reasons = check_refusals(col, "sim_node", [
             ({MASS: -0.2}, "mass_kg"),                      # outside the descriptor range
-            ({MASS: 0.0}, "> 0 kg"),                        # the loader's open end
+            ({MASS: 0.0}, "out of range"),                  # below the lightest body (1e-4 kg)
             ({PRELOAD: 1300.0}, "solid force"),             # beyond the spring's solid force 1276 N
             ({PRELOAD: math.nan}, "preload_n"),
             ({PRELOAD: math.inf}, "finite"),

@@ -302,10 +302,13 @@ def check_number(value: Any, path: str, *, lo: float | None = None, hi: float | 
 #: physical bound of any engine speed the twin accepts [rpm]: engines with valve springs (even racing
 #: engines) run below 20 000 rpm, so a larger number is a typo or a unit mix-up
 MAX_ENGINE_RPM = 20000.0
+#: the slowest engine speed a command takes [rpm]: a cranking starter turns an engine at ~100 rpm;
+#: below 1 rpm (2.5e-300 was accepted) the valve dynamics are quasi-static and the number is a typo
+MIN_ENGINE_RPM = 1.0
 
 
 def check_engine_rpm(value: Any, name: str, overspeed_rpm: float | None = None) -> float:
-    """An engine speed [rpm] given on the command line: finite, > 0 and at most 2 x the engine's
+    """An engine speed [rpm] given on the command line: finite, at least :data:`MIN_ENGINE_RPM` and at most 2 x the engine's
     overspeed (``engine.overspeed_rpm``) when it is known, else at most :data:`MAX_ENGINE_RPM`.
     Raises InputError naming the option, the value and the limit with its reason."""
     from .errors import InputError
@@ -313,6 +316,9 @@ def check_engine_rpm(value: Any, name: str, overspeed_rpm: float | None = None) 
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
         raise InputError(f"{name} {brepr(value)}: the engine speed must be a finite number > 0 rpm")
     v = float(value)
+    if v < MIN_ENGINE_RPM:
+        raise InputError(f"{name} {v:g} rpm is below {MIN_ENGINE_RPM:g} rpm, the slowest speed the twin takes",
+                         "give the engine (crank) speed in rpm")
     if overspeed_rpm and 2.0 * overspeed_rpm < MAX_ENGINE_RPM:
         hi, why = 2.0 * overspeed_rpm, f"2 x the engine's overspeed {overspeed_rpm:g} rpm (engine.overspeed_rpm)"
     else:

@@ -62,6 +62,10 @@ class CrankInputGuard:
     max_speed_rad_s: a reported speed, or an angle step's mean speed, above this [rad/s crank] is not an
                    engine: the reading is dropped and counted ``implausible`` (sim_node: 2 x the engine's
                    overspeed, as the CLI's limit); a |crank angle| above MAX_ANGLE_RAD likewise
+    warn_hold_s:   live (readings with a ``wall`` time), WARN lasts this long [s wall] after the last
+                   fault, then the level is OK again with the counts still shown: a gap an hour ago
+                   does not keep a bench's status yellow for good. Offline (no wall), WARN once any
+                   fault was handled.
     """
 
     jump_tol_rad: float = 10.0 * DEG
@@ -70,6 +74,7 @@ class CrankInputGuard:
     gap_s: float = 2.0
     stale_s: float = 1.0
     max_speed_rad_s: float = math.inf
+    warn_hold_s: float = 10.0
     counts: dict = field(default_factory=lambda: {f: 0 for f in FAULTS})
     readings: int = 0
     last_fault: str = ""
@@ -82,11 +87,13 @@ class CrankInputGuard:
         self._stall_since: float | None = None
         self._stalled = False
         self.last_input_wall: float | None = None
+        self.last_fault_wall: float | None = None   # wall time of the reading of the last fault
 
     # ---------------------------------------------------------------------------------------------
     def _fault(self, kind: str, detail: str) -> None:
         self.counts[kind] += 1
         self.last_fault, self.last_fault_detail = kind, detail
+        self.last_fault_wall = self.last_input_wall
 
     def reset(self) -> None:
         """Forget the last reading: the next one resyncs (after a model change or a sim error)."""
@@ -194,7 +201,15 @@ class CrankInputGuard:
             return "STALE"
         if self._stalled:
             return "WARN"
-        return "WARN" if any(self.counts.values()) else "OK"
+        return "WARN" if self._fault_recent(wall_now) else "OK"
+
+    def _fault_recent(self, wall_now: float | None) -> bool:
+        """A fault counts toward WARN: offline any fault; live one within ``warn_hold_s``."""
+        if not any(self.counts.values()):
+            return False
+        if wall_now is None or self.last_fault_wall is None:
+            return True
+        return wall_now - self.last_fault_wall <= self.warn_hold_s
 
     def status(self, wall_now: float | None = None) -> tuple[str, str, dict]:
         """(level, message, key-values) of the input: STALE when silent for ``stale_s`` (needs
@@ -209,7 +224,10 @@ class CrankInputGuard:
             return "STALE", f"no crank reading for {wall_now - self.last_input_wall:.1f} s", values
         if self._stalled:
             return "WARN", "crank angle stalled", values
-        if any(v for v in self.counts.values()):
-            bad = ", ".join(f"{k} {v}" for k, v in self.counts.items() if v)
+        bad = ", ".join(f"{k} {v}" for k, v in self.counts.items() if v)
+        if self._fault_recent(wall_now):
             return "WARN", f"crank input faults handled: {bad}", values
+        if bad:
+            return "OK", (f"crank input healthy (faults handled earlier: {bad}; the last "
+                          f"{wall_now - self.last_fault_wall:.0f} s ago)"), values
         return "OK", "crank input healthy", values

@@ -229,6 +229,9 @@ def _num(sec: Mapping, key: str, path: str, default=None, **kw) -> float:
 
 
 _POS = dict(lo=0.0, lo_open=True)
+#: the lightest moving body a valvetrain may have [kg] (0.1 g: a valve keeper weighs ~1 g); a mass
+#: of 1e-30 kg was accepted and is a typo or a unit mix-up (issue 11 §8)
+MIN_MASS_KG = 1e-4
 _NONNEG = dict(lo=0.0)
 
 
@@ -281,7 +284,7 @@ def _spring(sec: Mapping, path: str) -> SpringSpec:
                               f"{D / MM:g} mm, {na:g} active coils, G = 79.3 GPa; Wahl)",
                               "correct the rate or the geometry (tolerance 15 %)", path=f"{path}.rate_n_per_mm")
     if "mass_kg" in sec:
-        mass = _num(sec, "mass_kg", path, lo=0.0, lo_open=True, hi=5.0, unit="kg")
+        mass = _num(sec, "mass_kg", path, lo=MIN_MASS_KG, hi=5.0, unit="kg")
     elif d is not None:
         nt = _num(sec, "total_coils", path, default=na + 2.0, lo=na, hi=110.0)
         mass = RHO_STEEL * (math.pi * d * d / 4.0) * (math.pi * D * nt)
@@ -329,7 +332,7 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
                                   f"{event.lash / MM:g} mm", "give the lash once, in events.<valve>.lash_mm",
                                   path=f"{p}.lash_mm")
         red = Reduced(
-            mass=_num(r, "mass_kg", p, lo=0.0, lo_open=True, hi=50.0, unit="kg"),
+            mass=_num(r, "mass_kg", p, lo=MIN_MASS_KG, hi=50.0, unit="kg"),
             train_stiffness=_num(r, "train_stiffness_n_per_mm", p, lo=0.0, lo_open=True, hi=1e7, unit="N/mm") * 1e3,
             spring_rate=_num(r, "spring_rate_n_per_mm", p, lo=0.0, lo_open=True, hi=1e4, unit="N/mm") * 1e3,
             preload=_num(r, "preload_n", p, lo=0.0, hi=1e5, unit="N"),
@@ -338,7 +341,7 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
             seat_stiffness=_num(r, "seat_stiffness_n_per_mm", p, default=5.0e5, lo=0.0, lo_open=True, hi=1e7,
                                 unit="N/mm") * 1e3,
             seat_damping=_num(r, "seat_damping_n_s_per_m", p, default=0.0, lo=0.0, hi=1e6, unit="N*s/m"),
-            spring_mass=(_num(r, "spring_mass_kg", p, lo=0.0, lo_open=True, hi=5.0, unit="kg")
+            spring_mass=(_num(r, "spring_mass_kg", p, lo=MIN_MASS_KG, hi=5.0, unit="kg")
                          if "spring_mass_kg" in r else None),
         )
         return Valvetrain(name=valve, event=event, reduced=red, engine=engine, source=str(sec.get("source", "")))
@@ -355,7 +358,7 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
         inertia=_num(c, "inertia_kg_m2", pc, lo=0.0, lo_open=True, hi=10.0, unit="kg*m^2"),
         torsional_damping=_num(c, "torsional_damping_n_m_s_per_rad", pc, default=0.0, lo=0.0, hi=1e6, unit="N*m*s/rad"),
         bending_stiffness=_num(c, "bending_stiffness_n_per_mm", pc, lo=0.0, lo_open=True, hi=1e8, unit="N/mm") * 1e3,
-        bending_mass=_num(c, "bending_mass_kg", pc, lo=0.0, lo_open=True, hi=100.0, unit="kg"),
+        bending_mass=_num(c, "bending_mass_kg", pc, lo=MIN_MASS_KG, hi=100.0, unit="kg"),
         bending_damping=_num(c, "bending_damping_n_s_per_m", pc, default=0.0, lo=0.0, hi=1e6, unit="N*s/m"),
     )
     f = get_section(sec, "follower", path, required=False)
@@ -374,7 +377,7 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
     pv = f"{path}.valve"
     check_keys(v, ("mass_kg", "retainer_mass_kg", "stem_stiffness_n_per_mm", "head_diameter_mm"), pv,
                required=("mass_kg", "stem_stiffness_n_per_mm"))
-    valve_mass = _num(v, "mass_kg", pv, lo=0.0, lo_open=True, hi=20.0, unit="kg")
+    valve_mass = _num(v, "mass_kg", pv, lo=MIN_MASS_KG, hi=20.0, unit="kg")
     retainer = _num(v, "retainer_mass_kg", pv, default=0.0, lo=0.0, hi=5.0, unit="kg")
     stem = _num(v, "stem_stiffness_n_per_mm", pv, lo=0.0, lo_open=True, hi=1e8, unit="N/mm") * 1e3
     springs_raw = sec["springs"]

@@ -445,7 +445,18 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: st
 
     stop = Shutdown().install()
     use_twin_dds_profile()
-    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    argv = args if args is not None else sys.argv
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - RCLError: a malformed --params-file or --ros-args
+        why = " ".join(str(exc).split())
+        pf = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+        print(f"[{name}] error: the ROS arguments were refused: {why[:300]}"
+              + (f"\n  fix the params file ({', '.join(pf)}: YAML of <node>: ros__parameters: name: value)"
+                 if pf else "\n  check --ros-args (-p name:=value, --params-file FILE, -r from:=to)"),
+              file=sys.stderr, flush=True)
+        stop.restore()
+        return 2
     node = None
     executor = None
     code = 0

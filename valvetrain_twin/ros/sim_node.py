@@ -141,6 +141,8 @@ class SimNode(Node):
                           read_only=True),
             stale_s=declare(self, "stale_s", 1.0, "silence that makes the input STALE [s wall]", lo=0.01, hi=600.0,
                             read_only=True),
+            warn_hold_s=declare(self, "warn_hold_s", 10.0, "the input's WARN lasts this long after its last fault "
+                                "[s wall], then OK with the counts", lo=0.0, hi=1e6, read_only=True),
         )
         self.publish_js = declare(self, "publish_joint_states", True, "publish valvetrain/joint_states",
                                   read_only=True)
