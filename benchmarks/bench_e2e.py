@@ -388,6 +388,8 @@ def main(argv=None):
                          "1 = crank_angle, one JointState a reading)")
     ap.add_argument("--record", action="store_true",
                     help="also run recorder_node (a bag of every contract topic, in a temporary folder)")
+    ap.add_argument("--burners", type=int, default=0, metavar="N",
+                    help="N CPU burners beside the twin for the whole run (a busy bench PC; benchmarks/_load.py)")
     args = ap.parse_args(argv)
     args.model = args.model or demo_model()
     args.batch = args.batch or int(demo_params("crank_publisher").get("readings_per_message", 1))
@@ -397,6 +399,16 @@ def main(argv=None):
     env.update(ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    from _load import start_burners, stop_burners
+
+    burners = start_burners(args.burners) if args.burners else []
+    try:
+        return _run(args, crank_topic, env)
+    finally:
+        stop_burners(burners)
+
+
+def _run(args, crank_topic, env):
     bench = Bench()
     procs = {}
     total = args.duration + (14 * (args.search + 3) if args.search else 0) + 30
@@ -436,7 +448,8 @@ def main(argv=None):
         print(f"\n== end to end: {args.rpm:g} rpm engine, {args.spacing:g} cam deg, {args.duration:g} s, "
               f"sim_node model {args.model} (monitor {'off' if args.no_monitor else 'on'}, recorder "
               f"{'on' if args.record else 'off'}), crank 1 kHz on {crank_topic}"
-              + (f", {args.batch} readings a message" if args.batch > 1 else "") + " ==")
+              + (f", {args.batch} readings a message" if args.batch > 1 else "")
+              + (f", {args.burners} CPU burner(s) beside" if args.burners else "") + " ==")
         print(f"samples {main_res.get('samples')} in {main_res.get('blocks')} blocks "
               f"(mean {main_res.get('mean_block', 0):.1f}/block), {main_res.get('samples_per_s', 0):.0f} samples/s")
         print(f"samples lost: {main_res.get('lost_inside')} inside the stream ({main_res.get('gaps')} gaps), "
