@@ -208,3 +208,21 @@ def test_installed_sim_node_starts_from_the_colcon_prefix(colcon_install, ros_en
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_readme_topic_table_is_the_contract():
+    """Every topic of contract.TOPICS is a row of the README's topic table with its type (and no row
+    names a topic the contract does not have, /clock apart)."""
+    import re
+
+    from valvetrain_twin.contract import TOPICS
+
+    text = (REPO / "README.md").read_text()
+    table = text[text.index("## Topic contract"):]
+    table = table[:table.index("\n\n", table.index("| topic |"))]
+    rows = {m.group(1): m.group(2) for m in re.finditer(r"^\| `([^`]+)` \| `([^`]+)`", table, re.M)}
+    for t in TOPICS:
+        assert t.name in rows, f"topic {t.name} missing from the README's topic table"
+        pkg, _, name = t.type.split("/")
+        assert rows[t.name] == f"{pkg}/{name}", (t.name, rows[t.name], t.type)
+    assert set(rows) - {t.name for t in TOPICS} == {"/clock"}, set(rows)
