@@ -69,45 +69,22 @@ def test_encoder_batches_on_the_grid_and_the_last_partial_batch_is_sent(monkeypa
     ``messages`` messages."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.parameter import Parameter
 
+    from _crank_fakes import FakeClock, FakePub, hand_driven_crank
     from valvetrain_twin import crank_profile as cp
     from valvetrain_twin.ros import crank_publisher as mod
 
-    class Pub:
-        def __init__(self):
-            self.msgs = []
-
-        def publish(self, m):
-            self.msgs.append(parse_crank_batch(m).copy())
-
-        def get_subscription_count(self):
-            return 1
-
-    class Clock:
-        t = 100.0
-
-        def monotonic(self):
-            return self.t
-
-        def time_ns(self):
-            return 1_700_000_000_000_000_000
-
     params = {"profile": "ramp", "low_rpm": 600.0, "high_rpm": 1800.0, "ramp_s": 2.0, "rate_hz": 1000.0,
-              "fluctuation_orders": [3.0], "fluctuation_amplitudes_deg": [0.15], "publish_clock": False,
-              "duration": 0.0502, "wait_for_subscribers": 5, "wait_timeout_s": 3600.0, "readings_per_message": 5}
+              "fluctuation_orders": [3.0], "fluctuation_amplitudes_deg": [0.15], "duration": 0.0502,
+              "readings_per_message": 5}
     ctx = Context()
     rclpy.init(context=ctx)
-    node = mod.CrankPublisher(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    node = hand_driven_crank(ctx, params)
     try:
-        node._stop.set()
-        node._thread.join(5)
         assert node.topic == "crank_readings"
-        clock = Clock()
+        clock = FakeClock()
         monkeypatch.setattr(mod, "time", clock)
-        node.pub, node.pub_diag = Pub(), Pub.__new__(Pub)
-        node.pub_diag.msgs = []
-        node.pub_diag.publish = node.pub_diag.msgs.append
+        node.pub, node.pub_diag = FakePub(lambda m: parse_crank_batch(m).copy()), FakePub()
         node._start()
         assert node._k_wake() == 5                       # sleeps to the 5th instant, not the 1st
         clock.t = 100.0051

@@ -188,43 +188,21 @@ def test_late_wakeups_publish_the_readings_of_their_own_instants(monkeypatch):
     ones counted as skipped; the counts and the achieved rate are in its diagnostics."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.parameter import Parameter
 
+    from _crank_fakes import FakeClock, FakePub, hand_driven_crank
     from valvetrain_twin import crank_profile as cp
     from valvetrain_twin.ros import crank_publisher as mod
 
-    class Pub:
-        def __init__(self):
-            self.msgs = []
-
-        def publish(self, m):
-            self.msgs.append(m)
-
-        def get_subscription_count(self):
-            return 1
-
-    class Clock:
-        t = 100.0
-
-        def monotonic(self):
-            return self.t
-
-        def time_ns(self):
-            return 1_700_000_000_000_000_000
-
     params = {"profile": "ramp", "low_rpm": 600.0, "high_rpm": 1800.0, "ramp_s": 2.0, "rate_hz": 1000.0,
-              "fluctuation_orders": [3.0], "fluctuation_amplitudes_deg": [0.15], "publish_clock": False,
-              "duration": 0.75, "wait_for_subscribers": 5, "wait_timeout_s": 3600.0, "catch_up_s": 0.1}
+              "fluctuation_orders": [3.0], "fluctuation_amplitudes_deg": [0.15], "duration": 0.75,
+              "catch_up_s": 0.1}
     ctx = Context()
     rclpy.init(context=ctx)
-    node = mod.CrankPublisher(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    node = hand_driven_crank(ctx, params)   # drive it by hand: the encoder thread waits for 5 subscribers
     try:
-        node._stop.set()            # drive it by hand: the encoder thread waits for 5 subscribers
-        node._thread.join(5)
-        assert not node._thread.is_alive() and node.published == 0
-        clock = Clock()
+        clock = FakeClock()
         monkeypatch.setattr(mod, "time", clock)
-        node.pub, node.pub_diag = Pub(), Pub()
+        node.pub, node.pub_diag = FakePub(), FakePub()
         node._start()
         for t in (100.0005, 100.0012, 100.0372, 100.6, 100.68, 100.76):
             clock.t = t
