@@ -35,6 +35,7 @@ import sqlite3
 import struct
 import tempfile
 import time
+import zlib
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -104,6 +105,27 @@ class _Topic:
     msgtype: str
     qos: list
     count: int = 0
+
+
+def _write_chunk_crcs(st) -> None:
+    """Make rosbags' MCAP writer ``st`` store each chunk's CRC-32 of its uncompressed records (it writes
+    0, "not computed": 64 flipped bytes in a chunk were then read without a word). The chunk record is
+    laid out by the MCAP spec (https://mcap.dev/spec#chunk-op0x06): opcode u8, length u64,
+    message_start_time u64, message_end_time u64, uncompressed_size u64, uncompressed_crc u32, ...:
+    the CRC sits 33 bytes after the record's start; it is written there once the record is out."""
+    close_chunk = st.close_chunk
+
+    def close_chunk_with_crc() -> None:
+        crc = zlib.crc32(st.chunk.bio.getvalue())
+        start = st.bio.tell()
+        close_chunk()
+        end = st.bio.tell()
+        if end > start and crc:
+            st.bio.seek(start + 33)
+            st.bio.write(struct.pack("<I", crc))
+            st.bio.seek(end)
+
+    st.close_chunk = close_chunk_with_crc
 
 
 class BagWriter:
@@ -210,6 +232,8 @@ class BagWriter:
             w.open()
         except OSError as exc:
             raise _disk_error(exc, self.path, "create", self.message_count) from None
+        if self.storage == "mcap":
+            _write_chunk_crcs(w.storage)
         self._writer = w
         self._conns = {}
         self._split_start_ns = None
@@ -463,6 +487,46 @@ class McapScan:
     messages: list[tuple[int, int, bytes]] = field(default_factory=list)      # (channel id, log_time, data)
     complete: bool = False          # footer found
     truncated_at: int | None = None  # byte offset of the first incomplete record
+    #: chunks skipped as damaged: {"offset", "t_from_ns", "t_to_ns", "why"} ("fails its CRC", ...)
+    bad_chunks: list[dict] = field(default_factory=list)
+
+
+def check_mcap_chunks(path: str | os.PathLike) -> list[dict]:
+    """The damaged chunks of a complete MCAP file (each: offset, message time range, why), checked by
+    their CRC-32 (chunks written with CRC 0, as rosbags' own writer does, cannot be checked). Reads
+    the top-level records only; a file that ends early is :func:`scan_mcap`'s case, not this one's."""
+    data = Path(path).read_bytes()
+    bad: list[dict] = []
+    o = len(_MCAP_MAGIC)
+    while o + 9 <= len(data):
+        op = data[o]
+        (ln,) = struct.unpack_from("<Q", data, o + 1)
+        body = o + 9
+        if body + ln > len(data) or op == 0x02:
+            break
+        if op == 0x06:
+            try:
+                t_from, t_to, usize, crc = struct.unpack_from("<QQQI", data, body)
+                p = body + 28
+                (n,) = struct.unpack_from("<I", data, p)
+                comp = data[p + 4:p + 4 + n].decode("utf-8")
+                p += 4 + n
+                (clen,) = struct.unpack_from("<Q", data, p)
+                if crc:
+                    inner = _decompress(bytes(data[p + 8:p + 8 + clen]), comp, usize)
+                    if zlib.crc32(inner) != crc:
+                        bad.append({"offset": o, "t_from_ns": t_from, "t_to_ns": t_to, "why": "fails its CRC"})
+            except (struct.error, UnicodeDecodeError, BagError, ValueError, OSError) as exc:
+                if isinstance(exc, BagError) and "not supported" in str(exc):
+                    raise
+                bad.append({"offset": o, "t_from_ns": 0, "t_to_ns": 0, "why": f"is unreadable ({exc})"})
+        o = body + ln
+    return bad
+
+
+def _bad_chunk_line(name: str, b: dict) -> str:
+    span = (f" (messages {b['t_from_ns'] * 1e-9:.3f}–{b['t_to_ns'] * 1e-9:.3f} s)" if b.get("t_to_ns") else "")
+    return f"{name}: chunk at byte {b['offset']:,}{span} {b['why']}: its messages are skipped, the rest is read"
 
 
 def scan_mcap(path: str | os.PathLike) -> McapScan:
@@ -513,13 +577,24 @@ def scan_mcap(path: str | os.PathLike) -> McapScan:
                     log_time, p = _u64(buf, p)
                     out.messages.append((cid, log_time, bytes(buf[p + 8:body + ln])))
                 elif op == 0x06 and top:
-                    p = body + 8 + 8
+                    t_from, p = _u64(buf, body)
+                    t_to, p = _u64(buf, p)
                     usize, p = _u64(buf, p)
-                    _crc, p = _u32(buf, p)
+                    crc, p = _u32(buf, p)
                     comp, p = _str(buf, p)
                     clen, p = _u64(buf, p)
-                    inner = _decompress(bytes(buf[p:p + clen]), comp, usize)
-                    records(inner, 0, len(inner), False)
+                    try:
+                        inner = _decompress(bytes(buf[p:p + clen]), comp, usize)
+                    except (BagError, ValueError, OSError) as exc:
+                        if "not supported" in str(exc):
+                            raise
+                        inner, why = None, f"does not decompress ({exc})"
+                    else:
+                        why = "fails its CRC" if crc and zlib.crc32(inner) != crc else ""
+                    if why:   # a damaged chunk: named and skipped, the records after it are still read
+                        out.bad_chunks.append({"offset": o, "t_from_ns": t_from, "t_to_ns": t_to, "why": why})
+                    else:
+                        records(inner, 0, len(inner), False)
                 elif op == 0x02 and top:
                     out.complete = True
                     return None
@@ -588,6 +663,8 @@ class BagReader:
             # read pages of a transaction that never committed (or miss committed WAL frames)
             self.warnings.append(f"{', '.join(pending)} beside the bag (a write was interrupted): "
                                  "recovering from a temporary copy instead of the index")
+        elif p.is_dir() and (p / "metadata.yaml").exists() and not staging and self._damaged(files):
+            pass   # a chunk fails its CRC: recovered by scanning, the damaged chunks named and skipped
         elif p.is_dir() and (p / "metadata.yaml").exists() and not staging:
             try:
                 self._open_rosbags(p)
@@ -601,6 +678,21 @@ class BagReader:
             self.warnings.append("bag has no metadata.yaml or an unfinished file (the recorder did not close it, "
                                  "e.g. it was killed): recovering by scanning the files")
         self._recover(files)
+
+    def _damaged(self, files: list[Path]) -> bool:
+        """Check the CRC of every chunk of the bag's MCAP files; warn about each damaged one."""
+        found = False
+        for f in files:
+            if f.suffix != ".mcap":
+                continue
+            try:
+                bad = check_mcap_chunks(f)
+            except (OSError, BagError):
+                continue   # the open that follows names it
+            if bad:
+                found = True
+                self.warnings.append(f"{f.name}: {len(bad)} chunk(s) damaged (CRC): reading the file record by record")
+        return found
 
     def _open_rosbags(self, p: Path) -> None:
         from rosbags.rosbag2 import Reader
@@ -675,6 +767,7 @@ class BagReader:
                 except BagError as exc:
                     self.warnings.append(f"{f.name}: {exc}")
                     continue
+                self.warnings.extend(_bad_chunk_line(f.name, b) for b in sc.bad_chunks)
                 if not sc.complete:
                     self.warnings.append(f"{f.name}: no summary/footer, read up to byte {sc.truncated_at} "
                                          f"({len(sc.messages)} messages recovered)")
