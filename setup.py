@@ -44,7 +44,7 @@ setup(
     extras_require={
         "ros": ROS_WHEELS,
         # colcon: the installed-layout test runs a real `colcon build` of this package
-        "test": ["pytest>=7", "mcap>=1.1", "mcap-ros2-support>=0.5",
+        "test": ["pytest>=7", "hypothesis>=6.100", "mcap>=1.1", "mcap-ros2-support>=0.5",
                  "colcon-core", "colcon-ros", "colcon-python-setup-py", "colcon-package-information",
                  "colcon-library-path", "colcon-recursive-crawl", "catkin-pkg"],
     },

@@ -2,14 +2,18 @@
 
 test/test_record_bag.py::test_hard_kill_keeps_all_but_the_last_second only asks for what was written
 2.5 s before the kill (robust on a loaded machine); this prints the measured loss: the time between
-the last recovered message and the kill, against the flush period, for MCAP and sqlite3.
+the last recovered message and the kill, against the flush period, for MCAP and sqlite3. The kills
+come at random moments (uniform in ``--seconds`` ± 1 s of writing, seeded): a kill right after a
+flush loses almost nothing, one just before the next flush a whole period, so the figures are a
+distribution (min / median / p90 / max over ``--runs`` kills), not one number.
 
-Run: .venv/bin/python benchmarks/bench_kill_loss.py [--runs 3] [--flush-period 0.5]
+Run: .venv/bin/python benchmarks/bench_kill_loss.py [--runs 30] [--flush-period 0.5] [--seed 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import random
 import signal
 import subprocess
 import sys
@@ -62,20 +66,27 @@ def one(tmp: Path, storage: str, flush: float, seconds: float) -> tuple[float, i
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--runs", type=int, default=30, help="kills per storage (default 30)")
     ap.add_argument("--flush-period", type=float, default=0.5)
-    ap.add_argument("--seconds", type=float, default=2.5, help="writing time before the kill [s]")
+    ap.add_argument("--seconds", type=float, default=2.5, help="mean writing time before the kill [s] (± 1 s)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the kill moments")
+    ap.add_argument("--verbose", action="store_true", help="one line per kill")
     a = ap.parse_args()
+    import numpy as np
+
+    rng = random.Random(a.seed)
     with tempfile.TemporaryDirectory(prefix="bench_kill_") as d:
         for storage in ("mcap", "sqlite3"):
             lost = []
             for _ in range(a.runs):
-                dt, n, written = one(Path(d), storage, a.flush_period, a.seconds)
+                dt, n, written = one(Path(d), storage, a.flush_period, a.seconds + rng.uniform(-1.0, 1.0))
                 lost.append(dt)
-                print(f"{storage:8s} recovered {n} of >= {written} messages, lost the last {dt:.2f} s "
-                      f"({dt / a.flush_period:.1f} flush periods)")
-            print(f"{storage:8s} worst loss {max(lost):.2f} s = {max(lost) / a.flush_period:.1f} x the flush period "
-                  f"{a.flush_period:g} s")
+                if a.verbose:
+                    print(f"{storage:8s} recovered {n} of >= {written} messages, lost the last {dt:.3f} s")
+            q = np.percentile(lost, [0, 50, 90, 100])
+            print(f"{storage:8s} {a.runs} kills at random moments: lost min {q[0]:.3f} s, median {q[1]:.3f} s, "
+                  f"p90 {q[2]:.3f} s, max {q[3]:.3f} s (flush period {a.flush_period:g} s; "
+                  f"max / period = {q[3] / a.flush_period:.2f})")
 
 
 if __name__ == "__main__":
