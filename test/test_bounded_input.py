@@ -46,7 +46,7 @@ def test_bomb_config_file_and_override_are_refused(tmp_path):
         parse_override("valvetrains.exhaust.valve.mass_kg=" + BOMB.replace("\n", "\n"))
     big = tmp_path / "big.yaml"
     big.write_bytes(b"a: 1\n" + b"#" * (5 * 2 ** 20))
-    with pytest.raises(ConfigError, match="larger than the 4 MiB"):
+    with pytest.raises(ConfigError, match="larger than the 1 MiB"):
         load_config(big)
 
 

@@ -75,8 +75,9 @@ def check_config_path(path: str | os.PathLike, roots: Iterable[Path], what: str 
     return real
 
 
-#: largest config file read [bytes] (the shipped ones are a few kB; a bench file of many events stays far below)
-MAX_YAML_BYTES = 4 * 2 ** 20
+#: largest config file read [bytes]: the shipped engine file is 15 kB; PyYAML parsed a 4 MiB one in 20 s on a
+#: busy 2-core machine, holding a node's executor all along (1 MiB: 4.3 s there)
+MAX_YAML_BYTES = 2 ** 20
 #: longest repr of a user value in an error message [characters]
 MAX_REPR = 120
 
