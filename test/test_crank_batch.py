@@ -55,6 +55,8 @@ def test_parse_crank_batch_reads_the_layout_and_names_what_is_wrong():
         parse_crank_batch(_Msg(rows[:2], n=3))
     with pytest.raises(ValueError, match="no column 'crank_speed'"):
         parse_crank_batch(_Msg([[1.0, 2.0, 3.0]], label="time[s],crank_angle[rad],speed[rad/s]"))
+    with pytest.raises(ValueError, match="more than the 10,000 a batch may carry"):
+        parse_crank_batch(_Msg(np.zeros((10001, 3))))
     bad = _Msg(rows)
     bad.layout.dim = bad.layout.dim[:1]
     with pytest.raises(ValueError, match="1 dims, expected 2"):

@@ -117,6 +117,9 @@ CRANK_TOPICS: tuple[str, ...] = ("crank_angle", "crank_readings")
 #: columns of one reading in a ``crank_readings`` batch (``layout`` as a sample block: dim[0] "reading")
 CRANK_READING_CHANNELS: tuple[tuple[str, str], ...] = (("time", "s"), ("crank_angle", "rad"),
                                                        ("crank_speed", "rad/s"))
+#: most readings one ``crank_readings`` message may carry (10 s at 1 kHz): a larger one would hold
+#: sim_node's executor for seconds, so it is refused whole
+MAX_CRANK_BATCH = 10000
 
 
 def crank_batch_label() -> str:
@@ -135,6 +138,8 @@ def parse_crank_batch(msg):
     if len(dims) != 2:
         raise ValueError(f"layout has {len(dims)} dims, expected 2 (reading, channel)")
     n, c = int(dims[0].size), int(dims[1].size)
+    if n > MAX_CRANK_BATCH:
+        raise ValueError(f"{n:,} readings in one message: more than the {MAX_CRANK_BATCH:,} a batch may carry")
     names = [x for x, _ in parse_channel_label(dims[1].label)]
     if len(names) != c:
         raise ValueError(f"channel label {dims[1].label[:80]!r} names {len(names)} columns, dim[1].size is {c}")

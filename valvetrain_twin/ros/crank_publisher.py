@@ -6,7 +6,8 @@ crank angle [rad], velocity = crank speed [rad/s], ``header.stamp`` = sample ins
 (``std_msgs/Float64MultiArray``, N x 3: time [s], angle [rad], speed [rad/s]; the layout of
 :func:`valvetrain_twin.contract.parse_crank_batch`), one message when the N-th reading's instant
 has come: the encoder's rate with 1/N of the messages (each DDS message costs every process on the
-path about as much as its content; the first reading of a batch waits (N-1)/``rate_hz``) — and, when ``publish_clock``, ``/clock`` (``rosgraph_msgs/Clock``) so that other nodes may run with
+path about as much as its content; the first reading of a batch waits (N-1)/``rate_hz``) — and,
+when ``publish_clock``, ``/clock`` (``rosgraph_msgs/Clock``) so that other nodes may run with
 ``use_sim_time``. The signal (speed profile, firing-order fluctuation, imperfections) is the ROS-free
 :class:`valvetrain_twin.crank_profile.CrankSignal`; this node only samples it on a timer.
 
@@ -300,9 +301,10 @@ class CrankPublisher(Node):
         self.done = True
         self.get_logger().info(
             f"duration {self.duration:g} s reached: {self.published} readings published ({self.messages} messages), "
-            f"{self.dropped} dropped on purpose, {self.skipped} skipped late; achieved {v['achieved_rate_hz']:.1f} Hz of {self.rate:g} Hz "
-            f"(stamps on the {v['stamp_period_s'] * 1e3:g} ms grid); {v['late_readings']} readings published late "
-            f"in {self.late_wakeups} late wake-ups, the latest {v['late_max_ms']:.1f} ms; exiting")
+            f"{self.dropped} dropped on purpose, {self.skipped} skipped late; achieved {v['achieved_rate_hz']:.1f} Hz "
+            f"of {self.rate:g} Hz (stamps on the {v['stamp_period_s'] * 1e3:g} ms grid); {v['late_readings']} "
+            f"readings published late in {self.late_wakeups} late wake-ups, the latest {v['late_max_ms']:.1f} ms; "
+            "exiting")
         # the last diagnostics (the run's counts) reach the subscribers before the process ends
         try:
             self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
@@ -318,7 +320,8 @@ class CrankPublisher(Node):
             self._send_batch()   # the readings of a batch not yet full are published, not lost
         if not self.done and self._wall0 is not None:
             self.get_logger().info(f"stopping: {self.published} readings published ({self.messages} messages), "
-                                   f"{self.dropped} dropped on purpose, {self.skipped} skipped late, {self.late_wakeups} late wake-ups")
+                                   f"{self.dropped} dropped on purpose, {self.skipped} skipped late, "
+                                   f"{self.late_wakeups} late wake-ups")
 
 
 def main(args: list[str] | None = None) -> int:
