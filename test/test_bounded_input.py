@@ -132,3 +132,14 @@ def test_a_derived_message_naming_a_file_outside_the_roots_is_not_read(tmp_path)
     assert amps is None and "not a list of strings" in why
     amps, _ = cam_orders_from_derived({"valve": "exhaust"}, roots=roots)   # the shipped config: weighed
     assert amps is not None and amps.size > 10
+
+
+def test_a_node_started_in_the_root_folder_does_not_open_the_whole_file_system(monkeypatch):
+    from valvetrain_twin.config import check_config_path, config_roots
+    from valvetrain_twin.errors import ConfigError
+
+    monkeypatch.chdir("/")
+    roots = config_roots()
+    assert all(str(r) != "/" for r in roots)
+    with pytest.raises(ConfigError, match="outside"):
+        check_config_path("/etc/passwd", roots)

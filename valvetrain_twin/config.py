@@ -49,8 +49,10 @@ MAX_OVERRIDE_CHARS = 4096
 
 def config_roots(extra: Iterable[str | os.PathLike] = ()) -> list[Path]:
     """Folders a node may read a config file from at runtime (a parameter change, a ``derived``
-    message): the shipped config folder, the working directory, and ``extra`` (resolved)."""
-    roots = [PACKAGE_CONFIG_DIR, Path.cwd()]
+    message): the shipped config folder, the working directory (unless it is ``/``: a service
+    started there would open the whole file system), and ``extra`` (resolved)."""
+    cwd = Path.cwd()
+    roots = [PACKAGE_CONFIG_DIR] + ([cwd] if Path(os.path.realpath(cwd)) != Path("/") else [])
     try:
         roots.append(default_config_path().parent)
     except ConfigError:
@@ -309,9 +311,9 @@ MIN_ENGINE_RPM = 1.0
 
 
 def check_engine_rpm(value: Any, name: str, overspeed_rpm: float | None = None) -> float:
-    """An engine speed [rpm] given on the command line: finite, at least :data:`MIN_ENGINE_RPM` and at most 2 x the engine's
-    overspeed (``engine.overspeed_rpm``) when it is known, else at most :data:`MAX_ENGINE_RPM`.
-    Raises InputError naming the option, the value and the limit with its reason."""
+    """An engine speed [rpm] given on the command line: finite, at least :data:`MIN_ENGINE_RPM` and at
+    most 2 x the engine's overspeed (``engine.overspeed_rpm``) when it is known, else at most
+    :data:`MAX_ENGINE_RPM`. Raises InputError naming the option, the value and the limit with its reason."""
     from .errors import InputError
 
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:

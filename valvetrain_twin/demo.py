@@ -485,7 +485,10 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     specs = [node_spec("sim_node", "sim_node", params, sim_params)]
     monitor = with_monitor and _module_available("valvetrain_twin.ros.monitor_node")
     if monitor:
-        specs.append(node_spec("monitor_node", "monitor_node", params))
+        # the monitor reads sim_node's config file (named on valvetrain/derived) for the cam spectrum
+        mon_params = ({"allowed_config_roots": [str(Path(_RUN_CONFIG["path"]).parent)]} if _RUN_CONFIG["path"]
+                      else {})
+        specs.append(node_spec("monitor_node", "monitor_node", params, mon_params))
     elif with_monitor:
         printer("demo: monitor_node is not available in this build; running crank -> sim only")
     for f in EXTRA_PROCESSES:
