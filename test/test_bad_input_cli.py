@@ -225,3 +225,25 @@ def test_speed_trace_not_increasing_is_refused_before_any_node_starts(tmp_path):
                        cwd=tmp_path, timeout=60), "fast.csv", "limit")
     assert not (tmp_path / "run").exists() or not any(p.suffix == ".log" for p in (tmp_path / "run").iterdir()), \
         "no node may have been started"
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("command", [["simulate", "--rpm", "1500"], ["sweep", "--rpm-from", "1000", "--rpm-to", "1100",
+                                                                      "--rpm-step", "100"]])
+def test_plot_to_a_full_disk_is_an_error_not_a_success(command, capsys):
+    """`--plot /dev/full` reported success: matplotlib's own file write hid the ENOSPC (issue 11 §8)."""
+    from valvetrain_twin.cli import main
+
+    assert main([*command, "--plot", "/dev/full"]) == 2
+    err = capsys.readouterr().err
+    assert "--plot '/dev/full': cannot write the file (No space left on device)" in err
+
+
+def test_string_parameters_that_read_as_numbers_stay_strings():
+    """`record --out 123` was refused: `-p output:=123` is read by ROS as an integer."""
+    import yaml
+
+    from valvetrain_twin.demo import ros_value
+
+    for v in ("123", "1.5", "true", "null", "[1]", "", "bags/x", "a b", "/tmp/123"):
+        assert yaml.safe_load(ros_value(v)) == v, (v, ros_value(v))

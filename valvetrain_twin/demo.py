@@ -98,7 +98,15 @@ def ros_value(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ",".join(json.dumps(x) if isinstance(x, str) else ros_value(x) for x in v) + "]"
     if isinstance(v, str):
-        return v if v else "''"
+        if not v:
+            return "''"
+        import yaml
+
+        try:   # the value is read as YAML: a string that reads as a number, bool or list is quoted
+            plain = isinstance(yaml.safe_load(v), str) and v == v.strip()
+        except yaml.YAMLError:
+            plain = False
+        return v if plain else json.dumps(v)
     return str(v)
 
 

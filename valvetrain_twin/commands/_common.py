@@ -36,11 +36,17 @@ def check_output_file(path, option: str) -> Path:
 
 
 def save_figure(fig, path, option: str, dpi: int = 110) -> Path:
-    """``fig.savefig(path)`` and close the figure; a write failure is an InputError naming ``option``."""
+    """``fig.savefig(path)`` and close the figure; a write failure is an InputError naming ``option``.
+    The image is rendered in memory and written with one checked write: matplotlib's own file
+    writing reported success on a full disk (``--plot /dev/full``)."""
+    import io
+
     import matplotlib.pyplot as plt
 
     try:
-        fig.savefig(path, dpi=dpi)
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=dpi, format=Path(path).suffix.lstrip(".").lower() or "png")
+        Path(path).write_bytes(buf.getvalue())
     except OSError as exc:
         raise InputError(f"{option} {str(path)!r}: cannot write the file ({exc.strerror or exc})",
                          "choose a writable path") from None

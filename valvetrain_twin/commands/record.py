@@ -49,7 +49,10 @@ def run(args) -> int:
         raise TwinError(f"recording needs rclpy, which is not importable ({exc})",
                         "install the [ros] extra or source a ROS 2 distro") from None
     # --disable-external-lib-logs: no ROS log file in ~/.ros/log (messages still go to the console)
-    ros = ["--ros-args", "--disable-external-lib-logs", "-p", f"output:={args.out}", "-p", f"storage:={args.storage}",
+    from ..demo import ros_value
+
+    ros = ["--ros-args", "--disable-external-lib-logs", "-p", f"output:={ros_value(args.out)}",
+           "-p", f"storage:={args.storage}",
            "-p", f"compression:={args.compress}", "-p", f"split_size_mb:={float(args.split_size_mb)}",
            "-p", f"split_duration_s:={float(args.split_duration)}", "-p", f"flush_period_s:={float(args.flush_period)}",
            "-p", f"duration_s:={float(args.duration)}"]
