@@ -247,3 +247,19 @@ def test_string_parameters_that_read_as_numbers_stay_strings():
 
     for v in ("123", "1.5", "true", "null", "[1]", "", "bags/x", "a b", "/tmp/123"):
         assert yaml.safe_load(ros_value(v)) == v, (v, ros_value(v))
+
+
+def test_out_of_memory_is_a_user_error_with_what_to_do(monkeypatch, capsys):
+    """A MemoryError was reported as an 'internal error' (a bug) (issue 11 §8)."""
+    from valvetrain_twin import cli
+
+    def boom(_args):
+        raise MemoryError()
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["simulate", "--rpm", "1500"])
+    monkeypatch.setattr(cli, "build_parser", lambda: type("P", (), {"parse_args": lambda self, a: args})())
+    monkeypatch.setattr(args, "func", boom)
+    assert cli.main(["simulate", "--rpm", "1500"]) == 2
+    err = capsys.readouterr().err
+    assert "out of memory" in err and "internal error" not in err and "coarser --spacing" in err

@@ -70,6 +70,13 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    except MemoryError:
+        if debug:
+            raise
+        print(f"valvetrain-twin: error: out of memory running `{' '.join(map(str, argv or sys.argv[1:]))[:200]}` "
+              "(ask for less: a coarser --spacing / --rpm-step, a shorter run or bag, fewer --set values; "
+              "or free memory)", file=sys.stderr)
+        return 2
     except Exception as exc:  # noqa: BLE001 - never a bare traceback to the user
         if debug:
             raise
