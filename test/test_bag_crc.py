@@ -113,3 +113,34 @@ def test_analyze_reports_the_damaged_chunk(tmp_path):
     bag = load_bag(tmp_path / "bag")
     assert any("fails its CRC" in w for w in bag.warnings), bag.warnings
     assert bag.samples.shape[0] > 0
+
+
+def test_a_full_disk_reports_what_is_really_kept(tmp_path):
+    """On a full disk the recorder claimed every received message as kept (979 claimed, 710 readable,
+    issue 11 §8): it now counts what reached the file at the last flush, and that is what reads back."""
+    import errno
+    import os
+
+    from valvetrain_twin.errors import BagError
+
+    msgs = twin_messages(rpm_start=600, rpm_end=1200, duration=0.6)
+    w = BagWriter(tmp_path / "bag").open()
+    w.add_contract_topics()
+    half = len(msgs) // 2
+    for topic, t, m in msgs[:half]:
+        w.write_msg(topic, t, m)
+    w.flush()
+    st = w._writer.storage
+
+    def full():
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    for topic, t, m in msgs[half:half + 40]:
+        w.write_msg(topic, t, m)
+    st.bio.flush = full                      # the disk is full from here on
+    with pytest.raises(BagError) as ei:
+        w.flush()
+    text = str(ei.value)
+    assert f"{half} of the {half + 40} messages received are on disk and kept (the 40 since the last flush" in text
+    with BagReader(tmp_path / "bag") as r:
+        assert r.message_count >= half

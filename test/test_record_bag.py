@@ -269,13 +269,15 @@ def test_full_disk_is_a_clear_error_and_keeps_what_was_written(tmp_path):
     """))
     p = subprocess.run([PY, str(script), str(tmp_path / "bag")], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
-    assert "disk is full" in p.stdout and "messages written before are kept" in p.stdout
+    assert "disk is full" in p.stdout and "messages received are on disk and kept" in p.stdout
     assert "Traceback" not in p.stderr
     r = BagReader(tmp_path / "bag")
     n = sum(1 for _ in r.messages())
-    kept = int(p.stdout.split("; ")[1].split()[0])
-    assert 0 < n <= kept
-    assert n > 0.8 * kept - 200  # flushed every 10 ms: little is lost
+    words = p.stdout.split("; ")[1].split()       # "K of the R messages received are on disk and kept ..."
+    kept, received = int(words[0]), int(words[3])
+    # what it says is kept reads back (it claimed every received message before: 979 said, 710 read)
+    assert 0 < kept <= n <= received
+    assert kept > 0.8 * received - 200  # flushed every 10 ms: little is lost
 
 
 # --------------------------------------------------------------- sqlite3: a write killed mid-transaction

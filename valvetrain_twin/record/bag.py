@@ -86,14 +86,17 @@ def default_bag_path(root: str | os.PathLike | None = None, prefix: str = "") ->
     return p
 
 
-def _disk_error(exc: OSError, path: Path, what: str, kept: int) -> BagError:
+def _disk_error(exc: OSError, path: Path, what: str, kept: int, received: int | None = None) -> BagError:
     if exc.errno in _DISK_FULL:
         why = "the disk is full (or the file-size limit is reached)"
     elif exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
         why = "the location is not writable"
     else:
         why = exc.strerror or str(exc)
-    return BagError(f"cannot {what} bag {str(path)!r}: {why}; {kept} messages written before are kept",
+    told = (f"{kept} of the {received} messages received are on disk and kept (the {received - kept} since the "
+            f"last flush are lost)" if received is not None and received > kept else
+            f"{kept} messages written before are kept")
+    return BagError(f"cannot {what} bag {str(path)!r}: {why}; {told}",
                     "free space or choose another --out; read what was kept with `valvetrain-twin analyze`")
 
 
@@ -181,6 +184,8 @@ class BagWriter:
         self._files: list[dict] = []          # metadata of finished files
         self._last_flush = time.monotonic()
         self.message_count = 0
+        #: messages in the files as far as the last successful flush or split close: what a failure keeps
+        self.messages_on_disk = 0
         self.bytes_written = 0
         self.closed = False
         self._opened = False
@@ -328,6 +333,7 @@ class BagWriter:
                     os.fsync(st.bio.fileno())
             else:
                 st.conn.commit()
+            self.messages_on_disk = self.message_count
         except OSError as exc:
             self._fail(exc)
         except sqlite3.OperationalError as exc:  # disk full in sqlite3
@@ -347,7 +353,7 @@ class BagWriter:
             except Exception:  # noqa: BLE001 - disk is full: nothing more can be written
                 pass
         self.closed = True
-        raise _disk_error(exc, self.path, "write to", self.message_count) from None
+        raise _disk_error(exc, self.path, "write to", self.messages_on_disk, self.message_count) from None
 
     def _close_split(self) -> None:
         w, self._writer = self._writer, None
@@ -365,6 +371,7 @@ class BagWriter:
         src = staging / meta["relative_file_paths"][0]
         name = self._file_name(self._split) + (".zstd" if src.name.endswith(".zstd") else "")
         src.replace(self.path / name)
+        self.messages_on_disk = self.message_count
         shutil.rmtree(staging, ignore_errors=True)
         meta["relative_file_paths"] = [name]
         meta["files"][0]["path"] = name
