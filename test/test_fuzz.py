@@ -116,9 +116,8 @@ def test_block_and_batch_decoders_refuse_or_decode_any_layout(ndims, n, c, label
     decoded consistently with it, or refused with the twin's error / ValueError."""
     import array
 
-    from valvetrain_twin.contract import parse_crank_batch
+    from valvetrain_twin.contract import parse_crank_batch, unpack_block
     from valvetrain_twin.monitor import StreamMonitor
-    from valvetrain_twin.ros.common import unpack_block
 
     dims = [_Dim("sample", n, n * c), _Dim(label, c, c), _Dim("x", 1, 1)][:ndims]
     msg = _Msg(dims, array.array("d", values), offset)

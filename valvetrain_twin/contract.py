@@ -13,6 +13,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from .errors import InputError
+
 #: channel (name, SI unit) of one valvetrain sample, in column order of a sample block
 CHANNELS: tuple[tuple[str, str], ...] = (
     ("time", "s"),                       # sample time (crank stamps interpolated by angle), s since epoch or sim start
@@ -132,8 +136,6 @@ def parse_crank_batch(msg):
     message (an rclpy or a rosbags ``Float64MultiArray``). Raises ``ValueError`` naming what is wrong
     when the layout does not describe the data or the columns are not the contract's (checked by name,
     so that the columns may come in any order)."""
-    import numpy as np
-
     dims = list(msg.layout.dim)
     if len(dims) != 2:
         raise ValueError(f"layout has {len(dims)} dims, expected 2 (reading, channel)")
@@ -153,3 +155,23 @@ def parse_crank_batch(msg):
         raise ValueError(f"layout {n} x {c} at offset {off} needs {off + n * c} values, data has {data.size}")
     a = data[off:off + n * c].reshape(n, c)
     return a if names[:3] == want else a[:, [names.index(x) for x in want]]
+
+
+def unpack_block(msg) -> tuple[np.ndarray, list[tuple[str, str]]]:
+    """Inverse of ``ros.common.pack_block``: ``(block N x C float64, [(name, unit), ...])`` of a sample
+    block (an rclpy or a rosbags ``Float64MultiArray``; ROS-free, re-exported by ``ros.common``).
+
+    The returned array is a copy (safe to keep). A message whose layout does not match its data
+    raises :class:`~valvetrain_twin.errors.InputError`.
+    """
+    dims = list(msg.layout.dim)
+    if len(dims) != 2:
+        raise InputError(f"sample block has {len(dims)} layout dims, expected 2 (sample, channels)")
+    n, c = int(dims[0].size), int(dims[1].size)
+    channels = parse_channel_label(dims[1].label)
+    off = int(msg.layout.data_offset)
+    data = np.frombuffer(msg.data, dtype=np.float64) if len(msg.data) else np.zeros(0)
+    if len(channels) != c or data.size < off + n * c:
+        raise InputError(f"sample block layout ({n} x {c}, {len(channels)} channel names) does not match "
+                         f"its {data.size} values")
+    return data[off:off + n * c].reshape(n, c).copy(), channels

@@ -41,7 +41,7 @@ import numpy as np
 import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..contract import CHANNELS, QOS, channel_label, parse_channel_label
+from ..contract import CHANNELS, QOS, channel_label, parse_channel_label, unpack_block  # noqa: F401 - re-exported
 from ..errors import ConfigError, InputError, TwinError
 
 __all__ = [
@@ -157,25 +157,6 @@ def pack_block(block: np.ndarray, channels: Sequence[tuple[str, str]] = CHANNELS
         data.frombytes(memoryview(a).cast("B"))   # one copy, no bytes object in between (see above)
     m.data = data
     return m
-
-
-def unpack_block(msg) -> tuple[np.ndarray, list[tuple[str, str]]]:
-    """Inverse of :func:`pack_block`: ``(block N x C float64, [(name, unit), ...])``.
-
-    The returned array is a copy (safe to keep). A message whose layout does not match its data
-    raises :class:`~valvetrain_twin.errors.InputError`.
-    """
-    dims = list(msg.layout.dim)
-    if len(dims) != 2:
-        raise InputError(f"sample block has {len(dims)} layout dims, expected 2 (sample, channels)")
-    n, c = int(dims[0].size), int(dims[1].size)
-    channels = parse_channel_label(dims[1].label)
-    off = int(msg.layout.data_offset)
-    data = np.frombuffer(msg.data, dtype=np.float64) if len(msg.data) else np.zeros(0)
-    if len(channels) != c or data.size < off + n * c:
-        raise InputError(f"sample block layout ({n} x {c}, {len(channels)} channel names) does not match "
-                         f"its {data.size} values")
-    return data[off:off + n * c].reshape(n, c).copy(), channels
 
 
 # ------------------------------------------------------------------------------------------- time
