@@ -7,6 +7,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -261,3 +262,38 @@ def test_demo_refuses_a_bad_config_before_starting_anything(tmp_path, args, need
     err = p.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("valvetrain-twin: error:") and needle in err[0], p.stderr
     assert not out.exists(), "a refused config must not leave a run folder behind"
+
+
+def test_domain_ids_are_the_valid_ones_and_a_random_one_is_free():
+    """`demo --domain-id` took only 0-101 and a random domain was not checked (issue 11 §8)."""
+    from valvetrain_twin.errors import InputError
+
+    assert demo.check_domain_id(0) == 0 and demo.check_domain_id(101) == 101 and demo.check_domain_id(232) == 232
+    for bad in (102, 214, 233, -1, True, 1.5):
+        with pytest.raises(InputError, match="0-101 or 215-232"):
+            demo.check_domain_id(bad)
+    seen, said = [], []
+
+    def probe(d):
+        seen.append(d)
+        return ["someone_else"] if len(seen) < 3 else []
+
+    d = demo.pick_free_domain(probe=probe, printer=said.append)
+    assert len(seen) == 3 and d == seen[-1] and 1 <= d <= 100
+    assert sum("is in use on this host (someone_else)" in s for s in said) == 2
+
+
+@pytest.mark.ros
+def test_nodes_in_a_domain_are_seen_before_the_demo_uses_it(ros_env):
+    from _ros_helpers import output, spawn, stop
+
+    d = int(ros_env["ROS_DOMAIN_ID"])
+    p = spawn("sim", ros_env, {"spacing_deg": 1.0})
+    try:
+        names = []
+        end = time.monotonic() + 60
+        while time.monotonic() < end and "sim_node" not in names and p.poll() is None:
+            names = demo.nodes_in_domain(d, seconds=1.0)
+        assert "sim_node" in names, output(p)
+    finally:
+        stop(p)

@@ -88,6 +88,71 @@ def node_spec(module: str, name: str, params_file: Path | None, params: dict[str
     return ProcessSpec(name, argv, required=required)
 
 
+#: the ROS_DOMAIN_IDs that map to valid UDP ports on Linux (ROS 2 docs, "The ROS_DOMAIN_ID"): 0-101
+#: and 215-232 (the ephemeral-port range lies between)
+DOMAIN_RANGES = ((0, 101), (215, 232))
+
+
+def check_domain_id(domain_id: Any) -> int:
+    """``--domain-id``: an integer in one of :data:`DOMAIN_RANGES`; InputError otherwise."""
+    from .errors import InputError
+
+    if isinstance(domain_id, bool) or not isinstance(domain_id, int) or not any(
+            lo <= domain_id <= hi for lo, hi in DOMAIN_RANGES):
+        raise InputError(f"--domain-id {domain_id!r}: a ROS_DOMAIN_ID must be an integer in 0-101 or 215-232",
+                         "leave --domain-id out for a free random one")
+    return int(domain_id)
+
+
+def nodes_in_domain(domain_id: int, seconds: float = 1.0) -> list[str]:
+    """Names of the ROS nodes on this host in ``domain_id`` (localhost discovery, ``seconds`` of it)."""
+    import rclpy
+    from rclpy.context import Context
+
+    from .ros.common import use_twin_dds_profile
+
+    saved = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    use_twin_dds_profile()
+    ctx = Context()
+    try:
+        # no log file: the run's ROS_LOG_DIR is not chosen yet, and HOME stays untouched
+        rclpy.init(args=["twin_demo_probe", "--ros-args", "--disable-external-lib-logs"], context=ctx,
+                   domain_id=int(domain_id))
+        node = rclpy.create_node("twin_demo_probe", context=ctx)
+        try:
+            end = time.monotonic() + seconds
+            names: set[str] = set()
+            while time.monotonic() < end:
+                time.sleep(0.1)
+                names.update(n for n in node.get_node_names() if n != "twin_demo_probe")
+            return sorted(names)
+        finally:
+            node.destroy_node()
+    finally:
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
+        if saved is None:
+            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = saved
+
+
+def pick_free_domain(probe=nodes_in_domain, tries: int = 5, printer=print) -> int:
+    """A random ROS_DOMAIN_ID in 1-100 with no node on this host (``probe``: domain -> node names); after
+    ``tries`` busy ones, the last one with a warning."""
+    rng = random.SystemRandom()
+    d = rng.randint(1, 100)
+    for _ in range(tries):
+        busy = probe(d)
+        if not busy:
+            return d
+        printer(f"demo: domain {d} is in use on this host ({', '.join(busy[:4])}); choosing another")
+        d = rng.randint(1, 100)
+    printer(f"demo: warning: no free domain found in {tries} tries; using {d}")
+    return d
+
+
 def ros_value(v: Any) -> str:
     """A ``-p name:=value`` literal (doubles always with a decimal point, lists as YAML)."""
     if isinstance(v, bool):
@@ -452,9 +517,14 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     _RUN_CONFIG.update(path=None, overrides=())
     if config or overrides:  # a bad valvetrain is refused here, before any folder or process is made
         check_run_config(config, overrides)
-    if domain_id is None:
-        domain_id = random.SystemRandom().randint(1, 100)
-    check_number(domain_id, "--domain-id", lo=0, hi=101, integer=True)
+    if domain_id is not None:
+        check_domain_id(domain_id)
+        busy = nodes_in_domain(int(domain_id))
+        if busy:
+            printer(f"demo: warning: domain {domain_id} already has node(s) on this host ({', '.join(busy[:6])}): "
+                    "their messages on the twin's topics would mix with this run's")
+    else:
+        domain_id = pick_free_domain(printer=printer)
     if profile == "csv":  # a bad trace is refused here, before any folder or process is made
         from .config import check_engine_rpm
         from .crank_profile import from_csv
