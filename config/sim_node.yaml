@@ -25,6 +25,7 @@ sim_node:
     stall_s: 0.05                   # angle frozen this long = stall [s]
     gap_s: 2.0                      # silence that restarts the dynamics (an engine stop) [s]; a shorter one is integrated through
     late_s: 0.02                    # a reading later than this is counted late (integrated through on its Hermite curve) [s]
+    angle_filter_s: 0.01            # crank-angle tracking filter: the angle's disagreement with the reported speed is smoothed over this [s]; 0 = angles as read
     max_engine_rpm: 0.0             # readings faster than this are dropped as implausible [rpm]; 0 = 2 x engine.overspeed_rpm
     stale_s: 1.0                    # silence that makes the input STALE [s]
     warn_hold_s: 10.0               # the input's WARN lasts this long after its last fault, then OK with the counts [s]

@@ -231,3 +231,73 @@ class CrankInputGuard:
             return "OK", (f"crank input healthy (faults handled earlier: {bad}; the last "
                           f"{wall_now - self.last_fault_wall:.0f} s ago)"), values
         return "OK", "crank input healthy", values
+
+
+@dataclass
+class AngleTracker:
+    """Tracking filter of the cam angle between the guard and the dynamics (a second-order α-β
+    tracker, as a phase-locked loop of an encoder interface does it).
+
+    An encoder's angle carries noise (quantisation, tooth-pitch error, a noisy time base); the
+    dynamics integrate the cam at the speed that consecutive readings give, so 0.02° crank of angle
+    noise between 1 ms readings is a speed step of ~0.2 % every millisecond: each is a velocity step
+    h'(θ)·Δω of the follower that excites the valve spring, and on the demo's sweep with noise and
+    timing jitter the valve floated 2.4 % below the separation speed (2543 rpm against 2626 clean).
+
+    The tracker predicts the angle from the reported speeds (the trapezoid with its Euler–Maclaurin
+    end correction: θ_p = θ̂ + ½(ω̂₀ + ω₁)Δt + Δt²/12 (a₀ − a₁), the accelerations a from the reported
+    speeds' differences; ω₁ = reported speed + estimated bias b) and corrects by the innovation e = θ_m − θ_p:
+    θ̂ = θ_p + α e, b ← b + β e/Δt, with α = 1 − exp(−Δt/τ) and β = α²/(2 − α) (critically damped
+    α-β filter: Kalata, "The tracking index", IEEE Trans. AES 20 (1984) 174–182). Because the reported
+    speed drives the prediction, the firing-order ripple that the speed carries is followed at every
+    reading; only the angle's disagreement with ∫ω dt is low-passed with time constant τ. The bias
+    state makes the loop type 2: a constant speed error leaves no angle lag in the steady state.
+
+    A reading without a usable reported speed (none, or a speed spike the guard replaced) cannot be
+    told from ripple, so it passes unfiltered and the tracker restarts at it.
+
+    tau_s: time constant of the angle correction [s]; 0 turns the filter off (angles as read).
+    Angles [rad cam], speeds [rad/s cam], times [s].
+    """
+
+    tau_s: float = 0.01
+    innovation_max: float = 0.0      # largest |e| seen [rad cam] (diagnostics)
+    updates: int = 0
+
+    def __post_init__(self) -> None:
+        self._state: tuple[float, float, float, float] | None = None   # (t, θ̂, ω̂ at t, bias)
+        self._wm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+
+    def reset(self, t: float, th: float, w: float) -> None:
+        """Start at a reading taken as it is (first reading, restart)."""
+        self._state = (t, th, w, 0.0) if (self.tau_s > 0.0 and math.isfinite(w) and w > 0.0) else None
+        self._wm = (t, w, math.nan)      # (t, reported speed, acceleration of the last step) for the end correction
+
+    def update(self, t: float, th_m: float, w_m: float, measured: bool) -> tuple[float, float]:
+        """The tracked (cam angle [rad], cam speed [rad/s]) at reading (t, θ_m, ω_m)."""
+        s = self._state
+        if s is None or not measured or not (math.isfinite(w_m) and w_m > 0.0) or t <= s[0]:
+            self.reset(t, th_m, w_m)
+            return th_m, w_m
+        t0, th0, w0, b = s
+        dt = t - t0
+        a = -math.expm1(-dt / self.tau_s)
+        beta = a * a / (2.0 - a)
+        w1 = w_m + b
+        th_p = th0 + 0.5 * (w0 + w1) * dt
+        tm, wm0, acc0 = self._wm
+        acc1 = (w_m - wm0) / dt if tm == t0 else math.nan
+        if math.isfinite(acc0) and math.isfinite(acc1):
+            th_p += dt * dt / 12.0 * (acc0 - acc1)
+        self._wm = (t, w_m, acc1)
+        e = th_m - th_p
+        th = th_p + a * e
+        b += beta * e / dt
+        w1 = max(w_m + b, 0.0)
+        if th <= th0:               # never backwards: the measured angle moved forward (the guard says so)
+            th, w1, b = th_m, w_m, 0.0
+            self._wm = (t, w_m, math.nan)
+        self._state = (t, th, w1, b)
+        self.updates += 1
+        self.innovation_max = max(self.innovation_max, abs(e))
+        return th, w1

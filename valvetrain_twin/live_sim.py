@@ -28,12 +28,16 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from .crank_input import CrankInputGuard, Decision
+from .crank_input import AngleTracker, CrankInputGuard, Decision
 from .errors import TwinError
 from .units import DEG, cam_rad_s_to_engine_rpm
 
 #: largest piece of a late span [rad cam] (bounds the rows of one Stepper call: 360 000 at 0.001°)
 LONG_PIECE_RAD = 2.0 * math.pi
+
+#: time constant of the crank-angle tracking filter [s] (:class:`~valvetrain_twin.crank_input.AngleTracker`;
+#: sim_node's ``angle_filter_s``): see its docstring and docs/benchmarks.md for the measurement
+TRACK_TAU_S = 0.01
 
 #: restart reasons (``Restart.reason``)
 REASONS = ("first_reading", "jump_back", "skip", "gap", "stall_ended", "sim_error", "model_change", "stopped")
@@ -88,6 +92,10 @@ class LiveSim:
                 readings) one piece per 1 ms reading at its mean speed floated from 2511 rpm; pieces
                 of 5.6° / 2.8° / 1.4° / 0.7° from 2625 / 2624 / 2629 / 2629 rpm (separation speed at
                 constant speed 2605 rpm). At constant speed every piece count gives the same samples.
+    track_tau_s: time constant [s] of the crank-angle tracking filter (:class:`AngleTracker`) between
+                the guard and the dynamics; 0 = angles as read. On the demo's sweep with 0.02° angle
+                noise and 0.2 ms jitter (5 seeds) the valve floated from 2561–2617 rpm unfiltered,
+                2615–2627 rpm at 10 ms; clean readings 2626 rpm either way.
     speed_tol:  a late span follows the smooth Hermite curve in pieces within which its speed changes
                 by at most this fraction of the mean speed [-] (and of at most ``LONG_PIECE_RAD``:
                 memory); the readings say nothing of the ripple inside it. Each piece at a new speed
@@ -96,9 +104,11 @@ class LiveSim:
     """
 
     def __init__(self, stepper, guard: CrankInputGuard | None = None, settle: bool = True,
-                 late_s: float = 0.02, piece_rad: float = math.pi / 32, speed_tol: float = 1e-2):
+                 late_s: float = 0.02, piece_rad: float = math.pi / 32, speed_tol: float = 1e-2,
+                 track_tau_s: float = TRACK_TAU_S):
         self.stepper = stepper
         self.guard = guard if guard is not None else CrankInputGuard()
+        self.tracker = AngleTracker(float(track_tau_s))
         self.settle = bool(settle)
         self.late_s = float(late_s)
         self.piece_rad = float(piece_rad)
@@ -127,6 +137,9 @@ class LiveSim:
         from the angle steps). Never raises on input data; a failed step is reported in ``error``."""
         d = self.guard.check(t, phi, w, wall=wall)
         out = FeedResult(d)
+        if d.action == "advance" and self.started and not self._why:
+            measured = w is not None and d.fault != "speed_spike"
+            d.cam_angle, d.cam_speed = self.tracker.update(d.time, d.cam_angle, d.cam_speed, measured)
         try:
             if d.action == "resync":
                 if self.settle and not (math.isfinite(d.cam_speed) and d.cam_speed > 0.0):
@@ -170,6 +183,7 @@ class LiveSim:
                         d.detail, t, th, om if math.isfinite(om) else 0.0, False)
         self.started = True
         self._prev = (t, th, om)
+        self.tracker.reset(t, th, om)
         self.restarts.append(r)
         if len(self.restarts) > 1000:
             del self.restarts[:500]
@@ -230,7 +244,9 @@ class LiveSim:
             by[r.reason] = by.get(r.reason, 0) + 1
         v = {"restarts": str(self.counts["restarts"]), "late_spans": str(self.counts["late"]),
              "late_max_s": f"{self.late_max_s:.3f}",
-             "restart_state": "settled cycle" if self.settle else "rest"}
+             "restart_state": "settled cycle" if self.settle else "rest",
+             "angle_filter_s": f"{self.tracker.tau_s:g}",
+             "angle_innovation_max_deg": f"{self.tracker.innovation_max / DEG:.4f}"}
         if by:
             v["restarts_by_reason"] = ", ".join(f"{k} {n}" for k, n in sorted(by.items()))
         if self.restarts:

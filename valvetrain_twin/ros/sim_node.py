@@ -66,7 +66,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ..config import MAX_ENGINE_RPM, check_config_path, config_roots, load_config
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
 from ..crank_input import CrankInputGuard
-from ..live_sim import LiveSim
+from ..live_sim import TRACK_TAU_S, LiveSim
 from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
 from ..units import DEG, RPM
@@ -190,7 +190,11 @@ class SimNode(Node):
         self.live = LiveSim(self.stepper, self.guard, settle=True,
                             late_s=declare(self, "late_s", 0.02, "a crank reading later than this is integrated "
                                            "through on a speed ramp and counted as late [s]", lo=0.0, hi=60.0,
-                                           read_only=True))
+                                           read_only=True),
+                            track_tau_s=declare(self, "angle_filter_s", TRACK_TAU_S, "time constant of the crank-angle "
+                                                "tracking filter: the angle's disagreement with the reported speed "
+                                                "is smoothed over it (encoder noise), 0 = angles as read [s]",
+                                                lo=0.0, hi=1.0, read_only=True))
 
         self.pub_samples = self.create_publisher(Float64MultiArray, "valvetrain/samples", qos_profile("samples"))
         self.pub_js = self.create_publisher(JointState, "valvetrain/joint_states", qos_profile("sensor"))
