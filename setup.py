@@ -60,6 +60,7 @@ setup(
             "sim_node = valvetrain_twin.ros.sim_node:main",
             "monitor_node = valvetrain_twin.ros.monitor_node:main",
             "recorder = valvetrain_twin.ros.recorder_node:main",
+            "twin_node = valvetrain_twin.ros.twin_node:main",
         ],
     },
 )

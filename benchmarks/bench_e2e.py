@@ -379,6 +379,8 @@ def main(argv=None):
     ap.add_argument("--search", type=float, default=5.0, help="seconds per step of the finer-spacing search (0: skip)")
     ap.add_argument("--raw", type=float, default=5.0, help="seconds of each raw rclpy rate run (0: skip)")
     ap.add_argument("--no-monitor", action="store_true", help="run without monitor_node")
+    ap.add_argument("--composed", action="store_true",
+                    help="sim_node and monitor_node in one process (twin_node, as `demo --composed`)")
     ap.add_argument("--block-max", type=int, default=None,
                     help="sim_node's block_max_samples (default: the node's own)")
     ap.add_argument("--model", default=None, choices=("1dof", "2dof", "ohc"),
@@ -416,8 +418,12 @@ def _run(args, crank_topic, env):
         sim_params = {"spacing_deg": args.spacing, "model": args.model}
         if args.block_max:
             sim_params["block_max_samples"] = args.block_max
-        procs["sim_node"] = spawn("sim_node", env, sim_params)
-        if not args.no_monitor:
+        composed = args.composed and not args.no_monitor
+        if composed:
+            procs["twin_node"] = spawn("twin_node", env, sim_params)
+        else:
+            procs["sim_node"] = spawn("sim_node", env, sim_params)
+        if not args.no_monitor and not composed:
             procs["monitor_node"] = spawn("monitor_node", env, {})
         need = 2                          # crank subscribers: sim_node and this process (+ the recorder)
         if args.record:
@@ -428,7 +434,8 @@ def _run(args, crank_topic, env):
             need += 1
         bench.spin(90, until=lambda: bench.node.count_subscribers(crank_topic) >= need
                    and bench.node.count_publishers("valvetrain/samples") >= 1
-                   and bench.node.count_subscribers("valvetrain/samples") >= 1 + (not args.no_monitor) + args.record)
+                   and bench.node.count_subscribers("valvetrain/samples") >= 1 + (not args.no_monitor and not composed)
+                   + args.record)
         procs["crank_publisher"] = spawn("crank_publisher", env, {
             "profile": "constant", "rpm": args.rpm, "duration": total, "wait_for_subscribers": need,
             "readings_per_message": args.batch})
@@ -446,7 +453,8 @@ def _run(args, crank_topic, env):
 
         me = psutil.Process().cpu_times()
         print(f"\n== end to end: {args.rpm:g} rpm engine, {args.spacing:g} cam deg, {args.duration:g} s, "
-              f"sim_node model {args.model} (monitor {'off' if args.no_monitor else 'on'}, recorder "
+              f"sim_node model {args.model} (monitor {'off' if args.no_monitor else 'on'}"
+              f"{', composed with sim_node in twin_node' if composed else ''}, recorder "
               f"{'on' if args.record else 'off'}), crank 1 kHz on {crank_topic}"
               + (f", {args.batch} readings a message" if args.batch > 1 else "")
               + (f", {args.burners} CPU burner(s) beside" if args.burners else "") + " ==")

@@ -162,12 +162,14 @@ def test_params_files_are_ros_params_with_float_literals():
 
 
 @pytest.mark.ros
-def test_short_demo_runs_end_to_end_and_exits_0(tmp_path, ros_env):
+@pytest.mark.parametrize("composed", [False, True], ids=["processes", "composed"])
+def test_short_demo_runs_end_to_end_and_exits_0(tmp_path, ros_env, composed):
     """4 s of the default sweep, recorded: exit 0, every sample in order, and `analyze` of its bag
-    (with the live monitor's recorded settings) finds every event the live monitor published."""
+    (with the live monitor's recorded settings) finds every event the live monitor published.
+    Composed (sim_node and monitor_node in one twin_node process), the same holds."""
     out = tmp_path / "run"
     p = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "demo", "--duration", "4", "--out", str(out),
-                        "--domain-id", ros_env["ROS_DOMAIN_ID"]],
+                        "--domain-id", ros_env["ROS_DOMAIN_ID"]] + (["--composed"] if composed else []),
                        env=ros_env, capture_output=True, text=True, timeout=240)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "== valvetrain twin demo ==" in p.stdout and "Traceback" not in p.stdout + p.stderr
@@ -202,11 +204,16 @@ def test_short_demo_runs_end_to_end_and_exits_0(tmp_path, ros_env):
     assert s["extras"]["recording_complete"] is True
     assert s["samples"] > 1000 and s["blocks_out_of_order"] == 0
     assert s["derived"]["f_n_hz"] > 0
-    assert set(s["exit_codes"]) >= {"sim_node", "crank_publisher"} and all(v == 0 for v in s["exit_codes"].values())
+    sim_proc = "twin_node" if composed else "sim_node"
+    assert set(s["exit_codes"]) >= {sim_proc, "crank_publisher"} and all(v == 0 for v in s["exit_codes"].values())
+    assert ("monitor_node" in s["exit_codes"]) is not composed
+    # both nodes reported, whichever process they ran in
+    names = " ".join(s["diagnostics_final"])
+    assert "sim_node" in names and "monitor_node" in names, names
     # the sweep reached past idle: samples of 4 s at a mean above idle (0.5 deg spacing)
     idle = demo.engine_speeds()[0]
     assert s["samples"] >= 0.9 * 4 * idle / 60 * 360 / 2 / 0.5
-    for n in ("sim_node", "crank_publisher"):
+    for n in (sim_proc, "crank_publisher"):
         assert (out / f"{n}.log").is_file()
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-EXECUTABLES = ("crank_publisher", "sim_node", "monitor_node", "recorder", "valvetrain-twin")
+EXECUTABLES = ("crank_publisher", "sim_node", "monitor_node", "recorder", "twin_node", "valvetrain-twin")
 
 
 def _readme_commands():

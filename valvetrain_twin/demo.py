@@ -501,8 +501,12 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
              time_scale: float = 1.0, domain_id: int | None = None, params_file: str | None = None,
              trace: str | None = None, extra: list[ProcessSpec] | None = None,
              printer: Callable[[str], None] = print, with_monitor: bool = True,
-             config: str | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict:
+             config: str | None = None, overrides: list[str] | tuple[str, ...] = (),
+             composed: bool = False) -> dict:
     """Run the twin end to end and return the summary (also written to ``out_dir/summary.json``).
+
+    ``composed``: sim_node and monitor_node in one process (``twin_node``: the monitor gets the blocks
+    by a direct call), instead of one process each.
 
     Raises :class:`~valvetrain_twin.errors.TwinError` when a node fails to start or dies early.
     """
@@ -560,12 +564,16 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         sim_params["config_file"] = _RUN_CONFIG["path"]
         if _RUN_CONFIG["overrides"]:
             sim_params["set"] = list(_RUN_CONFIG["overrides"])
-    specs = [node_spec("sim_node", "sim_node", params, sim_params)]
     monitor = with_monitor and _module_available("valvetrain_twin.ros.monitor_node")
-    if monitor:
-        # the monitor reads sim_node's config file (named on valvetrain/derived) for the cam spectrum
-        mon_params = ({"allowed_config_roots": [str(Path(_RUN_CONFIG["path"]).parent)]} if _RUN_CONFIG["path"]
-                      else {})
+    composed = bool(composed and monitor)
+    # the monitor reads sim_node's config file (named on valvetrain/derived) for the cam spectrum
+    mon_params = ({"allowed_config_roots": [str(Path(_RUN_CONFIG["path"]).parent)]} if _RUN_CONFIG["path"]
+                  else {})
+    if composed:     # both nodes in one process; -p values reach both (each takes the ones it declares)
+        specs = [node_spec("twin_node", "twin_node", params, {**sim_params, **mon_params})]
+    else:
+        specs = [node_spec("sim_node", "sim_node", params, sim_params)]
+    if monitor and not composed:
         specs.append(node_spec("monitor_node", "monitor_node", params, mon_params))
     elif with_monitor:
         printer("demo: monitor_node is not available in this build; running crank -> sim only")
@@ -594,7 +602,8 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     try:
         listener = _Listener(out)
         printer(f"demo: domain {domain_id}, profile {profile} ({cparams.get('profile')}), "
-                f"{duration:g} s at time scale {time_scale:g}, output {out}")
+                f"{duration:g} s at time scale {time_scale:g}, output {out}"
+                + ("; sim_node and monitor_node in one process (twin_node)" if composed else ""))
         for s in specs:
             children.append(_Child(s, env, out))
 
@@ -609,7 +618,7 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         # the crank's topic: one reading a message (crank_angle) or several (crank_readings)
         crank_topic = "crank_readings" if int(cparams.get("readings_per_message", 1) or 1) > 1 else "crank_angle"
         expected: dict[str, list[str]] = {
-            "valvetrain/samples": ["twin_demo"] + (["monitor_node"] if monitor else []),
+            "valvetrain/samples": ["twin_demo"] + (["monitor_node"] if monitor and not composed else []),
             crank_topic: ["sim_node"]}     # the monitor reads the speed from the samples (crank_status off)
         for s in specs:
             for topic in s.waits_for:
@@ -659,7 +668,7 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
                    if ready.idle >= STARTUP_NO_PROGRESS_S else f"still starting at the {STARTUP_MAX_S:.0f} s limit")
             logs = []
             for c in children:
-                if c.spec.name in absent:
+                if c.spec.name in absent or (c.spec.name == "twin_node" and "sim_node" in absent):
                     tail = c.tail()
                     logs.append(f"{c.spec.name}'s log {c.log_path} " + (f"ends with:\n{tail}" if tail else "is empty"))
             raise TwinError(f"demo: {', '.join(absent) or 'the nodes'} not up after {ready.waited:.0f} s ({why}); "

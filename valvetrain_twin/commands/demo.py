@@ -29,6 +29,9 @@ def register(sub) -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID to use (default: a random one, localhost-only discovery)")
     p.add_argument("--params-file", dest="params_file", default=None, metavar="YAML",
                    help="ROS params file for the nodes (default the shipped config/twin.yaml)")
+    p.add_argument("--composed", action="store_true",
+                   help="run sim_node and monitor_node in one process (twin_node; the monitor takes the blocks by a "
+                        "direct call): less CPU on a slow machine, the same topics for the recorder and outside tools")
     # recorder + Rerun (valvetrain_twin.record.demo_hooks)
     p.add_argument("--no-record", dest="record", action="store_false",
                    help="do not record the run to <run folder>/bag (nor analyse it)")
@@ -48,5 +51,5 @@ def run(args) -> int:
     install(record=getattr(args, "record", True), rerun=getattr(args, "rerun", "off"))
     run_demo(duration=args.duration, profile=args.profile, out_dir=args.out, time_scale=args.time_scale,
              domain_id=args.domain_id, params_file=args.params_file, trace=args.trace,
-             config=args.config, overrides=args.overrides)
+             config=args.config, overrides=args.overrides, composed=args.composed)
     return 0

@@ -422,6 +422,14 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: st
 
     The node may define ``on_shutdown()`` (called before destruction, e.g. to flush a file).
     """
+    return run_nodes(lambda: [factory()], args=args, name=name, executor_kind=executor_kind)
+
+
+def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: str = "node",
+              executor_kind: str = "auto") -> int:
+    """:func:`run_node` for several nodes in one process (``twin_node``): ``factory()`` returns the
+    nodes, all spun by one executor; the run ends when any sets ``done``; ``on_shutdown()`` hooks run
+    in the list's order, the nodes are destroyed in reverse order."""
     from rclpy.signals import SignalHandlerOptions
 
     stop = Shutdown().install()
@@ -438,23 +446,25 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: st
               file=sys.stderr, flush=True)
         stop.restore()
         return 2
-    node = None
+    nodes: list = []
     executor = None
     code = 0
     try:
         try:
-            node = factory()
+            nodes = list(factory())
         except TwinError as exc:
             print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
             return 2
-        node.get_logger().info(dds_exposure())
+        nodes[0].get_logger().info(dds_exposure())
         executor = make_executor(executor_kind)
-        executor.add_node(node)
-        spin_until(executor, lambda: stop.requested or bool(getattr(node, "done", False)))
-        code = int(getattr(node, "exit_code", 0) or 0)
-        hook = getattr(node, "on_shutdown", None)
-        if hook is not None:
-            hook()
+        for node in nodes:
+            executor.add_node(node)
+        spin_until(executor, lambda: stop.requested or any(bool(getattr(n, "done", False)) for n in nodes))
+        code = max((int(getattr(n, "exit_code", 0) or 0) for n in nodes), default=0)
+        for node in nodes:
+            hook = getattr(node, "on_shutdown", None)
+            if hook is not None:
+                hook()
     except KeyboardInterrupt:
         code = 0
     finally:
@@ -463,7 +473,7 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: st
                 executor.shutdown(timeout_sec=1.0)
         except Exception:  # noqa: BLE001 - best effort at exit
             pass
-        if node is not None:
+        for node in reversed(nodes):
             try:
                 node.destroy_node()
             except Exception:  # noqa: BLE001

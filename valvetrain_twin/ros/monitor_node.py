@@ -43,7 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ..config import config_roots
-from ..contract import CRANK_JOINT, parse_crank_batch
+from ..contract import CHANNELS, CRANK_JOINT, parse_crank_batch
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
@@ -60,7 +60,10 @@ TICK_S = 0.05   # level check period [s]: STALE is reported within stale_timeout
 
 
 class MonitorNode(Node):
-    def __init__(self, **kwargs):
+    """``samples_in_process``: do not subscribe ``valvetrain/samples``; the blocks come by
+    :meth:`feed_block` from sim_node in the same process (``twin_node``)."""
+
+    def __init__(self, samples_in_process: bool = False, **kwargs):
         super().__init__("monitor_node", **kwargs)
         defaults = MonitorConfig().to_params()
         values = {}
@@ -90,7 +93,8 @@ class MonitorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.pub_params = self.create_publisher(String, "valvetrain/monitor_params", qos_profile("latched"))
-        self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
+        if not samples_in_process:
+            self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
         if self.crank_status:
             self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
             self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"))
@@ -127,6 +131,15 @@ class MonitorNode(Node):
 
         try:
             block, channels = unpack_block(msg)
+        except TwinError as exc:
+            self.bad_blocks += 1
+            self._warn_once(f"block:{type(exc).__name__}", f"sample block rejected: {exc} (further ones counted)")
+            return
+        self.feed_block(block, channels)
+
+    def feed_block(self, block, channels=CHANNELS) -> None:
+        """One sample block (n × C, columns ``channels``): events published and logged, status updated."""
+        try:
             events = self.mon.feed(block, channels)
         except TwinError as exc:
             self.bad_blocks += 1

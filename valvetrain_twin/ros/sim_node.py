@@ -178,6 +178,8 @@ class SimNode(Node):
         except TypeError:  # a Stepper without that option
             self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"])
         self._pending_vt = None
+        #: in-process consumers of every published block (twin_node: the monitor), called as sink(block)
+        self.block_sinks: list = []
         self._vt = vt                   # the valvetrain in force (the stepper takes it at its next step)
         max_rpm = declare(self, "max_engine_rpm", 0.0, "crank readings faster than this are dropped as implausible "
                           "[rpm]; 0 = 2 x the engine's overspeed (engine.overspeed_rpm), as the CLI's limit",
@@ -463,6 +465,11 @@ class SimNode(Node):
             self.pub_samples.publish(pack_block(part, CHANNELS, self._msg))
             self.samples_published += len(part)
             self.blocks_published += 1
+            for sink in self.block_sinks:
+                try:
+                    sink(part)
+                except Exception as exc:  # noqa: BLE001 - a consumer's fault never stops the dynamics
+                    self._log_once("sink", f"in-process block consumer failed: {type(exc).__name__}: {exc}")
         now = time.monotonic()
         if self.publish_js and now >= self._js_next:
             self._js_next = max(self._js_next + self._js_period, now)
