@@ -138,3 +138,17 @@ def test_bad_imperfection_values():
         cp.Imperfections(drop_prob=1.5)
     with pytest.raises(ConfigError, match="stall_mode"):
         cp.Imperfections(stall_mode="sometimes")
+
+
+def test_per_reading_path_equals_the_array_path():
+    """sample() evaluates one instant with plain floats (SpeedProfile.at, CrankSignal._ideal_at): the
+    same angle and speed as the array functions, before the start, at every breakpoint, past the end."""
+    prof = cp.build_profile("sweep", low_rpm=700.0, high_rpm=2925.0, period_s=40.0, cycles=1)
+    for p in (prof, cp.constant(1500.0), cp.build_profile("steps", steps_rpm=[700.0, 1800.0, 900.0], step_s=2.0,
+                                                          transition_s=0.3)):
+        sig = cp.CrankSignal(p, [3.0, 6.0], [0.15, 0.05], seed=0)
+        ts = np.concatenate([np.linspace(-1.0, p.end_time + 5.0, 3001), p.times])
+        phi_a, w_a = sig.ideal(ts)
+        one = np.array([sig._ideal_at(float(t)) for t in ts])
+        np.testing.assert_allclose(one[:, 0], phi_a, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(one[:, 1], w_a, rtol=1e-12, atol=1e-9)

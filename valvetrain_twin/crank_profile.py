@@ -24,6 +24,7 @@ delivers: Gaussian angle noise, timing jitter of the sample instants, dropped me
 from __future__ import annotations
 
 import csv
+import bisect
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +65,19 @@ class SpeedProfile:
         # mean angle at each breakpoint (trapezoid of a piecewise-linear speed is exact)
         ang = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))))
         object.__setattr__(self, "_angles", ang)
+        object.__setattr__(self, "_lists", (t.tolist(), w.tolist(), ang.tolist()))
+
+    def at(self, t: float) -> tuple[float, float]:
+        """(φ̄(t) [rad], ω̄(t) [rad/s]) at one instant, as :meth:`angle` and :meth:`speed` give them, in
+        plain floats (the encoder's per-reading path: ~10x cheaper than the array calls)."""
+        tt, w, a = self._lists
+        n = len(tt)
+        i = min(max(bisect.bisect_right(tt, t) - 1, 0), n - 1)
+        dt = t - tt[i]
+        if t < 0.0 or i == n - 1:
+            return a[i] + w[i] * dt, (w[0] if t <= tt[0] else w[i])
+        slope = (w[i + 1] - w[i]) / (tt[i + 1] - tt[i])
+        return a[i] + w[i] * dt + 0.5 * slope * dt * dt, w[i] + slope * dt
 
     @property
     def end_time(self) -> float:
@@ -278,6 +292,7 @@ class CrankSignal:
             raise ConfigError("fluctuation: sum of amplitude_rad x order must stay below 1 "
                               f"(is {float(np.sum(self._a * self._n)):.3g}): the shaft would turn backwards",
                               "use smaller amplitudes")
+        self._orders = list(zip(self._n.tolist(), self._a.tolist()))
         self._rng = np.random.default_rng(self.seed)
         self._nan_left = -1
         self._last_t = -math.inf
@@ -294,6 +309,17 @@ class CrankSignal:
             w = w * (1.0 + np.cos(arg) @ (self._a * self._n))
         return self.initial_angle + phi, w
 
+    def _ideal_at(self, t: float) -> tuple[float, float]:
+        """:meth:`ideal` at one instant, in plain floats (what :meth:`sample` calls per reading)."""
+        phi, w = self.profile.at(t)
+        if self._orders:
+            s_phi, s_w = 0.0, 0.0
+            for n, a in self._orders:
+                s_phi += a * math.sin(phi * n)
+                s_w += a * n * math.cos(phi * n)
+            phi, w = phi + s_phi, w * (1.0 + s_w)
+        return self.initial_angle + phi, w
+
     def sample(self, t_nominal: float) -> CrankSample | None:
         imp = self.imperfections
         t = float(t_nominal)
@@ -303,7 +329,7 @@ class CrankSignal:
         self._last_t = t
         if imp.drop_prob > 0 and self._rng.random() < imp.drop_prob:
             return None
-        phi, w = (float(x) for x in self.ideal(t))
+        phi, w = self._ideal_at(t)
         fault = ""
         if imp.jump_deg != 0.0 and t >= imp.jump_at_s:
             phi += imp.jump_deg * DEG
