@@ -629,6 +629,16 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         def missing() -> list[str]:
             absent.clear()
             n = listener.node
+            # sim_node's own count of the readers matched with its samples publisher (the graph above can
+            # show the recorder's subscription before sim_node's writer has matched it: a run under load lost
+            # its first 258 blocks so); absent in sim_node's diagnostics = not known, not waited for
+            dyn = listener.diag.get("sim_node: dynamics", {}).get("values", {})
+            matched = dyn.get("samples_subscribers")
+            if matched is not None and matched.isdigit() and int(matched) < need["valvetrain/samples"]:
+                absent.setdefault("sim_node", []).append(
+                    f"valvetrain/samples matched ({matched} of {need['valvetrain/samples']} readers)")
+            elif matched is None and "sim_node: dynamics" not in listener.diag:
+                absent.setdefault("sim_node", []).append("its first diagnostics")
             for topic, names in expected.items():
                 have = n.count_subscribers(topic)
                 if have >= len(names):

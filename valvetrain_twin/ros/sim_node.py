@@ -508,7 +508,10 @@ class SimNode(Node):
         self._last_level = level
         dyn = {"model": self.cfg["model"], "valve": self.cfg["valve"], "spacing_deg": self.cfg["spacing_deg"],
                "samples_published": self.samples_published, "blocks_published": self.blocks_published,
-               "nonfinite_rows_dropped": self.dropped_nonfinite_rows}
+               "nonfinite_rows_dropped": self.dropped_nonfinite_rows,
+               # readers matched with the samples publisher (DDS endpoint matching, not the graph): the demo
+               # starts the crank only when the recorder is among them, so that no first block is missed
+               "samples_subscribers": self.pub_samples.get_subscription_count()}
         dyn.update(self.live.status_values())
         n_err = self.guard.counts.get("sim_error", 0)
         if n_err != getattr(self, "_last_sim_errors", 0):
