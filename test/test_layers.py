@@ -17,7 +17,7 @@ import pytest
 PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
 CORE = ("cam", "dynamics", "monitor", "analysis")
 # what each layer may import from the package (besides its own modules and the shared edge modules)
-SHARED = {"errors", "config", "units", "contract"}
+SHARED = {"errors", "config", "units", "contract", "schema"}
 ALLOWED = {
     "cam": set(),
     "dynamics": {"cam"},

@@ -46,15 +46,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..config import brepr, check_choice, check_keys, check_number, did_you_mean, get_named_section, get_section
+from ..config import brepr, did_you_mean, get_named_section, get_section
 from ..errors import CompositionError, ConfigError, LawError
 from ..units import CRANK_PER_CAM, DEG, MM
+from . import schema
 from .laws import TWO_PI, Kinematics, Law, _mirror_half, get_law, law_names
+from .schema import CONSTANT_VELOCITY, RAMP_ENDS  # noqa: F401 - re-exported
 
-#: ramp law name in the config
-CONSTANT_VELOCITY = "constant-velocity"
-#: ways a ramp joins the flank (``end:`` key of a ramp)
-RAMP_ENDS = ("carry", "rest")
+#: blend fraction of a constant-velocity ramp when none is given (the schema's default)
+DEFAULT_BLEND = schema.OPENING_RAMP.si_default("blend_fraction")
 
 
 def _check_blend(blend_fraction: float) -> float:
@@ -79,7 +79,7 @@ def _cv_blend(u, b: float, V: float):
     return f, f1, f2, f3
 
 
-def constant_velocity_law(blend_fraction: float = 0.25) -> Law:
+def constant_velocity_law(blend_fraction: float = DEFAULT_BLEND) -> Law:
     """Unit-rise law of a constant-velocity ramp with half-cosine velocity blends at both ends.
 
     ``blend_fraction`` b in (0, 0.5]: each blend takes b of the ramp angle; the plateau velocity is
@@ -96,7 +96,7 @@ def constant_velocity_law(blend_fraction: float = 0.25) -> Law:
                "Norton 2009 ch. 9 (valve-cam ramps)")
 
 
-def constant_velocity_carry_law(blend_fraction: float = 0.25) -> Law:
+def constant_velocity_carry_law(blend_fraction: float = DEFAULT_BLEND) -> Law:
     """Unit-rise law of a constant-velocity ramp that *ends at its velocity* (``end: carry``).
 
     A half-cosine velocity blend 0 -> V over the first ``blend_fraction`` b of the ramp, then
@@ -158,7 +158,7 @@ class Segment:
     dh: float
     law: Law | None = None
     carry: float = 0.0
-    carry_fraction: float = 1.0
+    carry_fraction: float = schema.OPENING_RAMP.si_default("carry_fraction")
     reverse: bool = False
 
     @property
@@ -215,8 +215,8 @@ class ValveEvent:
     name: str
     open_angle: float
     segments: list[Segment]
-    rocker_ratio: float = 1.0
-    lash: float = 0.0
+    rocker_ratio: float = schema.EVENT.si_default("rocker_ratio")
+    lash: float = schema.EVENT.si_default("lash_mm")
     source: str = ""
     _edges: np.ndarray = field(init=False, repr=False)
 
@@ -344,14 +344,8 @@ class ValveEvent:
 
 
 # --------------------------------------------------------------------------------------------
-# config
+# config (the tables of valvetrain_twin.cam.schema)
 # --------------------------------------------------------------------------------------------
-_RAMP_KEYS = ("law", "height_mm", "angle_cam_deg", "blend_fraction", "end", "carry_fraction")
-_STROKE_KEYS = ("law", "lift_mm", "angle_cam_deg")
-_EVENT_KEYS = ("description", "open_crank_deg", "rocker_ratio", "lash_mm", "opening_ramp", "rise",
-               "dwell_cam_deg", "return", "closing_ramp")
-
-
 def _law_from_config(value: Any, path: str, ramp: bool = False, blend: float | None = None,
                      base_dir=None, carry: bool = False) -> Law:
     """A Law from a config value: a law name, ``constant-velocity`` (ramps), or ``{segments: [...]}``."""
@@ -362,7 +356,7 @@ def _law_from_config(value: Any, path: str, ramp: bool = False, blend: float | N
     if not isinstance(value, str):
         raise ConfigError(f"{path} = {brepr(value)}: expected a law name or a mapping with 'segments'", path=path)
     if ramp and value == CONSTANT_VELOCITY:
-        b = 0.25 if blend is None else blend
+        b = DEFAULT_BLEND if blend is None else blend
         return constant_velocity_carry_law(b) if carry else constant_velocity_law(b)
     try:
         return get_law(value)
@@ -381,27 +375,25 @@ class _RampSpec:
     carry_fraction: float  # fraction of the flank over which the carried velocity decays
 
 
-def _ramp(section: Mapping, path: str) -> _RampSpec | None:
+def _ramp(section: Mapping, path: str, S: schema.Section) -> _RampSpec | None:
     if section is None:
         return None
-    check_keys(section, _RAMP_KEYS, path, required=("height_mm", "angle_cam_deg"))
-    h = check_number(section["height_mm"], f"{path}.height_mm", lo=0.0, hi=5.0, unit="mm") * MM
-    beta = check_number(section["angle_cam_deg"], f"{path}.angle_cam_deg", lo=0.0, hi=90.0, unit="deg") * DEG
+    S.check_keys(section, path)
+    h = S.read(section, "height_mm", path)
+    beta = S.read(section, "angle_cam_deg", path)
     if h == 0.0 or beta == 0.0:
         if (h == 0.0) != (beta == 0.0):
             raise ConfigError(f"{path}: height_mm and angle_cam_deg must both be > 0 (or both 0 for no ramp)",
                               path=path)
         return None
-    blend = None
-    if "blend_fraction" in section:
-        blend = check_number(section["blend_fraction"], f"{path}.blend_fraction", lo=0.0, hi=0.5, lo_open=True)
-    law_value = section.get("law", CONSTANT_VELOCITY)
+    blend = S.read(section, "blend_fraction", path)
+    law_value = S.read(section, "law", path)
     cv = law_value == CONSTANT_VELOCITY
-    end = check_choice(section.get("end", "carry" if cv else "rest"), f"{path}.end", RAMP_ENDS)
+    end = S.read(section, "end", path)
     if end == "carry" and not cv:
         raise ConfigError(f"{path}.end = carry needs law: {CONSTANT_VELOCITY} (the {brepr(law_value)} ramp ends at rest)",
                           f"set {path}.end: rest or {path}.law: {CONSTANT_VELOCITY}", path=f"{path}.end")
-    cf = check_number(section.get("carry_fraction", 1.0), f"{path}.carry_fraction", lo=0.05, hi=1.0)
+    cf = S.read(section, "carry_fraction", path)
     law = _law_from_config(law_value, f"{path}.law", ramp=True, blend=blend, carry=end == "carry")
     v_end = float(law.unit_rise(1.0)[1]) * h / beta if end == "carry" else 0.0
     return _RampSpec(law, h, beta, v_end, cf)
@@ -410,40 +402,37 @@ def _ramp(section: Mapping, path: str) -> _RampSpec | None:
 def load_event(config: Mapping, valve: str) -> ValveEvent:
     """Build the ValveEvent ``valve`` (e.g. 'intake', 'exhaust') from the ``events:`` section of a config.
 
-    Every value is checked (ConfigError naming the YAML path and the allowed range); an event that
-    does not return to the base circle raises CompositionError.
+    Every value is checked against :mod:`valvetrain_twin.cam.schema` (ConfigError naming the YAML path
+    and the allowed range); an event that does not return to the base circle raises CompositionError.
     """
     path = f"events.{valve}"
     sec = get_named_section(config, "events", valve, what="valve event")
     if "lift_table" in sec:
         return _table_event_from_config(sec, valve, path)
-    check_keys(sec, _EVENT_KEYS, path, required=("open_crank_deg", "rise", "return"))
-    open_crank = check_number(sec["open_crank_deg"], f"{path}.open_crank_deg", lo=-720.0, hi=720.0, unit="deg")
-    rocker = check_number(sec.get("rocker_ratio", 1.0), f"{path}.rocker_ratio", lo=0.0, hi=5.0, lo_open=True)
-    lash = check_number(sec.get("lash_mm", 0.0), f"{path}.lash_mm", lo=0.0, hi=5.0, unit="mm") * MM
-    dwell = check_number(sec.get("dwell_cam_deg", 0.0), f"{path}.dwell_cam_deg", lo=0.0, hi=180.0,
-                         unit="deg") * DEG
+    E = schema.EVENT
+    E.check_keys(sec, path)
+    open_crank = E.read(sec, "open_crank_deg", path)
+    rocker = E.read(sec, "rocker_ratio", path)
+    lash = E.read(sec, "lash_mm", path)
+    dwell = E.read(sec, "dwell_cam_deg", path)
 
     rise = get_section(sec, "rise", path)
-    check_keys(rise, _STROKE_KEYS, f"{path}.rise", required=("law", "lift_mm", "angle_cam_deg"))
-    h = check_number(rise["lift_mm"], f"{path}.rise.lift_mm", lo=0.0, hi=50.0, lo_open=True, unit="mm") * MM
-    beta_r = check_number(rise["angle_cam_deg"], f"{path}.rise.angle_cam_deg", lo=0.0, hi=360.0,
-                          lo_open=True, hi_open=True, unit="deg") * DEG
+    schema.RISE.check_keys(rise, f"{path}.rise")
+    h = schema.RISE.read(rise, "lift_mm", f"{path}.rise")
+    beta_r = schema.RISE.read(rise, "angle_cam_deg", f"{path}.rise")
     law_r = _law_from_config(rise["law"], f"{path}.rise.law")
 
     ret = get_section(sec, "return", path)
-    check_keys(ret, _STROKE_KEYS, f"{path}.return", required=("law", "angle_cam_deg"))
-    beta_f = check_number(ret["angle_cam_deg"], f"{path}.return.angle_cam_deg", lo=0.0, hi=360.0,
-                          lo_open=True, hi_open=True, unit="deg") * DEG
+    schema.RETURN.check_keys(ret, f"{path}.return")
+    beta_f = schema.RETURN.read(ret, "angle_cam_deg", f"{path}.return")
     law_f = _law_from_config(ret["law"], f"{path}.return.law")
 
-    ro = _ramp(sec.get("opening_ramp"), f"{path}.opening_ramp")
-    rc = _ramp(sec.get("closing_ramp"), f"{path}.closing_ramp")
+    ro = _ramp(sec.get("opening_ramp"), f"{path}.opening_ramp", schema.OPENING_RAMP)
+    rc = _ramp(sec.get("closing_ramp"), f"{path}.closing_ramp", schema.CLOSING_RAMP)
     h_ro = ro.height if ro else 0.0
     h_rc = rc.height if rc else 0.0
     # the return falls to the closing-ramp height unless a return lift is given explicitly
-    h_f = (check_number(ret["lift_mm"], f"{path}.return.lift_mm", lo=0.0, hi=50.0, lo_open=True, unit="mm") * MM
-           if "lift_mm" in ret else h_ro + h - h_rc)
+    h_f = schema.RETURN.read(ret, "lift_mm", f"{path}.return", default=h_ro + h - h_rc)
     residual = h_ro + h - h_f - h_rc
     if abs(residual) > 1e-9 or h_f <= 0.0:
         raise CompositionError(
@@ -503,12 +492,11 @@ def _table_event_from_config(sec: Mapping, valve: str, path: str) -> ValveEvent:
     from ..config import PACKAGE_CONFIG_DIR
     from .table import table_event
 
-    check_keys(sec, ("description", "lift_table", "rocker_ratio", "lash_mm", "noise_mm"), path,
-               required=("lift_table",))
-    rocker = check_number(sec.get("rocker_ratio", 1.0), f"{path}.rocker_ratio", lo=0.0, hi=5.0, lo_open=True)
-    lash = check_number(sec.get("lash_mm", 0.0), f"{path}.lash_mm", lo=0.0, hi=5.0, unit="mm") * MM
-    noise = (check_number(sec["noise_mm"], f"{path}.noise_mm", lo=0.0, hi=1.0, unit="mm")
-             if "noise_mm" in sec else None)
+    T = schema.TABLE_EVENT
+    T.check_keys(sec, path)
+    rocker = T.read(sec, "rocker_ratio", path)
+    lash = T.read(sec, "lash_mm", path)
+    noise = T.read(sec, "noise_mm", path)
     raw = sec["lift_table"]
     if not isinstance(raw, str) or not raw:
         raise ConfigError(f"{path}.lift_table = {brepr(raw)}: expected a CSV file name", path=f"{path}.lift_table")

@@ -11,8 +11,9 @@ Two forms are accepted for each valve (``valvetrains.<valve>``):
 The cam side (lift law, rocker ratio, lash) comes from the ``events:`` section through
 :func:`valvetrain_twin.cam.event.load_event`; the rocker ratio and lash are therefore not repeated
 here. YAML keys carry their units (``_kg``, ``_n_per_mm``, ``_n_s_per_m``, ``_mm``, ``_bar``, ...);
-everything is stored in SI. Every value is checked with :func:`valvetrain_twin.config.check_number`
-so that a bad value is reported by its YAML path and its allowed range.
+everything is stored in SI. The keys, their limits, units and defaults are the tables of
+:mod:`valvetrain_twin.dynamics.schema`: a bad value is reported by its YAML path and its allowed range,
+and the dataclass defaults below are the schema's (one source).
 """
 
 from __future__ import annotations
@@ -23,9 +24,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..config import check_keys, check_number, get_section
+from ..cam.event import load_event
+from ..config import did_you_mean, get_section
 from ..errors import ConfigError
-from ..units import BAR, DEG, MM
+from ..units import MM
+from . import schema
+from .schema import MIN_MASS_KG  # noqa: F401 - re-exported (the lightest moving body)
 
 #: shear modulus of spring steel [Pa] (Wahl, "Mechanical Springs", 2nd ed. 1963: G ≈ 79.3 GPa)
 G_SPRING_STEEL = 79.3e9
@@ -144,11 +148,11 @@ class Reduced:
     train_stiffness: float          # k_r, N/m
     spring_rate: float              # k_rv, N/m
     preload: float                  # N
-    train_damping: float            # N·s/m (b3, across k_r)
-    spring_damping: float           # N·s/m (to ground)
-    seat_stiffness: float           # N/m
-    seat_damping: float             # N·s/m
-    spring_mass: float | None = None     # kg (only for the surge frequency), optional
+    train_damping: float = schema.REDUCED.si_default("train_damping_n_s_per_m")    # N·s/m (b3, across k_r)
+    spring_damping: float = schema.REDUCED.si_default("spring_damping_n_s_per_m")  # N·s/m (to ground)
+    seat_stiffness: float = schema.REDUCED.si_default("seat_stiffness_n_per_mm")   # N/m
+    seat_damping: float = schema.REDUCED.si_default("seat_damping_n_s_per_m")      # N·s/m
+    spring_mass: float | None = schema.REDUCED.si_default("spring_mass_kg")        # kg (surge frequency only)
 
 
 @dataclass(frozen=True)
@@ -156,25 +160,27 @@ class Valvetrain:
     """A validated valvetrain (one valve): the cam event plus either full geometry or a reduced model.
 
     Attributes are SI. ``event`` is the :class:`~valvetrain_twin.cam.event.ValveEvent` of the valve
-    (rocker ratio and lash live there).
+    (rocker ratio and lash live there). Defaults are the schema's (:mod:`valvetrain_twin.dynamics.schema`);
+    the 0.0 of a key the full geometry requires (valve mass, stem, contact and seat stiffness) means
+    "not given": a reduced valvetrain (``reduced``) has none of them.
     """
     name: str
     event: Any
     reduced: Reduced | None = None
     camshaft: Camshaft | None = None
-    follower_mass: float = 0.0      # kg, moving with the cam-side end of the rocker
+    follower_mass: float = schema.FOLLOWER.si_default("mass_kg")        # kg, moving with the cam-side end of the rocker
     rocker: Rocker | None = None
     valve_mass: float = 0.0         # kg
-    retainer_mass: float = 0.0      # kg (retainer + keepers)
+    retainer_mass: float = schema.VALVE.si_default("retainer_mass_kg")  # kg (retainer + keepers)
     stem_stiffness: float = 0.0     # N/m
     springs: tuple[SpringSpec, ...] = ()
-    spring_damping_ratio: float = 0.0
-    spring_elements: int = 8
+    spring_damping_ratio: float = schema.VALVETRAIN.si_default("spring_damping_ratio")
+    spring_elements: int = schema.VALVETRAIN.si_default("spring_elements")
     contact_stiffness: float = 0.0  # N/m, cam–follower (cam side)
-    contact_damping: float = 0.0    # N·s/m
-    train_damping: float = 0.0      # b3, N·s/m, across the rocker/stem (valve side)
+    contact_damping: float = schema.CONTACT.si_default("damping_n_s_per_m")  # N·s/m
+    train_damping: float = schema.TRAIN.si_default("damping_n_s_per_m")  # b3, N·s/m, across the rocker/stem
     seat_stiffness: float = 0.0     # N/m
-    seat_damping: float = 0.0       # N·s/m
+    seat_damping: float = schema.SEAT.si_default("damping_n_s_per_m")   # N·s/m
     gas: Gas | None = None
     engine: dict = field(default_factory=dict)   # rated/idle/overspeed rpm if known
     source: str = ""
@@ -218,23 +224,8 @@ class Valvetrain:
 
 
 # ----------------------------------------------------------------------------------------------
-# loading
+# loading (the tables of valvetrain_twin.dynamics.schema)
 # ----------------------------------------------------------------------------------------------
-def _num(sec: Mapping, key: str, path: str, default=None, **kw) -> float:
-    if key not in sec:
-        if default is None:
-            raise ConfigError(f"{path}.{key}: required value is missing", path=f"{path}.{key}")
-        return float(default)
-    return check_number(sec[key], f"{path}.{key}", **kw)
-
-
-_POS = dict(lo=0.0, lo_open=True)
-#: the lightest moving body a valvetrain may have [kg] (0.1 g: a valve keeper weighs ~1 g); a mass
-#: of 1e-30 kg was accepted and is a typo or a unit mix-up (issue 11 §8)
-MIN_MASS_KG = 1e-4
-_NONNEG = dict(lo=0.0)
-
-
 def hertz_line_stiffness(load: float, width: float, r1: float, r2: float, e1: float, e2: float,
                          nu1: float, nu2: float) -> float:
     """Linearised stiffness dF/dδ [N/m] of a Hertz line contact (two parallel cylinders) at ``load`` [N].
@@ -259,14 +250,13 @@ def hertz_line_stiffness(load: float, width: float, r1: float, r2: float, e1: fl
 
 
 def _spring(sec: Mapping, path: str) -> SpringSpec:
-    check_keys(sec, ("rate_n_per_mm", "preload_n", "free_length_mm", "solid_length_mm", "mass_kg",
-                     "wire_diameter_mm", "mean_diameter_mm", "active_coils", "total_coils"), path,
-               required=("rate_n_per_mm", "preload_n", "free_length_mm", "solid_length_mm"))
-    rate = _num(sec, "rate_n_per_mm", path, lo=0.0, lo_open=True, hi=1000.0, unit="N/mm") * 1e3
-    free = _num(sec, "free_length_mm", path, lo=0.0, lo_open=True, hi=500.0, unit="mm") * MM
-    solid = _num(sec, "solid_length_mm", path, lo=0.0, lo_open=True, hi=free / MM, hi_open=True, unit="mm") * MM
+    S = schema.SPRING
+    S.check_keys(sec, path)
+    rate = S.read(sec, "rate_n_per_mm", path)
+    free = S.read(sec, "free_length_mm", path)
+    solid = S.read(sec, "solid_length_mm", path)
     fsolid = rate * (free - solid)
-    preload = _num(sec, "preload_n", path, lo=0.0, unit="N")
+    preload = S.read(sec, "preload_n", path)
     if preload >= fsolid:
         raise ConfigError(f"{path}.preload_n = {preload:g} N is at or beyond the spring's solid force {fsolid:g} N "
                           f"(rate {rate / 1e3:g} N/mm x (free {free / MM:g} - solid {solid / MM:g} mm))",
@@ -274,9 +264,9 @@ def _spring(sec: Mapping, path: str) -> SpringSpec:
                           path=f"{path}.preload_n")
     d = D = na = None
     if "wire_diameter_mm" in sec or "mean_diameter_mm" in sec or "active_coils" in sec:
-        d = _num(sec, "wire_diameter_mm", path, lo=0.0, lo_open=True, hi=30.0, unit="mm") * MM
-        D = _num(sec, "mean_diameter_mm", path, lo=d / MM, lo_open=True, hi=200.0, unit="mm") * MM
-        na = _num(sec, "active_coils", path, lo=0.5, hi=100.0)
+        d = S.read(sec, "wire_diameter_mm", path)
+        D = S.read(sec, "mean_diameter_mm", path)
+        na = S.read(sec, "active_coils", path)
         k_wahl = G_SPRING_STEEL * d ** 4 / (8.0 * D ** 3 * na)
         if abs(k_wahl / rate - 1.0) > 0.15:
             raise ConfigError(f"{path}.rate_n_per_mm = {rate / 1e3:g} N/mm disagrees with the coil geometry: "
@@ -284,9 +274,9 @@ def _spring(sec: Mapping, path: str) -> SpringSpec:
                               f"{D / MM:g} mm, {na:g} active coils, G = 79.3 GPa; Wahl)",
                               "correct the rate or the geometry (tolerance 15 %)", path=f"{path}.rate_n_per_mm")
     if "mass_kg" in sec:
-        mass = _num(sec, "mass_kg", path, lo=MIN_MASS_KG, hi=5.0, unit="kg")
+        mass = S.read(sec, "mass_kg", path)
     elif d is not None:
-        nt = _num(sec, "total_coils", path, default=na + 2.0, lo=na, hi=110.0)
+        nt = S.read(sec, "total_coils", path)
         mass = RHO_STEEL * (math.pi * d * d / 4.0) * (math.pi * D * nt)
     else:
         raise ConfigError(f"{path}.mass_kg: required value is missing (or give wire_diameter_mm, "
@@ -298,88 +288,41 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
     """Load and check ``valvetrains.<valve>`` of ``config`` plus its cam event (``events.<valve>``).
 
     ``event`` may be given to use a ValveEvent built elsewhere (tests); otherwise
-    :func:`valvetrain_twin.cam.event.load_event` builds it from the same config.
+    :func:`valvetrain_twin.cam.event.load_event` builds it from the same config. Every value is checked
+    against :mod:`valvetrain_twin.dynamics.schema`.
     Raises :class:`~valvetrain_twin.errors.ConfigError` naming the YAML path and allowed range.
     """
     vts = get_section(config, "valvetrains", "")
     if valve not in vts:
-        from ..config import did_you_mean
         raise ConfigError(f"valvetrains.{valve}: no such valvetrain{did_you_mean(valve, vts.keys())}",
                           f"defined: {', '.join(map(str, vts)) or 'none'}", path=f"valvetrains.{valve}")
     path = f"valvetrains.{valve}"
     sec = get_section(vts, valve, "valvetrains")
     if event is None:
-        from ..cam.event import load_event
         event = load_event(config, valve)
-    engine = {}
     eng = config.get("engine") if isinstance(config.get("engine"), Mapping) else {}
-    for k in ("rated_speed_rpm", "idle_speed_rpm", "overspeed_rpm"):
-        if k in eng:
-            engine[k] = check_number(eng[k], f"engine.{k}", lo=0.0, lo_open=True, hi=20000.0, unit="rpm")
+    engine = {k: schema.ENGINE.read(eng, k, "engine") for k in schema.ENGINE.keys() if k in eng}
 
     if "reduced" in sec:
-        check_keys(sec, ("reduced", "description", "source"), path)
+        schema.REDUCED_VALVETRAIN.check_keys(sec, path)
         r = get_section(sec, "reduced", path)
         p = f"{path}.reduced"
-        check_keys(r, ("mass_kg", "train_stiffness_n_per_mm", "spring_rate_n_per_mm", "preload_n",
-                       "train_damping_n_s_per_m", "spring_damping_n_s_per_m", "seat_stiffness_n_per_mm",
-                       "seat_damping_n_s_per_m", "spring_mass_kg", "lash_mm"), p,
-                   required=("mass_kg", "train_stiffness_n_per_mm", "spring_rate_n_per_mm", "preload_n"))
-        if "lash_mm" in r:
-            lash = _num(r, "lash_mm", p, lo=0.0, hi=5.0, unit="mm") * MM
-            if abs(lash - event.lash) > 1e-9:
-                raise ConfigError(f"{p}.lash_mm = {lash / MM:g} mm differs from the cam event's lash "
-                                  f"{event.lash / MM:g} mm", "give the lash once, in events.<valve>.lash_mm",
-                                  path=f"{p}.lash_mm")
-        red = Reduced(
-            mass=_num(r, "mass_kg", p, lo=MIN_MASS_KG, hi=50.0, unit="kg"),
-            train_stiffness=_num(r, "train_stiffness_n_per_mm", p, lo=0.0, lo_open=True, hi=1e7, unit="N/mm") * 1e3,
-            spring_rate=_num(r, "spring_rate_n_per_mm", p, lo=0.0, lo_open=True, hi=1e4, unit="N/mm") * 1e3,
-            preload=_num(r, "preload_n", p, lo=0.0, hi=1e5, unit="N"),
-            train_damping=_num(r, "train_damping_n_s_per_m", p, default=0.0, lo=0.0, hi=1e6, unit="N*s/m"),
-            spring_damping=_num(r, "spring_damping_n_s_per_m", p, default=0.0, lo=0.0, hi=1e6, unit="N*s/m"),
-            seat_stiffness=_num(r, "seat_stiffness_n_per_mm", p, default=5.0e5, lo=0.0, lo_open=True, hi=1e7,
-                                unit="N/mm") * 1e3,
-            seat_damping=_num(r, "seat_damping_n_s_per_m", p, default=0.0, lo=0.0, hi=1e6, unit="N*s/m"),
-            spring_mass=(_num(r, "spring_mass_kg", p, lo=MIN_MASS_KG, hi=5.0, unit="kg")
-                         if "spring_mass_kg" in r else None),
-        )
+        R = schema.REDUCED
+        R.check_keys(r, p)
+        lash = R.read(r, "lash_mm", p)
+        if lash is not None and abs(lash - event.lash) > 1e-9:
+            raise ConfigError(f"{p}.lash_mm = {lash / MM:g} mm differs from the cam event's lash "
+                              f"{event.lash / MM:g} mm", "give the lash once, in events.<valve>.lash_mm",
+                              path=f"{p}.lash_mm")
+        red = Reduced(**R.load(r, p, keys=tuple(k for k in R.keys() if k != "lash_mm")))
         return Valvetrain(name=valve, event=event, reduced=red, engine=engine, source=str(sec.get("source", "")))
 
-    allowed = ("description", "source", "camshaft", "follower", "rocker", "valve", "springs", "spring_damping_ratio",
-               "spring_elements", "contact", "train", "seat", "gas")
-    check_keys(sec, allowed, path, required=("camshaft", "rocker", "valve", "springs", "contact", "seat"))
-    c = get_section(sec, "camshaft", path)
-    pc = f"{path}.camshaft"
-    check_keys(c, ("torsional_stiffness_n_m_per_rad", "inertia_kg_m2", "torsional_damping_n_m_s_per_rad",
-                   "bending_stiffness_n_per_mm", "bending_mass_kg", "bending_damping_n_s_per_m"), pc)
-    cam = Camshaft(
-        torsional_stiffness=_num(c, "torsional_stiffness_n_m_per_rad", pc, lo=0.0, lo_open=True, hi=1e9, unit="N*m/rad"),
-        inertia=_num(c, "inertia_kg_m2", pc, lo=0.0, lo_open=True, hi=10.0, unit="kg*m^2"),
-        torsional_damping=_num(c, "torsional_damping_n_m_s_per_rad", pc, default=0.0, lo=0.0, hi=1e6, unit="N*m*s/rad"),
-        bending_stiffness=_num(c, "bending_stiffness_n_per_mm", pc, lo=0.0, lo_open=True, hi=1e8, unit="N/mm") * 1e3,
-        bending_mass=_num(c, "bending_mass_kg", pc, lo=MIN_MASS_KG, hi=100.0, unit="kg"),
-        bending_damping=_num(c, "bending_damping_n_s_per_m", pc, default=0.0, lo=0.0, hi=1e6, unit="N*s/m"),
-    )
-    f = get_section(sec, "follower", path, required=False)
-    check_keys(f, ("mass_kg",), f"{path}.follower")
-    follower_mass = _num(f, "mass_kg", f"{path}.follower", default=0.0, lo=0.0, hi=10.0, unit="kg")
-    ro = get_section(sec, "rocker", path)
-    pr = f"{path}.rocker"
-    check_keys(ro, ("inertia_kg_m2", "valve_arm_mm", "stiffness_n_per_mm"), pr,
-               required=("inertia_kg_m2", "valve_arm_mm", "stiffness_n_per_mm"))
-    rocker = Rocker(
-        inertia=_num(ro, "inertia_kg_m2", pr, lo=0.0, lo_open=True, hi=1.0, unit="kg*m^2"),
-        valve_arm=_num(ro, "valve_arm_mm", pr, lo=0.0, lo_open=True, hi=500.0, unit="mm") * MM,
-        stiffness=_num(ro, "stiffness_n_per_mm", pr, lo=0.0, lo_open=True, hi=1e8, unit="N/mm") * 1e3,
-    )
-    v = get_section(sec, "valve", path)
-    pv = f"{path}.valve"
-    check_keys(v, ("mass_kg", "retainer_mass_kg", "stem_stiffness_n_per_mm", "head_diameter_mm"), pv,
-               required=("mass_kg", "stem_stiffness_n_per_mm"))
-    valve_mass = _num(v, "mass_kg", pv, lo=MIN_MASS_KG, hi=20.0, unit="kg")
-    retainer = _num(v, "retainer_mass_kg", pv, default=0.0, lo=0.0, hi=5.0, unit="kg")
-    stem = _num(v, "stem_stiffness_n_per_mm", pv, lo=0.0, lo_open=True, hi=1e8, unit="N/mm") * 1e3
+    V = schema.VALVETRAIN
+    V.check_keys(sec, path)
+    cam = Camshaft(**schema.CAMSHAFT.load(get_section(sec, "camshaft", path), f"{path}.camshaft"))
+    follower = schema.FOLLOWER.load(get_section(sec, "follower", path, required=False), f"{path}.follower")
+    rocker = Rocker(**schema.ROCKER.load(get_section(sec, "rocker", path), f"{path}.rocker"))
+    valve_part = schema.VALVE.load(get_section(sec, "valve", path), f"{path}.valve")
     springs_raw = sec["springs"]
     if isinstance(springs_raw, Mapping):
         springs_raw = [springs_raw]
@@ -395,53 +338,43 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
                               f"(installed {s.installed_length / MM:.2f} mm − lift {lift / MM:.2f} mm ≤ solid "
                               f"{s.solid_length / MM:.2f} mm)", "lower the preload or lift, or lengthen the spring",
                               path=f"{path}.springs.{i}")
-    zeta_s = _num(sec, "spring_damping_ratio", path, default=0.02, lo=0.0, hi=1.0)
-    n_el = int(_num(sec, "spring_elements", path, default=8, lo=1, hi=64, integer=True))
+    top = {k: V.read(sec, k, path) for k in ("spring_damping_ratio", "spring_elements")}
     ct = get_section(sec, "contact", path)
     pct = f"{path}.contact"
-    check_keys(ct, ("stiffness_n_per_mm", "damping_n_s_per_m", "hertz"), pct)
+    C = schema.CONTACT
+    C.check_keys(ct, pct)
     if "hertz" in ct:
         hz = get_section(ct, "hertz", pct)
         ph = f"{pct}.hertz"
-        check_keys(hz, ("width_mm", "cam_radius_mm", "follower_radius_mm", "youngs_modulus_gpa", "poisson_ratio"),
-                   ph, required=("width_mm", "cam_radius_mm", "follower_radius_mm"))
-        e = _num(hz, "youngs_modulus_gpa", ph, default=206.0, lo=1.0, hi=1000.0, unit="GPa") * 1e9
-        nu = _num(hz, "poisson_ratio", ph, default=0.3, lo=0.0, hi=0.5, hi_open=True)
+        H = schema.HERTZ
+        H.check_keys(hz, ph)
+        e = H.read(hz, "youngs_modulus_gpa", ph)
+        nu = H.read(hz, "poisson_ratio", ph)
         # cam-side load at the preload: the rocker multiplies the valve-side force by its ratio
         # (moment balance F_cam·l_c = F_valve·l_v, l_c = l_v/i; the models' contact_scale = i)
         pre = sum(s.preload for s in springs) * event.rocker_ratio
-        kc = hertz_line_stiffness(max(pre, 1.0), _num(hz, "width_mm", ph, **_POS, hi=200.0, unit="mm") * MM,
-                                  _num(hz, "cam_radius_mm", ph, **_POS, hi=1e4, unit="mm") * MM,
-                                  _num(hz, "follower_radius_mm", ph, **_POS, hi=1e6, unit="mm") * MM, e, e, nu, nu)
+        kc = hertz_line_stiffness(max(pre, 1.0), H.read(hz, "width_mm", ph), H.read(hz, "cam_radius_mm", ph),
+                                  H.read(hz, "follower_radius_mm", ph), e, e, nu, nu)
     else:
-        kc = _num(ct, "stiffness_n_per_mm", pct, lo=0.0, lo_open=True, hi=1e8, unit="N/mm") * 1e3
-    kcd = _num(ct, "damping_n_s_per_m", pct, default=0.0, lo=0.0, hi=1e6, unit="N*s/m")
-    tr = get_section(sec, "train", path, required=False)
-    check_keys(tr, ("damping_n_s_per_m",), f"{path}.train")
-    b3 = _num(tr, "damping_n_s_per_m", f"{path}.train", default=0.0, lo=0.0, hi=1e6, unit="N*s/m")
-    st = get_section(sec, "seat", path)
-    ps = f"{path}.seat"
-    check_keys(st, ("stiffness_n_per_mm", "damping_n_s_per_m"), ps, required=("stiffness_n_per_mm",))
-    ks = _num(st, "stiffness_n_per_mm", ps, lo=0.0, lo_open=True, hi=1e8, unit="N/mm") * 1e3
-    cs = _num(st, "damping_n_s_per_m", ps, default=0.0, lo=0.0, hi=1e6, unit="N*s/m")
+        kc = C.read(ct, "stiffness_n_per_mm", pct)
+    contact = {"contact_stiffness": kc, "contact_damping": C.read(ct, "damping_n_s_per_m", pct)}
+    train = schema.TRAIN.load(get_section(sec, "train", path, required=False), f"{path}.train")
+    seat = schema.SEAT.load(get_section(sec, "seat", path), f"{path}.seat")
     gas = None
-    g = sec.get("gas")
-    if g is not None:
+    if sec.get("gas") is not None:
         pg = f"{path}.gas"
         g = get_section(sec, "gas", path)
-        check_keys(g, ("pressure_at_opening_bar", "back_pressure_bar", "blowdown_crank_deg", "rise_crank_deg",
-                       "head_diameter_mm"), pg, required=("pressure_at_opening_bar", "head_diameter_mm"))
-        back = _num(g, "back_pressure_bar", pg, default=1.0, lo=0.0, hi=50.0, unit="bar") * BAR
+        G = schema.GAS
+        G.check_keys(g, pg)
+        back = G.read(g, "back_pressure_bar", pg)
         gas = Gas(
-            pressure_at_opening=_num(g, "pressure_at_opening_bar", pg, lo=back / BAR, hi=300.0, unit="bar") * BAR,
+            pressure_at_opening=G.read(g, "pressure_at_opening_bar", pg),
             back_pressure=back,
-            blowdown_crank=_num(g, "blowdown_crank_deg", pg, default=25.0, lo=0.0, lo_open=True, hi=360.0, unit="deg") * DEG,
-            rise_crank=_num(g, "rise_crank_deg", pg, default=90.0, lo=0.0, lo_open=True, hi=360.0, unit="deg") * DEG,
-            head_area=math.pi / 4.0 * (_num(g, "head_diameter_mm", pg, lo=0.0, lo_open=True, hi=300.0, unit="mm") * MM) ** 2,
+            blowdown_crank=G.read(g, "blowdown_crank_deg", pg),
+            rise_crank=G.read(g, "rise_crank_deg", pg),
+            head_area=math.pi / 4.0 * G.read(g, "head_diameter_mm", pg) ** 2,
             open_delay=evo_delay(event),
         )
-    return Valvetrain(
-        name=valve, event=event, camshaft=cam, follower_mass=follower_mass, rocker=rocker, valve_mass=valve_mass,
-        retainer_mass=retainer, stem_stiffness=stem, springs=springs, spring_damping_ratio=zeta_s,
-        spring_elements=n_el, contact_stiffness=kc, contact_damping=kcd, train_damping=b3, seat_stiffness=ks,
-        seat_damping=cs, gas=gas, engine=engine, source=str(sec.get("source", "")))
+    return Valvetrain(name=valve, event=event, camshaft=cam, rocker=rocker, springs=springs, gas=gas,
+                      engine=engine, source=str(sec.get("source", "")),
+                      **follower, **valve_part, **top, **contact, **train, **seat)
