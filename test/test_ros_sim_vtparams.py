@@ -234,7 +234,8 @@ def test_leaves_units_and_ranges_follow_the_loader():
     assert by["valvetrains.intake.springs.0.mean_diameter_mm"].lo_follows == "wire_diameter_mm"
     assert by["valvetrains.intake.springs.0.solid_length_mm"].hi_follows == "free_length_mm"
     assert by["valvetrains.intake.spring_elements"].integer
-    # the recorder leaves the loader as it was
+    # the ranges come from the schema: no checker is swapped in the loaders' globals
     from valvetrain_twin.cam import event as ev
     from valvetrain_twin.dynamics import params as pm
-    assert pm.check_number is check_number and ev.check_number is check_number
+    assert not hasattr(pm, "check_number") and not hasattr(ev, "check_number")
+    assert not hasattr(vt_params, "_recording_checks") and not hasattr(vt_params, "_RECORD_LOCK")

@@ -6,17 +6,16 @@ One parameter per numeric leaf of ``valvetrains.<valve>`` (plus the cam event's 
 params file gives it, and the path a ``set`` / CLI ``--set`` override uses. Values stay in the YAML's
 units (the key suffix: ``_mm``, ``_n_per_mm``, ``_bar``, ...), exactly as written in the file.
 
-The ranges are the loader's own: :func:`describe_leaves` loads the valvetrain once while recording
-every :func:`valvetrain_twin.config.check_number` call of
-:func:`valvetrain_twin.dynamics.params.load_valvetrain` and
-:func:`valvetrain_twin.cam.event.load_event` (path, bounds, open ends, integer), so that the ROS
-descriptors cannot drift from the checker that validates every change. A ``FloatingPointRange`` is
-inclusive: an open end of the loader ("> 0") is given as that bound in the range (rclpy lets the bound
-itself through) and the loader refuses it with its own reason; the descriptor's
+The ranges, open ends, integer kinds and cross-checks are the config schema's
+(:mod:`valvetrain_twin.dynamics.schema`, :mod:`valvetrain_twin.cam.schema`): the tables the loaders
+validate with, so that the ROS descriptors cannot drift from the checker that validates every change.
+A ``FloatingPointRange`` is inclusive: an open end ("> 0") is given as that bound in the range (rclpy
+lets the bound itself through) and the loader refuses it with its own reason; the descriptor's
 ``additional_constraints`` states the exact rule. A bound that follows another value
 (``solid_length_mm < free_length_mm``, ``mean_diameter_mm > wire_diameter_mm``,
-``pressure_at_opening_bar >= back_pressure_bar``, ``total_coils >= active_coils``) cannot be a static
-range: that end is left open (±inf) and named in the constraints; the loader checks it.
+``pressure_at_opening_bar >= back_pressure_bar``, ``total_coils >= active_coils``: a field's
+``lo_key`` / ``hi_key``) cannot be a static range: that end is left open (±inf) and named in the
+constraints; the loader checks it.
 
 ROS-free apart from the ``rcl_interfaces`` message types (no rclpy).
 """
@@ -25,10 +24,12 @@ from __future__ import annotations
 
 import copy
 import math
-import threading
-from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Iterator, Mapping
+from typing import Any, Mapping
+
+from ..cam import schema as cam_schema
+from ..dynamics import schema as dyn_schema
+from ..schema import Field, field_at
 
 #: key suffix -> unit shown in the descriptor (longest suffix first); the YAML's units, not SI
 UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
@@ -42,15 +43,6 @@ UNIT_KEYS = {"spring_elements": "count", "rocker_ratio": "-", "poisson_ratio": "
              "blend_fraction": "-"}
 #: keys of the cam event that are valvetrain parameters (the rest of the event is the cam's law)
 EVENT_KEYS = ("rocker_ratio", "lash_mm")
-
-#: cross-checks of the loader that are no range of the key itself
-EXTRA_RULES = {
-    "preload_n": "below the spring's solid force rate_n_per_mm x (free_length_mm - solid_length_mm), "
-                 "and no coil bind at full valve lift",
-    "rate_n_per_mm": "within 15 % of G d^4/(8 D^3 n_a) when the coil geometry is given",
-}
-
-_RECORD_LOCK = threading.Lock()
 
 
 def unit_of(key: str) -> str:
@@ -77,6 +69,7 @@ class Leaf:
     lo_follows: str = ""            # sibling key the lower bound follows ('' = static bound)
     hi_follows: str = ""
     checked: bool = False           # the loader checks it (False: a key it accepts but does not read)
+    extra: str = ""                 # the loader's cross-check that is no range (schema Field.extra)
 
     @property
     def key(self) -> str:
@@ -93,8 +86,7 @@ class Leaf:
         if self.hi is not None:
             parts.append(f"{'<' if self.hi_open else '<='} " + (self.hi_follows or f"{self.hi:g}{u}"))
         rule = " and ".join(parts) or "any finite number"
-        extra = EXTRA_RULES.get(self.key)
-        return ("a whole number " if self.integer else "finite, ") + rule + (f"; {extra}" if extra else "")
+        return ("a whole number " if self.integer else "finite, ") + rule + (f"; {self.extra}" if self.extra else "")
 
 
 def numeric_leaves(data: Mapping, valve: str) -> dict[str, float | int]:
@@ -123,66 +115,47 @@ def numeric_leaves(data: Mapping, valve: str) -> dict[str, float | int]:
     return out
 
 
-@contextmanager
-def _recording_checks() -> Iterator[dict[str, dict]]:
-    """Record every ``check_number`` call of the valvetrain and cam-event loaders (pass-through)."""
-    from ..cam import event as event_mod
-    from ..dynamics import params as params_mod
-
-    calls: dict[str, dict] = {}
-    with _RECORD_LOCK:
-        mods = [m for m in (params_mod, event_mod) if hasattr(m, "check_number")]
-        saved = [(m, m.check_number) for m in mods]
-
-        def make(orig):
-            def recorder(value, path, **kw):
-                calls[path] = kw
-                return orig(value, path, **kw)
-            return recorder
-
-        for m, orig in saved:
-            m.check_number = make(orig)
-        try:
-            yield calls
-        finally:
-            for m, orig in saved:
-                m.check_number = orig
+def schema_field(data: Mapping, path: str) -> Field | None:
+    """The schema field of the YAML leaf ``path`` (``valvetrains.<valve>...`` or ``events.<valve>...``)
+    of ``data``: the section form (full geometry or ``reduced``; laws or ``lift_table``) is the one
+    ``data`` uses. None when the schema has no such key."""
+    parts = path.split(".")
+    if len(parts) < 3 or parts[0] not in ("valvetrains", "events"):
+        return None
+    top = data.get(parts[0]) if isinstance(data.get(parts[0]), Mapping) else {}
+    sec = top.get(parts[1]) if isinstance(top.get(parts[1]), Mapping) else {}
+    if parts[0] == "events":
+        form = cam_schema.TABLE_EVENT if "lift_table" in sec else cam_schema.EVENT
+    else:
+        form = dyn_schema.REDUCED_VALVETRAIN if "reduced" in sec else dyn_schema.VALVETRAIN
+    return field_at(form, parts[2:])
 
 
-def _follows(bound: float | None, parent: str, key: str, leaves: Mapping[str, Any]) -> str:
-    """The sibling key whose value ``bound`` is (same unit), or ''."""
-    if bound is None or bound == 0.0:
-        return ""
-    for path, v in leaves.items():
-        p, _, k = path.rpartition(".")
-        if p == parent and k != key and unit_of(k) == unit_of(key) and \
-                math.isclose(float(v), bound, rel_tol=1e-9, abs_tol=0.0):
-            return k
-    return ""
+def leaf_of(path: str, value: float | int, f: Field | None, leaves: Mapping[str, Any]) -> Leaf:
+    """The :class:`Leaf` of YAML leaf ``path`` from its schema field ``f`` (None: unknown, unchecked);
+    ``leaves`` gives the value of a sibling that a bound follows."""
+    parent, _, key = path.rpartition(".")
+    leaf = Leaf(name=path, value=value, unit=unit_of(key), checked=f is not None and f.numeric and f.read)
+    if leaf.checked:
+        leaf.integer = f.kind == "int"
+        leaf.lo_follows, leaf.hi_follows = f.lo_key, f.hi_key
+        # a bound that follows a sibling: its value when given (the rule names the sibling either way)
+        leaf.lo = leaves.get(f"{parent}.{f.lo_key}", math.nan) if f.lo_key else f.lo
+        leaf.hi = leaves.get(f"{parent}.{f.hi_key}", math.nan) if f.hi_key else f.hi
+        leaf.lo_open, leaf.hi_open = f.lo_open, f.hi_open
+        leaf.extra = f.extra
+    leaf.value = int(value) if leaf.integer and float(value).is_integer() else float(value)
+    return leaf
 
 
 def describe_leaves(data: Mapping, valve: str, load_valvetrain=None):
     """(valvetrain, [Leaf, ...]) for ``valvetrains.<valve>`` of ``data``: loads it once (a bad value
-    raises ConfigError) while recording the loader's checks."""
+    raises ConfigError); each leaf's range is its schema field's."""
     if load_valvetrain is None:
         from ..dynamics.params import load_valvetrain
+    vt = load_valvetrain(data, valve=valve)
     leaves = numeric_leaves(data, valve)
-    with _recording_checks() as calls:
-        vt = load_valvetrain(data, valve=valve)
-    out = []
-    for path, value in leaves.items():
-        parent, _, key = path.rpartition(".")
-        kw = calls.get(path)
-        leaf = Leaf(name=path, value=value, unit=unit_of(key), checked=kw is not None)
-        if kw is not None:
-            leaf.integer = bool(kw.get("integer", False))
-            leaf.lo, leaf.hi = kw.get("lo"), kw.get("hi")
-            leaf.lo_open, leaf.hi_open = bool(kw.get("lo_open", False)), bool(kw.get("hi_open", False))
-            leaf.lo_follows = _follows(leaf.lo, parent, key, leaves)
-            leaf.hi_follows = _follows(leaf.hi, parent, key, leaves)
-        leaf.value = int(value) if leaf.integer and float(value).is_integer() else float(value)
-        out.append(leaf)
-    return vt, out
+    return vt, [leaf_of(path, value, schema_field(data, path), leaves) for path, value in leaves.items()]
 
 
 def descriptor(leaf: Leaf):
