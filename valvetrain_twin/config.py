@@ -336,6 +336,9 @@ def check_choice(value: Any, path: str, choices: Iterable[str]) -> str:
     """Check that ``value`` is one of ``choices`` (with did-you-mean)."""
     choices = list(choices)
     if not isinstance(value, str) or value not in choices:
-        raise ConfigError(f"{path} = {brepr(value)}: unknown value{did_you_mean(str(value), choices)}",
+        # did-you-mean only for a string: str() of a non-string (a structure of shared references, what a
+        # YAML alias bomb expands to) would expand it without bound
+        near = did_you_mean(value[:MAX_REPR], choices) if isinstance(value, str) else ""
+        raise ConfigError(f"{path} = {brepr(value)}: unknown value{near}",
                           f"choose one of: {', '.join(choices)}", path=path)
     return value

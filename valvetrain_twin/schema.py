@@ -92,6 +92,10 @@ class Field:
         returns it as float (int for ``int``, the string for ``choice``). ConfigError names ``path``."""
         if self.kind == "choice":
             return check_choice(value, path, self.choices)
+        if self.kind == "text":  # a scalar as text; a structure is refused (its str() may be unbounded)
+            if value is None or isinstance(value, (str, int, float, bool)):
+                return str(value)
+            raise ConfigError(f"{path} = {brepr(value)}: expected text, found {type(value).__name__}", path=path)
         if not self.numeric:
             return value
         v = check_number(value, path, lo=self.lo if lo is None else lo, hi=self.hi if hi is None else hi,

@@ -482,7 +482,7 @@ def load_event(config: Mapping, valve: str) -> ValveEvent:
                           "shorten the event", path=path)
     open_angle = open_crank * DEG / CRANK_PER_CAM
     return ValveEvent(valve, open_angle, segments, rocker_ratio=rocker, lash=lash,
-                      source=str(sec.get("description", "")))
+                      source=E.read(sec, "description", path))
 
 
 def _table_event_from_config(sec: Mapping, valve: str, path: str) -> ValveEvent:

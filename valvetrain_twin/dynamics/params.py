@@ -315,7 +315,8 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
                               f"{event.lash / MM:g} mm", "give the lash once, in events.<valve>.lash_mm",
                               path=f"{p}.lash_mm")
         red = Reduced(**R.load(r, p, keys=tuple(k for k in R.keys() if k != "lash_mm")))
-        return Valvetrain(name=valve, event=event, reduced=red, engine=engine, source=str(sec.get("source", "")))
+        return Valvetrain(name=valve, event=event, reduced=red, engine=engine,
+                          source=schema.REDUCED_VALVETRAIN.read(sec, "source", path))
 
     V = schema.VALVETRAIN
     V.check_keys(sec, path)
@@ -376,5 +377,5 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
             open_delay=evo_delay(event),
         )
     return Valvetrain(name=valve, event=event, camshaft=cam, rocker=rocker, springs=springs, gas=gas,
-                      engine=engine, source=str(sec.get("source", "")),
+                      engine=engine, source=V.read(sec, "source", path),
                       **follower, **valve_part, **top, **contact, **train, **seat)
