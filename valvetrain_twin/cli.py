@@ -48,7 +48,8 @@ def add_config_args(p: argparse.ArgumentParser, required: bool = False) -> None:
     p.add_argument("--config", metavar="FILE", required=required,
                    help="YAML config (default: the shipped config/dmu_engine.yaml)")
     p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
-                   help="override any config value, e.g. --set valvetrains.exhaust.valve.mass_kg=0.3 (repeatable)")
+                   help="override any config value, e.g. --set valvetrains.exhaust.valve.mass_kg=0.3 (repeatable; "
+                        "every key with its unit and limits: docs/config_schema.md)")
 
 
 def main(argv: list[str] | None = None) -> int:
