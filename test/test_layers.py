@@ -96,3 +96,16 @@ def test_edge_cores_import_without_ros(module):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
                          cwd=str(PKG.parent))
     assert out.returncode == 0 and out.stdout.startswith("ok"), out.stderr[-2000:]
+
+
+def test_the_shared_schema_module_imports_no_layer():
+    """valvetrain_twin/schema.py is shared by every layer (the mechanism; the tables live in cam/ and
+    dynamics/): it may import only the other shared modules."""
+    tree = ast.parse((PKG / "schema.py").read_text())
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+            found.add(node.module.split(".")[0])
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("valvetrain_twin."):
+            found.add(node.module.split(".")[1])
+    assert found and found <= SHARED - {"schema"}, f"schema.py imports {sorted(found - SHARED)}"
