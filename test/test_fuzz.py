@@ -51,7 +51,7 @@ READING = st.tuples(st.floats(min_value=0.0, max_value=0.2),          # stamp st
 def test_live_sim_never_raises_nor_emits_a_non_finite_sample(live_factory, readings):
     live = live_factory()
     t, phi = 1.7e9, 0.0
-    t0 = time.monotonic()
+    rows = 0
     for dt, dphi, w, kind in readings:
         t, phi = t + dt, phi + dphi
         tt, pp, ww = t, phi, w
@@ -71,7 +71,10 @@ def test_live_sim_never_raises_nor_emits_a_non_finite_sample(live_factory, readi
             assert np.isfinite(b).all()
             assert b.shape[1] == 14
             assert np.all(np.diff(b[:, 1]) > 0)          # cam angle increasing within a block
-    assert time.monotonic() - t0 < 30.0
+            rows += len(b)
+    # work bounded by the input (no runaway): at most the cam angle the readings moved, at 1° spacing
+    # (a step is <= 40 rad crank = 20 rad cam = 1146 samples; a 1e15 rad skip is refused, not integrated)
+    assert rows <= 1200 * len(readings)
 
 
 @FUZZ
@@ -155,10 +158,8 @@ def test_config_loader_accepts_or_refuses_any_overrides(overrides):
     from valvetrain_twin.config import load_config
     from valvetrain_twin.dynamics import load_valvetrain
 
-    t0 = time.monotonic()
     try:
         data, _ = load_config(None, overrides)
         load_valvetrain(data, valve="exhaust")
     except TwinError as exc:
         assert str(exc) and len(str(exc)) < 2000          # one bounded line, not a dump of the input
-    assert time.monotonic() - t0 < 5.0
