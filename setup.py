@@ -28,6 +28,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.csv") + glob("config/*.xml"))),
+        ("share/" + package_name + "/config/bench", sorted(glob("config/bench/*.yaml"))),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
     ],
     python_requires=">=3.10",
@@ -40,6 +41,8 @@ setup(
         "rosbags>=0.11,<0.12",
         "rerun-sdk>=0.39,<0.42",  # 0.41 on Python >= 3.11, 0.39 (last for 3.10) on 3.10
         "psutil>=5.9",
+        "asammdf>=8.0,<9",  # bench data: ASAM MDF4 files (valvetrain-twin import)
+        "npTDMS>=1.9,<2",   # bench data: NI TDMS files (1.14 on Python >= 3.11, 1.13 on 3.10)
     ],
     extras_require={
         "ros": ROS_WHEELS,

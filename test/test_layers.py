@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
-CORE = ("cam", "dynamics", "monitor", "analysis")
+CORE = ("cam", "dynamics", "monitor", "analysis", "bench")
 # what each layer may import from the package (besides its own modules and the shared edge modules)
 SHARED = {"errors", "config", "units", "contract"}
 ALLOWED = {
@@ -23,6 +23,8 @@ ALLOWED = {
     "dynamics": {"cam"},
     "monitor": {"cam", "dynamics"},
     "analysis": {"cam", "dynamics", "monitor", "record"},
+    # bench data (import / compare / calibrate): reads files, writes bags, runs the model and the analysis
+    "bench": {"cam", "dynamics", "monitor", "analysis", "record"},
 }
 
 

@@ -73,3 +73,13 @@ class BagError(TwinError):
 
 class SimulationError(TwinError):
     """The dynamics could not be advanced (non-finite state, invalid model change)."""
+
+
+class BenchDataError(InputError):
+    """A bench measurement file or its channel mapping cannot be used (``valvetrain-twin import``):
+    a missing channel, an unknown unit, an angle that goes back, a truncated file. ``channel`` names
+    the file's channel (or the mapping key) at fault when one is known."""
+
+    def __init__(self, message: str, hint: str | None = None, channel: str | None = None):
+        super().__init__(message, hint)
+        self.channel = channel
