@@ -75,6 +75,18 @@ class BenchFile:
         self.close()
 
 
+def _need(module: str, name: str, dist: str | None = None):
+    """``module.name``, or a BenchDataError saying how to install the library (a ROS-distro install
+    that skipped the pip line of the README)."""
+    import importlib
+
+    try:
+        return getattr(importlib.import_module(module), name)
+    except ImportError:
+        raise BenchDataError(f"the {dist or module} library is not installed: it reads this file format",
+                             f"pip install -c constraints.txt {dist or module}") from None
+
+
 # ------------------------------------------------------------------------------------ MDF4
 def _check_mdf_links(path: Path) -> None:
     """The identification block and the header block's links must lie inside the file: a file cut
@@ -109,7 +121,7 @@ class _MdfFile(BenchFile):
 
     def __init__(self, path):
         super().__init__(path)
-        from asammdf import MDF
+        MDF = _need("asammdf", "MDF")
 
         _check_mdf_links(self.path)
         hook = sys.unraisablehook
@@ -173,7 +185,7 @@ class _TdmsFile(BenchFile):
 
     def __init__(self, path):
         super().__init__(path)
-        from nptdms import TdmsFile
+        TdmsFile = _need("nptdms", "TdmsFile", "npTDMS")
 
         log = logging.getLogger("nptdms")
         h = _NptdmsLog(self.warnings)

@@ -25,7 +25,7 @@ def register(sub) -> argparse.ArgumentParser:
                                                                 "one of lift, velocity, acceleration, forces)")
     p.add_argument("--model", choices=MODELS, help="dynamics model (default: the bag's, else 1dof)")
     p.add_argument("--skip-cycles", type=int, default=1, metavar="N", help="cycles left out at the start (default 1)")
-    p.add_argument("--max-runs", type=int, default=60, metavar="N", help="model runs per fit stage (default 60)")
+    p.add_argument("--max-runs", type=int, default=60, metavar="N", help="residual evaluations per fit stage, finite-difference Jacobian runs not counted (default 60)")
     p.add_argument("--out", metavar="FILE", help="calibrated config to write (default: <CONFIG>_calibrated.yaml)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     add_config_args(p, required=True)
