@@ -51,10 +51,11 @@ def argparse_error(r: subprocess.CompletedProcess, *needles: str) -> str:
 
 def test_every_command_is_registered():
     """All commands exist now: a missing one fails here instead of skipping its bad-input tests."""
-    from valvetrain_twin.cli import COMMANDS, build_parser
+    from valvetrain_twin.cli import COMMANDS, build_parser, command_name
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")  # noqa: SLF001
-    assert set(sub.choices) == {c.replace("_", "-") for c in COMMANDS}
+    assert set(sub.choices) == {command_name(c) for c in COMMANDS}
+    assert command_name("bench_import") == "import" and command_name("float_speed") == "float-speed"
 
 
 LAW = ["profile", "--law", "cycloidal", "--lift", "10", "--rise-angle", "60"]

@@ -19,6 +19,14 @@ from .errors import TwinError
 #: sub-command modules, in help order
 COMMANDS = ("profile", "figures", "simulate", "sweep", "float_speed", "demo", "record",
             "analyze", "replay", "bench_import", "compare", "calibrate")
+#: sub-command name of a module whose name cannot be it (``import`` is a Python keyword); the others:
+#: the module name with ``-`` for ``_`` (float_speed -> float-speed)
+COMMAND_NAMES = {"bench_import": "import"}
+
+
+def command_name(module: str) -> str:
+    """The sub-command name that ``commands/<module>.py`` registers."""
+    return COMMAND_NAMES.get(module, module.replace("_", "-"))
 
 
 class _Parser(argparse.ArgumentParser):
