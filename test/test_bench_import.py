@@ -116,10 +116,14 @@ def test_tdms_encoder_with_jitter_and_a_missing_tooth(files, capsys):
     from valvetrain_twin.analysis.bag_analysis import load_bag
 
     d, rec, maps = files
-    rc, out, err = _import(capsys, d / "run.tdms", maps["tdms_encoder"], d / "tdms.bag")
+    rc, out, err = _import(capsys, d / "run.tdms", maps["tdms_encoder"], d / "tdms.bag", "--config", CFG)
     assert rc == 0, err
     assert "missing tooth pulse(s) outside the wheel's gap bridged" in out
-    s = load_bag(d / "tdms.bag").samples
+    bag = load_bag(d / "tdms.bag")
+    # --config: the valvetrain's derived quantities ride along (the offline monitor's Ω and cam orders)
+    assert bag.derived["source"] == "bench" and bag.derived["valve"] == "paper"
+    assert bag.derived["f_n_hz"] == pytest.approx(873.2, abs=0.5) and bag.derived["config_file"].endswith("paper_fig2b.yaml")
+    s = bag.samples
     C = _ci()
     th = s[:, C["cam_angle"]]
     e = (s[:, C["valve_lift"]] - _truth_at(rec, th, "valve_lift")) * 1e3

@@ -211,7 +211,7 @@ def calibrate(bag_or_path, config: str, fit: list[str], overrides=None, model: s
 
     before = rms_by_channel(m0)
     scale1 = {c: float(np.sqrt(np.nanmean(meas[c] ** 2))) or 1.0 for c in chans}
-    xs = np.maximum(np.abs(x0), 1e-12)
+    xs = np.where(x0 != 0, np.abs(x0), 1.0)          # a start value of 0: steps of order 1 in its unit
     kw = dict(bounds=(lo, hi), x_scale=xs, diff_step=1e-4, max_nfev=max_nfev, method="trf")
     r1 = least_squares(resid, x0, args=(scale1,), **kw)
     m1 = model_rows(r1.x)

@@ -190,8 +190,9 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
                 warnings.append(f"{cm.key}: channel {cm.channel!r} has no value within the angle's time span: left out")
                 continue
             if nbad:
+                there = ("the speed from the angle there" if cm.role == "cam_speed" else "NaN there")
                 warnings.append(f"{cm.key}: channel {cm.channel!r} has no value at {nbad:,} of {y.size:,} grid angles "
-                                "(holes or a shorter record): NaN there")
+                                f"(holes or a shorter record): {there}")
             S[:, col[cm.role]] = y
             filled[cm.role] = cm.channel
         if len(filled) == 2:
