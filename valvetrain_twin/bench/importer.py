@@ -166,10 +166,12 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
         extras = [r for r in EXTRA_ROLES if any(c.role == r for c in m.channels)]
         cols = list(CHANNELS) + [(r, EXTRA_ROLES[r][1]) for r in extras]
         col = {n: i for i, (n, _) in enumerate(cols)}
-        S = np.full((th_k.size, len(cols)), np.nan)
+        # the columns that hold values (the others are NaN): assembled into blocks only when written, so
+        # that no N x C array is built (page faults of a fresh 4 GB array cost more than the resampling)
+        S: dict[int, np.ndarray] = {}
         start = m.start_time_s if m.start_time_s is not None else (bf.start_time_s or 0.0)
-        S[:, CI["time"]] = start + t_k
-        S[:, CI["cam_angle"]] = th_k
+        S[CI["time"]] = start + t_k
+        S[CI["cam_angle"]] = th_k
         filled = {"time": f"{angle_name} (instants of the grid angles)", "cam_angle": angle_name}
         skipped: dict[str, str] = {}
         for cm in m.channels:
@@ -193,26 +195,26 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
                 there = ("the speed from the angle there" if cm.role == "cam_speed" else "NaN there")
                 warnings.append(f"{cm.key}: channel {cm.channel!r} has no value at {nbad:,} of {y.size:,} grid angles "
                                 f"(holes or a shorter record): {there}")
-            S[:, col[cm.role]] = y
+            S[col[cm.role]] = y
             filled[cm.role] = cm.channel
         if len(filled) == 2:
             first = next(iter(skipped.values()), "none mapped")
             raise BenchDataError(f"{file}: none of the mapped channels could be imported ({first})",
                                  "fix the mapping's channel names and units (valvetrain-twin import --list shows the file's)")
         if "cam_speed" not in filled:
-            S[:, CI["cam_speed"]] = rs.speed_from_angle(th_k, t_k, round(0.5 * math.radians(m.speed_window_cam_deg) / spacing))
+            S[CI["cam_speed"]] = rs.speed_from_angle(th_k, t_k, round(0.5 * math.radians(m.speed_window_cam_deg) / spacing))
             filled["cam_speed"] = f"d(angle)/dt over {m.speed_window_cam_deg:g} cam deg"
         else:
-            gap = ~np.isfinite(S[:, CI["cam_speed"]])
+            gap = ~np.isfinite(S[CI["cam_speed"]])
             if gap.any():
-                S[gap, CI["cam_speed"]] = rs.speed_from_angle(th_k, t_k, round(0.5 * math.radians(m.speed_window_cam_deg)
+                S[CI["cam_speed"]][gap] = rs.speed_from_angle(th_k, t_k, round(0.5 * math.radians(m.speed_window_cam_deg)
                                                                                / spacing))[gap]
         # crank points, decimated to crank_rate_hz
         dur = float(t_a[-1] - t_a[0])
         stride = max(1, int(math.ceil(t_a.size / max(1.0, dur * crank_rate_hz))))
         ct = t_a[::stride]
         crank = np.column_stack([start + ct, 2.0 * theta[::stride],
-                                 2.0 * np.interp(ct, t_k, S[:, CI["cam_speed"]])])
+                                 2.0 * np.interp(ct, t_k, S[CI["cam_speed"]])])
         warnings += [x for x in bf.warnings if x not in warnings]
     timings["read_resample"] = _time.perf_counter() - t_start
 
@@ -247,12 +249,14 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
         w.add_topic("valvetrain/derived")
         w.add_topic("valvetrain/samples")
         w.add_topic("crank_readings")
-        t0_ns = max(0, int(round(S[0, CI["time"]] * 1e9)))
+        t0_ns = max(0, int(round(S[CI["time"]][0] * 1e9)))
         w.write_msg("valvetrain/derived", t0_ns, T["std_msgs/msg/String"](data=json.dumps(derived, default=str)))
         ci = 0
         last_ns = t0_ns
         for a, b in bounds:
-            blk = S[a:b]
+            blk = np.full((b - a, len(cols)), np.nan)
+            for j, arr in S.items():
+                blk[:, j] = arr[a:b]
             t_end = float(blk[-1, CI["time"]])
             ns = max(last_ns, int(round(t_end * 1e9)))
             cj = int(np.searchsorted(crank[:, 0], t_end, side="right"))
@@ -270,7 +274,7 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
             w.write_msg("valvetrain/samples", ns, _msg_block(T, blk, label))
             last_ns = ns
     timings["write"] = _time.perf_counter() - t_w
-    w_rpm = S[:, CI["cam_speed"]] * 2 * 60 / (2 * math.pi)
+    w_rpm = S[CI["cam_speed"]] * 2 * 60 / (2 * math.pi)
     return ImportResult(Path(out), Path(file), fmt, int(th_k.size), len(bounds), n_crank, math.degrees(spacing),
                         (math.degrees(th_k[0]), math.degrees(th_k[-1])), float(t_k[-1] - t_k[0]),
                         (float(np.nanmin(w_rpm)), float(np.nanmax(w_rpm))),
