@@ -25,9 +25,6 @@ from valvetrain_twin.cli import main
 REPO = Path(__file__).resolve().parent.parent
 CFG = str(REPO / "config" / "paper_fig2b.yaml")
 BENCH = REPO / "config" / "bench"
-CI = None
-
-
 def _ci():
     from valvetrain_twin.contract import CHANNEL_INDEX
 
@@ -78,6 +75,8 @@ def test_mdf4_angle_channel_import_matches_the_model(files, capsys):
     from valvetrain_twin.record.bag import BagReader
 
     d, rec, maps = files
+    assert main(["import", str(d / "run.mf4"), "--list"]) == 0
+    assert {"CrankAngle", "Lift", "n_Mot"} <= set(capsys.readouterr().out.split())
     rc, out, err = _import(capsys, d / "run.mf4", maps["mdf4_angle_channel"], d / "mdf.bag")
     assert rc == 0, err
     assert "valve_lift <- Lift" in out and "cylinder_pressure <- p_Cyl" in out

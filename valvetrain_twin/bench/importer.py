@@ -34,7 +34,7 @@ from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_READING_CHANNELS, MAX_CRAN
 from ..errors import BenchDataError
 from ..units import DEG
 from . import resample as rs
-from .mapping import EXTRA_ROLES, Mapping_, describe, load_mapping
+from .mapping import EXTRA_ROLES, BenchMapping, describe, load_mapping
 from .readers import BenchFile, open_bench_file
 from .units import factor, known_units
 
@@ -77,7 +77,7 @@ class ImportResult:
         return d
 
 
-def _time_factor(m: Mapping_, bf: BenchFile) -> float:
+def _time_factor(m: BenchMapping, bf: BenchFile) -> float:
     unit = m.time_unit
     if unit is None and m.time_channel and hasattr(bf, "unit_of"):
         unit = bf.unit_of(m.time_channel) or "s"
@@ -104,7 +104,7 @@ def _si(bf, s, unit, quantity, what) -> float:
     return f
 
 
-def measured_angle(bf: BenchFile, m: Mapping_, tf: float):
+def measured_angle(bf: BenchFile, m: BenchMapping, tf: float):
     """(t [s], unwrapped cam angle [rad], crank points (t, crank angle), warnings) of the file."""
     a = m.angle
     warns: list[str] = []
@@ -153,7 +153,7 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
     from ..record.bag import BagWriter, typestore
 
     t_start = _time.perf_counter()
-    m = load_mapping(mapping) if not isinstance(mapping, Mapping_) else mapping
+    m = load_mapping(mapping) if not isinstance(mapping, BenchMapping) else mapping
     fmt = m.file_format(file)
     spacing = math.radians(spacing_deg if spacing_deg is not None else m.spacing_cam_deg)
     timings = {}

@@ -101,7 +101,7 @@ class AngleMap:
 
 
 @dataclass(frozen=True)
-class Mapping_:
+class BenchMapping:
     path: str
     format: str | None
     valve: str
@@ -158,7 +158,7 @@ def _shaft(sec, where, default):
     return s
 
 
-def load_mapping(path: str | Path) -> Mapping_:
+def load_mapping(path: str | Path) -> BenchMapping:
     """Read and check a mapping file (see module docstring); ConfigError names the file and key."""
     p = str(path)
     data = load_yaml(path)
@@ -261,11 +261,11 @@ def load_mapping(path: str | Path) -> Mapping_:
                               f"channels.{role}"))
     if not math.isfinite(sp):
         raise ConfigError(f"{W}: spacing_cam_deg")  # pragma: no cover - check_number guards
-    return Mapping_(p, fmt, valve, sp, _str(tsec, "channel", f"{W}: time"), t_unit, ang, tuple(out), blk, win, t0,
+    return BenchMapping(p, fmt, valve, sp, _str(tsec, "channel", f"{W}: time"), t_unit, ang, tuple(out), blk, win, t0,
                     {k: data[k] for k in ("description", "source") if k in data})
 
 
-def mapping_from_dict(data: dict, path: str = "<mapping>") -> Mapping_:
+def mapping_from_dict(data: dict, path: str = "<mapping>") -> BenchMapping:
     """:func:`load_mapping` of a dict (tests, scripts): written to nothing, checked the same way."""
     import tempfile
 
@@ -278,10 +278,10 @@ def mapping_from_dict(data: dict, path: str = "<mapping>") -> Mapping_:
         m = load_mapping(name)
     finally:
         Path(name).unlink(missing_ok=True)
-    return Mapping_(**{**m.__dict__, "path": path})
+    return BenchMapping(**{**m.__dict__, "path": path})
 
 
-def describe(m: Mapping_) -> dict[str, Any]:
+def describe(m: BenchMapping) -> dict[str, Any]:
     """JSON-able summary of the mapping (stored in the bag's metadata)."""
     a = m.angle
     return {"mapping": m.path, "valve": m.valve, "spacing_cam_deg": m.spacing_cam_deg,

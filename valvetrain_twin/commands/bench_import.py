@@ -4,7 +4,6 @@ of the twin's topics (docs/bench_data.md)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from ..errors import InputError
@@ -66,5 +65,4 @@ def run(args) -> int:
     else:
         print("\n".join(res.lines()))
     sys.stdout.flush()
-    _ = json
     return 0
