@@ -123,7 +123,8 @@ class Calibration:
         ok = [e for e in self.estimates if e.identifiable]
         if len(ok) > 1:
             idx = [i for i, e in enumerate(self.estimates) if e.identifiable]
-            pairs = [f"{self.estimates[i].path.rsplit('.', 1)[-1]} / {self.estimates[j].path.rsplit('.', 1)[-1]} "
+            short = lambda k: ".".join(self.estimates[k].path.split(".")[-2:])  # noqa: E731
+            pairs = [f"{short(i)} / {short(j)} "
                      f"{self.correlation[i][j]:+.3f}" for a, i in enumerate(idx) for j in idx[a + 1:]]
             L.append("  correlations: " + "; ".join(pairs))
         for ch in self.channels:

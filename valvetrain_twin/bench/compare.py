@@ -8,7 +8,7 @@ out of every figure: the model starts there from its quasi-static state, not fro
 running state.
 
 Per measured channel (lift, velocity, acceleration, forces): RMS and largest |model − measured|
-over all paired samples and per cycle, and the correlation. **Phase**: per cycle, the cam-angle
+over all paired samples and per cycle, and the correlation. **Phase**: per cycle (cycles with at least 90 % of their samples), the cam-angle
 shift of the measured lift against the model's that minimises their squared difference (searched
 over ±``max_phase_deg`` on the grid, refined by a parabola through the three best shifts);
 positive = the measurement comes later. **Float**: the model floats in a cycle when its cam contact
@@ -126,9 +126,10 @@ def compare_bench(bag_or_path, config: str, overrides=None, model: str | None = 
     if "valve_lift" in out["channels"]:
         ms = max(1, int(round(math.radians(max_phase_deg) / sp)))
         ph = []
+        full = 0.9 * TWO_PI / sp          # whole cycles only: a part-cycle of base circle has no phase
         for c in np.unique(cyc):
             g = cyc == c
-            if g.sum() > 4 * ms:
+            if g.sum() >= full and g.sum() > 4 * ms:
                 p = _phase(s[g, CI["valve_lift"]], m[g, CI["valve_lift"]], ms)
                 if math.isfinite(p):
                     ph.append({"cycle": int(c), "phase_cam_deg": p * math.degrees(sp)})
