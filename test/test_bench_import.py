@@ -131,6 +131,33 @@ def test_tdms_encoder_with_jitter_and_a_missing_tooth(files, capsys):
     assert np.max(np.abs(s[:, C["time"]] - tt)) < 20e-6
 
 
+def test_60_minus_2_wheel_without_index_pulse(tmp_path, capsys):
+    """A 60-2 crank wheel, no index channel: the first tooth after the gap is the reference (crank 0
+    or 360: the file starts at crank 30 deg, so the first one is at 360), plus a dropped tooth."""
+    from valvetrain_twin.analysis.bag_analysis import load_bag
+    from valvetrain_twin.bench import synthetic as sy
+
+    rec = sy.make_recording(CFG, "paper", rpm=2400.0, duration=0.25, fs=50e3, seed=5, gap=(58, 59), missing=(100,),
+                            angle_lsb_deg=0.01)
+    sy.write_tdms(rec, tmp_path / "w.tdms")
+    m = yaml.safe_load((BENCH / "tdms_encoder.yaml").read_text())
+    m["valve"] = "paper"
+    del m["angle"]["encoder"]["index_channel"]
+    m["angle"]["encoder"].update(missing_teeth=2, reference_crank_deg=360.0)
+    mp = tmp_path / "m.yaml"
+    mp.write_text(yaml.safe_dump(m))
+    rc, out, err = _import(capsys, tmp_path / "w.tdms", mp, tmp_path / "b")
+    assert rc == 0, err
+    assert "1 missing tooth pulse(s) outside the wheel's gap bridged" in out
+    s = load_bag(tmp_path / "b").samples
+    C = _ci()
+    th = s[:, C["cam_angle"]]
+    e = (s[:, C["valve_lift"]] - _truth_at(rec, th, "valve_lift")) * 1e3
+    assert np.sqrt(np.mean(e ** 2)) <= 0.004 and np.max(np.abs(e)) <= 0.015
+    # samples before the first gap are anchored to it too (angles below 180 cam deg exist)
+    assert th[0] < math.radians(180.0)
+
+
 def test_tdms_with_the_wrong_reference_phase_is_seen_by_compare(files, capsys, tmp_path):
     """The reference angle told 4 crank deg too low: every angle reads 2 cam deg low, so the measured lift
     comes 2 cam deg early against the model, and compare's phase says so."""

@@ -11,7 +11,8 @@ grid. Channels (SI inside, written in the units named in :data:`FILE_UNITS`):
 * ``CrankAngle`` crank angle, wrapped at 720°, quantised to ``angle_lsb_deg`` (an encoder counter);
 * ``EncA`` tooth pulses of a ``teeth``-tooth crank wheel (0/5 V, edges ramped over ``edge_deg`` as
   after the DAQ's anti-alias filter), each edge displaced by N(0, ``jitter_deg``), the teeth in
-  ``missing`` (crank-wheel tooth numbers counted from the file start) absent; ``EncZ`` once per
+  ``missing`` (crank-wheel tooth numbers counted from the file start) absent, and so are the teeth
+  ``gap`` of every revolution (tooth k at crank angle k·360/teeth: a 60-2 wheel is gap=(58, 59)); ``EncZ`` once per
   crank revolution at crank angle ``index_crank_deg`` (mod 360);
 * ``Lift``, ``Acc``, ``F_Spring`` valve lift, acceleration, spring force at the seat, each + Gaussian noise;
 * ``n_Mot`` engine speed at ``slow_hz`` (another rate, another group / channel time base);
@@ -77,7 +78,7 @@ def model_truth(config: str, valve: str, rpm, duration: float, fs: float, overri
 
 def make_recording(config: str, valve: str, rpm=2000.0, duration: float = 0.5, fs: float = 50e3, *, overrides=None,
                    seed: int = 1, lift_noise_mm: float = 0.002, acc_noise_g: float = 5.0, force_noise_kn: float = 0.002,
-                   teeth: int = 60, missing=(17,), jitter_deg: float = 0.02, edge_deg: float = 1.0,
+                   teeth: int = 60, missing=(17,), gap=(), jitter_deg: float = 0.02, edge_deg: float = 1.0,
                    index_crank_deg: float = 3.0, angle_lsb_deg: float = 0.1, slow_hz: float = 100.0,
                    crank0_deg: float = 30.0, model: str = "1dof", truth_spacing_deg: float = 0.1) -> Recording:
     """A DAQ-like recording of the model (module docstring)."""
@@ -95,7 +96,7 @@ def make_recording(config: str, valve: str, rpm=2000.0, duration: float = 0.5, f
     up = np.clip((phi - a) / edge_deg + 0.5, 0, 1)
     down = np.clip((phi - a - pitch / 2) / edge_deg + 0.5, 0, 1)
     lvl = 5.0 * (up - down)
-    miss = np.isin(j - j0, np.asarray(missing, dtype=np.int64))
+    miss = np.isin(j - j0, np.asarray(missing, dtype=np.int64)) | np.isin(np.mod(j, teeth), np.asarray(gap, dtype=np.int64))
     lvl[miss] = 0.0
     ch["EncA"] = lvl
     u = np.mod(phi - index_crank_deg + 180.0, 360.0) - 180.0            # crank deg from the nearest index angle
