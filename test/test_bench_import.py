@@ -341,3 +341,37 @@ def test_angle_unwrap_and_edges_units():
     assert factor("angular_speed", "1/min") == pytest.approx(2 * math.pi / 60)
     assert factor("acceleration", "g") == pytest.approx(9.80665)
     assert factor("force", "kN") == 1e3 and factor("length", "furlong") is None
+
+
+def test_live_bench_compare_matches_compare_cycle_by_cycle(files, capsys):
+    """monitor_node's bench-mode core, fed the imported bag's blocks, gives compare's per-cycle lift
+    deviation (the same model run and pairing; from the second reported cycle on, where both leave out
+    the same start-up), and restarts the model when the cam angle steps back."""
+    from valvetrain_twin.analysis.bag_analysis import load_bag
+    from valvetrain_twin.bench.compare import compare_bench
+    from valvetrain_twin.bench.live import LiveBenchCompare
+    from valvetrain_twin.config import load_config
+    from valvetrain_twin.contract import CHANNELS
+    from valvetrain_twin.dynamics import load_valvetrain
+
+    d, rec, maps = files
+    if not (d / "tdms.bag").exists():
+        assert _import(capsys, d / "run.tdms", maps["tdms_encoder"], d / "tdms.bag")[0] == 0
+    bag = load_bag(d / "tdms.bag")
+    cfg, _ = load_config(CFG)
+    live = LiveBenchCompare(load_valvetrain(cfg, "paper"))
+    got = []
+    for b in bag.block_arrays():
+        got += live.feed(b, CHANNELS)
+    got += live.finish()
+    off = {p["cycle"]: p for p in compare_bench(bag, CFG)["channels"]["valve_lift"]["per_cycle"]}
+    assert len(got) >= 4
+    for c in got[1:]:
+        assert c.lift_rms_m * 1e3 == pytest.approx(off[c.cycle]["rms"], rel=1e-9)
+        assert c.lift_max_m * 1e3 == pytest.approx(off[c.cycle]["max_abs"], rel=1e-9)
+    assert max(c.lift_max_m for c in got) < 15e-6
+    # the stream replayed from its start: a step back restarts the model (and skips its first cycle)
+    n0 = len(live.cycles)
+    for b in list(bag.block_arrays())[:40]:
+        live.feed(b, CHANNELS)
+    assert live.restarts == 2 and len(live.cycles) > n0

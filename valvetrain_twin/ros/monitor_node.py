@@ -1,4 +1,5 @@
-"""``monitor_node``: valve float, valve bounce and spring resonance from the sample stream.
+"""``monitor_node``: valve float, valve bounce and spring resonance from the sample stream (and, in bench
+mode, the model beside a measured stream: ``bench_config_file``, docs/bench_data.md).
 
 A thin adapter over :class:`valvetrain_twin.monitor.StreamMonitor` (the same code runs offline over
 bags). Topics (names relative, QoS keys of :data:`valvetrain_twin.contract.QOS`):
@@ -83,6 +84,7 @@ class MonitorNode(Node):
                         "in (read for the cam spectrum), besides the shipped config folder and the working directory",
                         array_type="string", read_only=True)
         self.config_roots = config_roots(extra)
+        self.bench = self._bench_mode()
         cfg = MonitorConfig.from_params(values, path="monitor_node")   # ConfigError -> exit 2, one line
         self.mon = StreamMonitor(cfg, clock=time.monotonic)
         self.status_name = f"{self.get_name()}: valvetrain monitor"
@@ -116,6 +118,57 @@ class MonitorNode(Node):
         self._publish_params()
         self._publish_status(force=True)
 
+    def _bench_mode(self):
+        """Bench mode (docs/bench_data.md): with ``bench_config_file`` set, the model of that config runs
+        beside the measured blocks (:class:`valvetrain_twin.bench.live.LiveBenchCompare`) and a second
+        diagnostics status reports the lift deviation per cycle."""
+        path = str(declare(self, "bench_config_file", "", "bench mode: twin config whose model runs beside the "
+                           "measured sample blocks ('' = off)", read_only=True))
+        over = list(declare(self, "bench_overrides", [], "bench mode: key=value overrides of bench_config_file",
+                            array_type="string", read_only=True))
+        valve = str(declare(self, "bench_valve", "", "bench mode: valvetrain of the config ('' = its only one, "
+                            "else exhaust)", read_only=True))
+        model = str(declare(self, "bench_model", "1dof", "bench mode: dynamics model", read_only=True,
+                            constraints="one of: 1dof, 2dof, ohc"))
+        self.bench_warn = float(declare(self, "bench_lift_warn_mm", 0.1, "bench mode: WARN when a cycle's largest "
+                                        "|model - measured| lift exceeds this [mm]", lo=0.0, hi=100.0, read_only=True))
+        if not path:
+            return None
+        from ..bench.live import LiveBenchCompare
+        from ..config import check_config_path, load_config
+        from ..dynamics import MODELS, load_valvetrain
+
+        if model not in MODELS:
+            raise ConfigError(f"monitor_node: bench_model = {model!r}: expected one of {', '.join(MODELS)}")
+
+        real = check_config_path(path, self.config_roots, "bench_config_file")
+        cfg, _ = load_config(real, over)
+        vts = cfg.get("valvetrains") if isinstance(cfg.get("valvetrains"), dict) else {}
+        valve = valve or (next(iter(vts)) if len(vts) == 1 else "exhaust")
+        vt = load_valvetrain(cfg, valve)
+        self.bench_name = f"{self.get_name()}: bench vs model"
+        self.bench_desc = f"{model} model of the {valve} valve ({path})"
+        self.get_logger().info(f"bench mode: the {self.bench_desc} runs beside the measured blocks; "
+                               f"WARN above {self.bench_warn:g} mm lift deviation in a cycle")
+        return LiveBenchCompare(vt, model=model)
+
+    def _bench_status(self):
+        sm = self.bench.summary()
+        last = sm["last"]
+        if last is None:
+            level, msg = "OK", "no cycle compared yet"
+        else:
+            level = "WARN" if last["lift_max_mm"] > self.bench_warn else "OK"
+            msg = (f"last cycle {last['cycle']} at {last['speed_rpm']:.0f} rpm: lift rms {last['lift_rms_mm']:.4f} mm, "
+                   f"max {last['lift_max_mm']:.4f} mm" + (f" > {self.bench_warn:g} mm" if level == "WARN" else ""))
+        values = {"model": self.bench_desc, "cycles compared": str(sm["cycles"]), "model restarts": str(sm["restarts"])}
+        if last is not None:
+            values.update({"last cycle lift rms [mm]": f"{last['lift_rms_mm']:.5f}",
+                           "last cycle lift max [mm]": f"{last['lift_max_mm']:.5f}",
+                           "worst cycle": str(sm["worst"]["cycle"]),
+                           "worst cycle lift max [mm]": f"{sm['worst']['lift_max_mm']:.5f}"})
+        return level, diag_status(self.bench_name, level, msg, values, hardware_id=self.hardware_id)
+
     def _publish_params(self) -> None:
         d = self.mon.effective()
         d["node"] = self.get_fully_qualified_name()
@@ -132,6 +185,15 @@ class MonitorNode(Node):
             self.bad_blocks += 1
             self._warn_once(f"block:{type(exc).__name__}", f"sample block rejected: {exc} (further ones counted)")
             return
+        if self.bench is not None:
+            try:
+                if self.bench.feed(block, channels):
+                    lv, _st = self._bench_status()
+                    if lv != getattr(self, "_bench_level", None):
+                        self._bench_level = lv
+                        self._publish_status(force=True)
+            except TwinError as exc:
+                self._warn_once("bench", f"bench comparison: {exc}")
         for ev in events:
             d = ev.to_dict()
             self.pub_events.publish(json_msg(d))
@@ -254,7 +316,8 @@ class MonitorNode(Node):
         if self.bad_blocks:
             values["rejected blocks"] = str(self.bad_blocks)
         status = diag_status(self.status_name, st.level, st.message, values, hardware_id=self.hardware_id)
-        self.pub_diag.publish(diag_array([status], stamp=self.get_clock().now().to_msg()))
+        statuses = [status] + ([self._bench_status()[1]] if self.bench is not None else [])
+        self.pub_diag.publish(diag_array(statuses, stamp=self.get_clock().now().to_msg()))
         if st.level != self._last_level:
             if self._last_level is not None:
                 self.get_logger().info(f"status {self._last_level} -> {st.level}: {st.message}")
