@@ -305,10 +305,13 @@ class CrankPublisher(Node):
             f"of {self.rate:g} Hz (stamps on the {v['stamp_period_s'] * 1e3:g} ms grid); {v['late_readings']} "
             f"readings published late in {self.late_wakeups} late wake-ups, the latest {v['late_max_ms']:.1f} ms; "
             "exiting")
-        # the last diagnostics (the run's counts) reach the subscribers before the process ends
+        # the last readings and diagnostics (the run's counts) reach the subscribers before the process
+        # ends. Up to 10 s (it returns as soon as every reader acknowledged): with 1 s, a run on a loaded
+        # machine lost its last 1,423 readings to sim_node and the recorder alike (the publisher had
+        # caught up 0.5 s late in one burst and exited before they were delivered)
         try:
-            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
-            self.pub.wait_for_all_acked(Duration(seconds=1.0))
+            self.pub.wait_for_all_acked(Duration(seconds=10.0))
+            self.pub_diag.wait_for_all_acked(Duration(seconds=2.0))
         except Exception:  # noqa: BLE001 - best effort
             pass
 
