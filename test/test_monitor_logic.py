@@ -482,3 +482,32 @@ def test_shipped_exhaust_cam_spectrum_and_effective_config_roundtrip():
     np.testing.assert_array_equal(eff["cam_orders"]["amplitude_m_rad2"], amps)
     with pytest.raises(InputError):
         mon.set_cam_orders([0.0, 0.0])
+
+
+def test_level_is_the_status_level_after_every_block():
+    """monitor_node asks ``level()`` after each block (cheap) and builds ``status()`` only to publish:
+    both agree after every block of streams that pass through OK, ERROR (a float and its hold), WARN
+    (a resonance band, a low Ω/ω) and STALE."""
+    rng = np.random.default_rng(5)
+    seen = set()
+    now = [0.0]
+    rec = syn.recording(30, W_CAM)
+    syn.add_float(rec, 2, 150.0, 170.0)
+    Om = 2 * math.pi * 600.0
+    w0, w1 = Om / 8 * 0.95, Om / 8 * 1.05
+    sweep = syn.recording(int((w0 + w1) / 2 * 3.0 / (2 * math.pi)), w0, alpha=(w1 - w0) / 3.0)
+    low = syn.recording(4, 2 * math.pi * 300.0 / 7.5)
+    cases = [(rec, {}, {"event_hold_s": 0.5, "stale_timeout_s": 0.5}),
+             (sweep, {"omega_n_rad_s": Om}, {"omega_ratio_min": 5.0, "delta_d_limit": 0.5}),
+             (low, {"omega_n_rad_s": 2 * math.pi * 300.0}, {"omega_ratio_min": 10.0, "harmonic_max": 5})]
+    for data, derived, params in cases:
+        mon = StreamMonitor(MonitorConfig.from_params(params), derived=derived or None, clock=lambda: now[0])
+        assert mon.level() == mon.status().level == "STALE"
+        for block in syn.split_random(data, rng):
+            now[0] += 0.01
+            mon.feed(block)
+            assert mon.level() == mon.status().level
+            seen.add(mon.level())
+        now[0] += 10.0
+        assert mon.level() == mon.status().level == "STALE"
+    assert seen >= {"OK", "ERROR", "WARN"}, seen

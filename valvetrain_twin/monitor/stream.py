@@ -271,6 +271,28 @@ class StreamMonitor:
         return evs
 
     # ------------------------------------------------------------------ verdict
+    def level(self, now: float | None = None) -> str:
+        """The level of :meth:`status` (OK / WARN / ERROR / STALE) without building its key-values and
+        message: what monitor_node asks after every block (status() costs ~50 µs of formatting)."""
+        cfg = self.config
+        if self.clock is not None:
+            t_now = self.clock() if now is None else now
+            if self._last_feed_wall is None or t_now - self._last_feed_wall > cfg.stale_timeout:
+                return "STALE"
+        last = self._last
+        t_last = last.get("time", math.nan)
+        if self.floats.active or (math.isfinite(t_last) and t_last - self._last_hold_event_time <= cfg.event_hold):
+            return "ERROR"
+        if any(k for k in self.cycles.active.values()):
+            return "WARN"
+        cyc = self.cycles.last
+        w = cyc.get("omega", math.nan) if cyc else math.nan
+        if not math.isfinite(w):
+            w = last.get("omega", math.nan)
+        Om, _ = self.omega_source()
+        ratio = Om / w if (Om > 0 and w > 0) else math.nan
+        return "WARN" if math.isfinite(ratio) and ratio < cfg.omega_ratio_min else "OK"
+
     def status(self, now: float | None = None) -> Status:
         """Current verdict. ``now``: wall-clock time (defaults to ``clock()``) for the STALE check.
 

@@ -215,7 +215,7 @@ class MonitorNode(Node):
         # published and logged: the node keeps none (StreamMonitor.events holds every event of a
         # recording for `analyze`; live it grew ~20 MB per engine hour at float speeds, issue 6 soak)
         self.mon.events.clear()
-        if self.mon.status().level != self._last_level:
+        if self.mon.level() != self._last_level:
             self._publish_status(force=True)
 
     def _on_crank(self, msg: JointState) -> None:
