@@ -18,7 +18,7 @@ from .errors import TwinError
 
 #: sub-command modules, in help order
 COMMANDS = ("profile", "figures", "simulate", "sweep", "float_speed", "demo", "record",
-            "analyze", "replay")
+            "analyze", "replay", "explore")
 
 
 class _Parser(argparse.ArgumentParser):

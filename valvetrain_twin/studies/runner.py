@@ -1,0 +1,150 @@
+"""Running a study: designs batched into tasks on Dask (``dask.distributed``), results into the store.
+
+Executors: an embedded ``LocalCluster`` (processes, one thread each: the kernels are numba code that
+holds the GIL), an existing cluster by its scheduler address (``tcp://HOST:8786``), or in-process
+serial (no Dask). Each task evaluates ``batch_size`` consecutive designs; the study's ``job`` (base
+config and settings) is scattered to the workers once. Finished batches are written by the client as
+they arrive (:func:`valvetrain_twin.studies.store.write_batch`). A worker lost mid-task makes the
+scheduler run its task elsewhere (``retries``); a batch that still fails is left not ``done`` and
+reported, and ``--resume`` runs it again. The numba kernels load from their on-disk cache once per
+worker process (``cache=True``), not per task.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+from typing import Callable
+
+from ..errors import InputError, SimulationError
+from . import store
+from .designs import generate
+from .evaluate import run_batch
+
+
+def batches(n: int, size: int) -> list[tuple[int, int]]:
+    """[start, stop) design ranges of the batches (fixed by the batch size, so resume finds the same ones)."""
+    return [(a, min(a + size, n)) for a in range(0, n, size)]
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None):
+    """A ``distributed.Client``: on ``scheduler`` when given, else on a new LocalCluster of ``workers`` processes."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    from ..dynamics.batch import cpu_count
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"--scheduler {scheduler!r}: cannot connect ({exc})",
+                             "start `dask scheduler` there, or leave --scheduler out for a local cluster") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or cpu_count()
+    for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker"):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def pending_batches(out: Path, st, n: int, resume: bool) -> tuple[list[tuple[int, int]], int]:
+    """Create the store (or check it on resume); the batches still to run and the batch size used."""
+    designs = generate(st)
+    if len(designs) != n:  # pragma: no cover - generate is deterministic
+        raise AssertionError("design count")
+    if resume and Path(out).exists():
+        ds = store.open_store(out)
+        fp = ds.attrs.get("study_fingerprint")
+        if fp != st.fingerprint():
+            raise InputError(f"--resume: the store {str(out)!r} holds another study (or the study or its base config "
+                             "changed since)", "resume with the same study, or write a new --out")
+        bs = int(ds.attrs["batch_size"])
+        done = ds["done"].values
+        return [(a, b) for a, b in batches(n, bs) if not done[a:b].all()], bs
+    store.create_store(out, store.empty_dataset(st, designs), st.batch_size)
+    return batches(n, st.batch_size), st.batch_size
+
+
+def run_study(st, out: str | Path, *, scheduler: str | None = None, workers: int | None = None,
+              serial: bool = False, resume: bool = False, client=None,
+              progress: Callable[[int, int], None] | None = None,
+              on_batch: Callable[[int, int], None] | None = None) -> dict:
+    """Run every design of ``st`` not yet in the store ``out``; returns counts and timings.
+
+    ``serial`` evaluates in this process (no Dask); else on ``client`` when given, on ``scheduler``,
+    or on a LocalCluster of ``workers``. ``progress(done, total)`` after each batch; ``on_batch(done_batches,
+    total_batches)`` likewise (an exception from it stops the study, as an interrupt would).
+    """
+    out = Path(out)
+    designs = generate(st)
+    n = len(designs)
+    todo, bs = pending_batches(out, st, n, resume)
+    total = len(batches(n, bs))
+    done0 = total - len(todo)
+    job = st.job()
+    paths = {f.name: f.path for f in st.factors}
+    speeds = job["speeds_rpm"]
+    t0 = time.perf_counter()
+    failed: list[str] = []
+    n_done = done0
+    d_done = n - sum(b - a for a, b in todo)
+    if progress:
+        progress(d_done, n)
+
+    def finished(results):
+        nonlocal n_done, d_done
+        store.write_batch(out, speeds, results)
+        n_done += 1
+        d_done += len(results)
+        if progress:
+            progress(d_done, n)
+        if on_batch:
+            on_batch(n_done, total)
+
+    if todo and serial:
+        for a, b in todo:
+            finished(run_batch(job, [(i, designs[i]) for i in range(a, b)], paths))
+    elif todo:
+        ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers)
+        with ctx as cl:
+            from distributed import as_completed
+
+            job_f = cl.scatter(job, broadcast=True)
+            futs = {}
+            for a, b in todo:
+                f = cl.submit(run_batch, job_f, [(i, designs[i]) for i in range(a, b)], paths, pure=False,
+                              retries=2, key=f"design-batch-{a}-{b}-{st.fingerprint()[:8]}-{time.time_ns()}")
+                futs[f] = (a, b)
+            try:
+                for fut in as_completed(list(futs)):
+                    a, b = futs[fut]
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - a task lost for good: report, resume reruns it
+                        failed.append(f"designs {a}-{b - 1}: {type(exc).__name__}: {exc}")
+                        continue
+                    finished(res)
+            finally:
+                for fut in futs:
+                    fut.cancel()
+    wall = time.perf_counter() - t0
+    if failed:
+        raise SimulationError(f"{len(failed)} of {total} batches failed ({failed[0][:200]})",
+                              "the finished ones are in the store; run again with --resume to retry the rest")
+    return {"designs": n, "batches": total, "batches_run": len(todo), "batches_before": done0, "wall_s": wall,
+            "designs_run": sum(b - a for a, b in todo)}
+

@@ -1,0 +1,143 @@
+"""The study's results as an xarray Dataset in a Zarr store, written batch by batch.
+
+Dims ``design`` x ``speed_rpm``; one coordinate per factor along ``design`` (its unit in attrs);
+per-design responses and per-speed quantities with ``units`` and ``description`` attrs; ``valid``,
+``reason`` (why a design is invalid), ``done`` (its batch is written) and ``is_base``. The study
+(its YAML mapping as JSON), its fingerprint, the base config path and the batch size are in the
+Dataset's attrs. The store is created whole (all NaN, ``done`` False) before the first batch runs;
+each finished batch is written into its own region (``design`` chunks = the batch size, so no two
+batches share a chunk), so an interrupted study keeps every finished batch and ``--resume`` runs
+the designs whose ``done`` is False: every design is in the store exactly once.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .evaluate import PER_SPEED, RESPONSES
+
+FORMAT_VERSION = 1
+
+
+def _coord_array(values: list):
+    if any(isinstance(v, str) for v in values):
+        return np.array([("" if v is None else str(v)) for v in values], dtype=object)
+    return np.array([math.nan if v is None else float(v) for v in values], dtype=float)
+
+
+def empty_dataset(st, designs: list[dict]):
+    """The whole result Dataset before any design ran (NaN, done False)."""
+    import xarray as xr
+
+    n = len(designs)
+    speeds = np.array(st.eval_speeds(), dtype=float)
+    coords = {"design": np.arange(n), "speed_rpm": ("speed_rpm", speeds, {"units": "rpm",
+                                                                            "long_name": "engine speed"})}
+    for f in st.factors:
+        coords[f.name] = ("design", _coord_array([d.get(f.name) for d in designs]),
+                          {"units": f.unit, "config_path": f.path, "long_name": f.path})
+    data = {}
+    for k, (unit, better, desc) in RESPONSES.items():
+        data[k] = ("design", np.full(n, np.nan), {"units": unit, "description": desc, "better": better})
+    for k, (unit, desc) in PER_SPEED.items():
+        data[k] = (("design", "speed_rpm"), np.full((n, len(speeds)), np.nan), {"units": unit, "description": desc})
+    data["valid"] = ("design", np.zeros(n, dtype=bool), {"description": "the design loaded and ran"})
+    data["reason"] = ("design", np.array([""] * n, dtype=object), {"description": "why the design is invalid"})
+    data["done"] = ("design", np.zeros(n, dtype=bool), {"description": "the design's batch is in the store"})
+    data["eval_s"] = ("design", np.full(n, np.nan), {"units": "s", "description": "wall time of the evaluation"})
+    base = np.zeros(n, dtype=bool)
+    if st.include_base and n:
+        base[0] = True
+    data["is_base"] = ("design", base, {"description": "the base design (the config's own values)"})
+    ds = xr.Dataset(data, coords=coords)
+    ds.attrs.update({
+        "title": f"valvetrain_twin study {st.name}",
+        "study_name": st.name,
+        "study": json.dumps(st.raw, sort_keys=True),
+        "study_fingerprint": st.fingerprint(),
+        "factors": json.dumps([f.name for f in st.factors]),
+        "study_file": str(st.path) if st.path else "",
+        "base_config": str(st.config_path),
+        "valve": st.valve,
+        "model": st.model,
+        "design_type": st.design_type,
+        "batch_size": st.batch_size,
+        "rated_speed_rpm": st.rated_rpm if st.rated_rpm is not None else math.nan,
+        "overspeed_rpm": st.overspeed_rpm if st.overspeed_rpm is not None else math.nan,
+        "format_version": FORMAT_VERSION,
+        "source": "valvetrain-twin explore",
+    })
+    return ds
+
+
+def _to_zarr(ds, out, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # zarr's notes on v3 string dtypes
+        ds.to_zarr(str(out), consolidated=False, **kw)
+
+
+def create_store(out: Path, ds, batch_size: int) -> None:
+    """Write the empty Dataset to a new store; an existing path is refused."""
+    out = Path(out)
+    if out.exists():
+        raise InputError(f"--out {str(out)!r} exists", "add --resume to continue that study, or remove it / choose "
+                         "another path")
+    enc = {}
+    for v in ds.data_vars:
+        enc[v] = {"chunks": (batch_size,) + ds[v].shape[1:]}
+    try:
+        _to_zarr(ds, out, mode="w-", encoding=enc)
+    except OSError as exc:
+        shutil.rmtree(out, ignore_errors=True)
+        raise InputError(f"--out {str(out)!r}: cannot write the store ({exc.strerror or exc})",
+                         "choose a writable path") from None
+
+
+def open_store(out: Path):
+    """The store as a Dataset (lazily loaded); InputError when it is not a study store."""
+    import xarray as xr
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ds = xr.open_zarr(str(out), consolidated=False)
+    except Exception as exc:  # noqa: BLE001 - zarr raises several types for a foreign/broken store
+        raise InputError(f"{str(out)!r} is not a readable Zarr store ({type(exc).__name__}: {exc})",
+                         "give the --out of an explore run") from None
+    if ds.attrs.get("source") != "valvetrain-twin explore" or "done" not in ds:
+        raise InputError(f"{str(out)!r} is a Zarr store but not an explore result", "give the --out of an explore run")
+    return ds
+
+
+def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict]]) -> None:
+    """Write one finished batch (contiguous design indices) into its region of the store."""
+    import xarray as xr
+
+    results = sorted(results, key=lambda r: r[0])
+    idx = [i for i, _ in results]
+    a, b = idx[0], idx[-1] + 1
+    if idx != list(range(a, b)):
+        raise ValueError("a batch must be a contiguous range of designs")
+    m, ns = len(idx), len(st_speeds)
+    data = {}
+    for k in RESPONSES:
+        data[k] = ("design", np.array([r["scalars"].get(k, math.nan) for _, r in results], dtype=float))
+    for k in PER_SPEED:
+        arr = np.full((m, ns), np.nan)
+        for j, (_, r) in enumerate(results):
+            if r["per_speed"] is not None:
+                arr[j] = r["per_speed"][k]
+        data[k] = (("design", "speed_rpm"), arr)
+    data["valid"] = ("design", np.array([r["valid"] for _, r in results], dtype=bool))
+    data["reason"] = ("design", np.array([r["reason"][:500] for _, r in results], dtype=object))
+    data["eval_s"] = ("design", np.array([r.get("eval_s", math.nan) for _, r in results], dtype=float))
+    _to_zarr(xr.Dataset(data), out, region={"design": slice(a, b)})
+    # the flag last: a batch cut short before it is run again on --resume
+    _to_zarr(xr.Dataset({"done": ("design", np.ones(m, dtype=bool))}), out, region={"design": slice(a, b)})
