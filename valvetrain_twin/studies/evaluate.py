@@ -56,7 +56,7 @@ RESPONSES = {
 RESPONSE_NAMES = frozenset(RESPONSES) | frozenset(PER_SPEED)
 assert not set(RESPONSES) & set(PER_SPEED), "a response and a per-speed quantity share a name"
 #: other names of the result Dataset a factor may not take
-RESERVED_NAMES = frozenset({"design", "speed_rpm", "valid", "reason", "done", "is_base", "eval_s"})
+RESERVED_NAMES = frozenset({"design", "speed_rpm", "valid", "reason", "done", "is_base", "eval_s", "worker"})
 
 
 def _nan_result(reason: str) -> dict:
@@ -148,6 +148,24 @@ def _run(job: dict, cfg: dict) -> dict:
     return {"valid": True, "reason": "", "scalars": scal, "per_speed": per}
 
 
+def worker_name() -> str:
+    """Name of the Dask worker running this task, else ``local:<pid>``."""
+    import os
+
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return f"local:{os.getpid()}"
+
+
 def run_batch(job: dict, batch: list[tuple[int, dict]], paths: dict) -> list[tuple[int, dict]]:
     """Evaluate a batch of designs [(index, values)] in this process (a Dask task)."""
-    return [(i, evaluate(job, values, paths)) for i, values in batch]
+    who = worker_name()
+    out = []
+    for i, values in batch:
+        r = evaluate(job, values, paths)
+        r["worker"] = who
+        out.append((i, r))
+    return out

@@ -52,6 +52,7 @@ def empty_dataset(st, designs: list[dict]):
     data["reason"] = ("design", np.array([""] * n, dtype=object), {"description": "why the design is invalid"})
     data["done"] = ("design", np.zeros(n, dtype=bool), {"description": "the design's batch is in the store"})
     data["eval_s"] = ("design", np.full(n, np.nan), {"units": "s", "description": "wall time of the evaluation"})
+    data["worker"] = ("design", np.array([""] * n, dtype=object), {"description": "Dask worker that ran the design"})
     base = np.zeros(n, dtype=bool)
     if st.include_base and n:
         base[0] = True
@@ -138,6 +139,7 @@ def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict
     data["valid"] = ("design", np.array([r["valid"] for _, r in results], dtype=bool))
     data["reason"] = ("design", np.array([r["reason"][:500] for _, r in results], dtype=object))
     data["eval_s"] = ("design", np.array([r.get("eval_s", math.nan) for _, r in results], dtype=float))
+    data["worker"] = ("design", np.array([str(r.get("worker", "")) for _, r in results], dtype=object))
     _to_zarr(xr.Dataset(data), out, region={"design": slice(a, b)})
     # the flag last: a batch cut short before it is run again on --resume
     _to_zarr(xr.Dataset({"done": ("design", np.ones(m, dtype=bool))}), out, region={"design": slice(a, b)})

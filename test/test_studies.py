@@ -1,0 +1,335 @@
+"""Design studies (valvetrain_twin.studies, ``valvetrain-twin explore``): design generation, study-file
+checks, a response against the sweep / float-speed commands, invalid designs, the Zarr store with
+resume, and a study run through a real ``dask scheduler`` with two ``dask worker`` processes."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from valvetrain_twin.cli import main
+from valvetrain_twin.config import load_config
+from valvetrain_twin.dynamics import load_valvetrain
+from valvetrain_twin.dynamics.batch import sweep
+from valvetrain_twin.errors import ConfigError, InputError
+from valvetrain_twin.studies import design_count, evaluate, generate, open_store, parse_study, run_study
+
+REPO = Path(__file__).resolve().parent.parent
+CFG = REPO / "config" / "dmu_engine.yaml"
+RATE = "valvetrains.exhaust.springs.0.rate_n_per_mm"
+PRELOAD = "valvetrains.exhaust.springs.0.preload_n"
+RETURN_LAW = "events.exhaust.return.law"
+LASH = "events.exhaust.lash_mm"
+FAST_SPEEDS = {"from_rpm": 2100, "to_rpm": 2700, "step_rpm": 100}   # includes rated 2100 and overspeed 2300
+
+
+def study(design: dict, factors: dict, **kw) -> dict:
+    d = {"study": "t", "config": str(CFG), "valve": "exhaust", "model": "1dof", "speeds": FAST_SPEEDS,
+         "design": design, "factors": factors, "batch_size": 2}
+    d.update(kw)
+    return d
+
+
+# ---------------------------------------------------------------------------------------------
+# designs
+# ---------------------------------------------------------------------------------------------
+def test_full_factorial_counts_levels_and_law_names():
+    st = parse_study(study({"type": "full-factorial"},
+                           {"rate": {"path": RATE, "range": [25.0, 33.0], "n_levels": 3},
+                            "law": {"path": RETURN_LAW, "levels": ["modified-sine", "cycloidal"]}}))
+    d = generate(st)
+    assert design_count(st) == len(d) == 3 * 2 + 1
+    assert d[0] == {"rate": 29.0, "law": "modified-sine"}          # the base design: the config's values
+    grid = {(x["rate"], x["law"]) for x in d[1:]}
+    assert grid == {(r, law) for r in (25.0, 29.0, 33.0) for law in ("modified-sine", "cycloidal")}
+
+
+def test_latin_hypercube_bounds_strata_and_seed():
+    f = {"rate": {"path": RATE, "range": [25.0, 33.0]}, "preload": {"path": PRELOAD, "range": [500.0, 600.0]},
+         "law": {"path": RETURN_LAW, "levels": ["modified-sine", "cycloidal", "poly-345", "poly-4567"]}}
+    st = parse_study(study({"type": "latin-hypercube", "samples": 20, "seed": 3, "include_base": False}, f))
+    d = generate(st)
+    assert len(d) == 20
+    for name, (lo, hi) in (("rate", (25.0, 33.0)), ("preload", (500.0, 600.0))):
+        x = np.array([v[name] for v in d])
+        assert x.min() >= lo and x.max() <= hi
+        # Latin hypercube: exactly one sample in each of the 20 equal strata of every factor
+        strata = np.floor((x - lo) / (hi - lo) * 20).astype(int)
+        assert sorted(strata.tolist()) == list(range(20))
+    laws = [v["law"] for v in d]
+    assert all(laws.count(k) == 5 for k in f["law"]["levels"])      # 20 strata over 4 levels: 5 each
+    assert generate(st) == d                                           # seeded: the same designs again
+    st2 = parse_study(study({"type": "latin-hypercube", "samples": 20, "seed": 4, "include_base": False}, f))
+    assert generate(st2) != d
+
+
+def test_sobol_bounds_seed_and_power_of_two():
+    f = {"rate": {"path": RATE, "range": [25.0, 33.0]}, "lash": {"path": LASH, "range": [0.6, 0.8]}}
+    st = parse_study(study({"type": "sobol", "samples": 16, "seed": 1}, f))
+    d = generate(st)
+    assert len(d) == 17 and d[0] == {"rate": 29.0, "lash": 0.69}
+    x = np.array([[v["rate"], v["lash"]] for v in d[1:]])
+    assert (x[:, 0] >= 25).all() and (x[:, 0] <= 33).all() and (x[:, 1] >= 0.6).all() and (x[:, 1] <= 0.8).all()
+    # scrambled Sobol with 16 points: each half of each factor holds 8 of them
+    assert ((x[:, 0] < 29).sum(), (x[:, 1] < 0.7).sum()) == (8, 8)
+    assert generate(parse_study(study({"type": "sobol", "samples": 16, "seed": 1}, f))) == d
+    with pytest.raises(ConfigError, match="power of 2.*use 16 or 8"):
+        parse_study(study({"type": "sobol", "samples": 10}, f))
+
+
+def test_monte_carlo_tolerances_around_the_nominal():
+    f = {"lash": {"path": LASH, "tolerance": {"plus_minus": 0.06}},
+         "rate": {"path": RATE, "tolerance": {"percent": 5}, "distribution": "uniform"},
+         "preload": {"path": PRELOAD, "tolerance": {"percent": 3}, "nominal": 600.0}}
+    st = parse_study(study({"type": "monte-carlo", "samples": 4000, "seed": 5}, f))
+    d = generate(st)
+    assert d[0] == {"lash": 0.69, "rate": 29.0, "preload": 600.0}
+    lash = np.array([v["lash"] for v in d[1:]])
+    rate = np.array([v["rate"] for v in d[1:]])
+    pre = np.array([v["preload"] for v in d[1:]])
+    assert abs(lash.mean() - 0.69) < 0.002 and abs(lash.std() - 0.02) < 0.002       # normal: tolerance = 3 sigma
+    assert rate.min() >= 29 * 0.95 and rate.max() <= 29 * 1.05                     # uniform over +-5 %
+    assert abs(rate.std() - 29 * 0.05 / math.sqrt(3)) < 0.03
+    assert abs(pre.mean() - 600.0) < 1.0
+    assert generate(st) == d
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda s: s["factors"]["rate"].update(path="valvetrains.exhaust.springs.0.rate_n_per_m"),
+     r"factors.rate.path: .*unknown key .*did you mean 'rate_n_per_mm'"),
+    (lambda s: s["factors"]["rate"].update(levels=[1, 2]), r"factors.rate: give exactly one of levels, range"),
+    (lambda s: s["design"].update(type="latin-hypercub"), r"design.type .*did you mean 'latin-hypercube'"),
+    (lambda s: s["design"].pop("samples"), r"design.samples: required"),
+    (lambda s: s["factors"]["rate"].update(range=[33.0, 25.0]), r"factors.rate.range\[1\] = 25 N/mm is out of range"),
+    (lambda s: s.update(speeds={"from_rpm": 2000, "to_rpm": 90000, "step_rpm": 100}), r"speeds.*above the limit"),
+    (lambda s: s["factors"].update(separation_speed_rpm={"path": LASH, "range": [0.6, 0.7]}),
+     r"not a response name"),
+    (lambda s: s.update(valve="exhuast"), r"valvetrains.exhuast: no such valvetrain"),
+    (lambda s: s.update(speedz=1), r"study.speedz: unknown key"),
+])
+def test_bad_study_is_one_config_error(mutate, match):
+    s = study({"type": "latin-hypercube", "samples": 4}, {"rate": {"path": RATE, "range": [25.0, 33.0]}})
+    mutate(s)
+    with pytest.raises(ConfigError, match=match) as ei:
+        parse_study(s)
+    assert "\n" not in str(ei.value)
+
+
+def test_bad_study_file_is_one_line_on_the_cli(tmp_path, capsys):
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(study({"type": "monte-carlo", "samples": 4},
+                                      {"rate": {"path": RATE, "range": [25.0, 33.0]}})))
+    assert main(["explore", str(p), "--out", str(tmp_path / "r.zarr")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "monte-carlo design draws every factor from its tolerance" in err[0]
+    assert not (tmp_path / "r.zarr").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# responses against independent computations
+# ---------------------------------------------------------------------------------------------
+def test_responses_match_sweep_float_speed_and_the_cam(capsys):
+    sets = [f"{RATE}=25.0", f"{PRELOAD}=520.0"]
+    st = parse_study(study({"type": "full-factorial"}, {"rate": {"path": RATE, "levels": [25.0]},
+                                                       "preload": {"path": PRELOAD, "levels": [520.0]}},
+                           speeds={"from_rpm": 1900, "to_rpm": 2700, "step_rpm": 100}))
+    job = st.job()
+    paths = {f.name: f.path for f in st.factors}
+    r = evaluate(job, {"rate": 25.0, "preload": 520.0}, paths)
+    assert r["valid"], r["reason"]
+    # the sweep command's library call on the same --set config and speeds
+    cfg, _ = load_config(CFG, sets)
+    vt = load_valvetrain(cfg, "exhaust")
+    sw = sweep(vt, "1dof", 1900, 2700, 100, processes=1)
+    assert sw["dynamic_separation_speed_rpm"] is not None
+    assert r["scalars"]["separation_speed_rpm"] == sw["dynamic_separation_speed_rpm"]
+    by_rpm = {x["rpm"]: x for x in sw["results"]}
+    assert r["scalars"]["min_contact_force_rated_n"] == pytest.approx(by_rpm[2100.0]["min_contact_force_n"], rel=1e-12)
+    assert r["scalars"]["min_contact_force_overspeed_n"] == pytest.approx(by_rpm[2300.0]["min_contact_force_n"],
+                                                                          rel=1e-12)
+    assert r["scalars"]["max_seating_velocity_m_s"] == pytest.approx(
+        max(by_rpm[s]["seating_velocity_m_s"] for s in by_rpm if s <= 2300.0), rel=1e-12)
+    assert r["scalars"]["qs_separation_speed_rpm"] == pytest.approx(sw["qs_separation_speed_rpm"])
+    # refined by bisection: what `float-speed` prints for the same --set, speeds and resolution
+    job["separation_resolution_rpm"] = 4.0
+    r4 = evaluate(job, {"rate": 25.0, "preload": 520.0}, paths)
+    argv = ["float-speed", "--config", str(CFG), "--valve", "exhaust", "--rpm-from", "1900", "--rpm-to", "2700",
+            "--rpm-step", "100", "--resolution", "4", "--processes", "1", "--json"]
+    for s in sets:
+        argv += ["--set", s]
+    capsys.readouterr()
+    assert main(argv) == 0
+    fs = json.loads(capsys.readouterr().out)
+    assert r4["scalars"]["separation_speed_rpm"] == fs["dynamic_separation_speed_rpm"]
+    assert abs(r4["scalars"]["separation_speed_rpm"] - r["scalars"]["separation_speed_rpm"]) < 100
+    # lift area and max lift from the cam alone (trapezoid rule on a finer grid)
+    th = np.linspace(0.0, 2 * math.pi, 40001)
+    lift_mm = vt.event.valve(th).lift * 1e3
+    area = float(np.sum(0.5 * (lift_mm[1:] + lift_mm[:-1]) * np.diff(np.degrees(th)))) * 2.0  # crank deg
+    assert r["scalars"]["lift_area_mm_crank_deg"] == pytest.approx(area, rel=1e-4)
+    assert r["scalars"]["max_lift_mm"] == pytest.approx(lift_mm.max(), rel=1e-4)
+
+
+# ---------------------------------------------------------------------------------------------
+# invalid designs, the store, resume
+# ---------------------------------------------------------------------------------------------
+def test_invalid_designs_are_recorded_and_the_study_goes_on(tmp_path):
+    st = parse_study(study({"type": "full-factorial"},
+                           {"law": {"path": RETURN_LAW, "levels": ["cycloidal", "no-such-law"]},
+                            "stem": {"path": "valvetrains.exhaust.valve.stem_stiffness_n_per_mm",
+                                     "levels": [1.1e5, -5.0]}}))
+    out = tmp_path / "r.zarr"
+    info = run_study(st, out, serial=True)
+    assert info["designs_run"] == 5
+    ds = open_store(out).load()
+    laws = [str(v) for v in ds["law"].values]
+    stems = ds["stem"].values
+    for i in range(5):
+        ok = laws[i] != "no-such-law" and stems[i] > 0
+        assert bool(ds["valid"].values[i]) == ok, (i, str(ds["reason"].values[i]))
+        assert bool(ds["done"].values[i])
+        if ok:
+            assert math.isfinite(ds["min_contact_force_rated_n"].values[i]) and not str(ds["reason"].values[i])
+        else:
+            assert math.isnan(ds["separation_speed_rpm"].values[i])
+    reasons = {i: str(ds["reason"].values[i]) for i in range(5)}
+    assert any("events.exhaust.return.law = 'no-such-law': unknown cam law" in v for v in reasons.values())
+    assert any("stem_stiffness_n_per_mm = -5" in v for v in reasons.values())
+
+
+def _same(a, b) -> None:
+    for v in ("separation_speed_rpm", "min_contact_force_rated_n", "max_seating_velocity_m_s", "min_contact_force_n",
+              "valid", "done"):
+        np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+
+
+def test_zarr_round_trip_interrupt_and_resume(tmp_path, capsys):
+    s = study({"type": "latin-hypercube", "samples": 7, "seed": 2},
+              {"rate": {"path": RATE, "range": [25.0, 33.0]},
+               "law": {"path": RETURN_LAW, "levels": ["modified-sine", "cycloidal"]}})
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(s, sort_keys=False))
+    from valvetrain_twin.studies import load_study
+
+    st = load_study(p)
+    full = tmp_path / "full.zarr"
+    run_study(st, full, serial=True)
+    ref = open_store(full).load()
+    # round trip: dims, factor coordinates with units, the study in attrs
+    assert dict(ref.sizes) == {"design": 8, "speed_rpm": 7}
+    assert ref["rate"].attrs["units"] == "N/mm" and ref["rate"].attrs["config_path"] == RATE
+    assert ref["separation_speed_rpm"].attrs["units"] == "rpm"
+    assert json.loads(ref.attrs["study"]) == json.loads(json.dumps(s))
+    assert [d["rate"] for d in generate(st)] == ref["rate"].values.tolist()
+    assert bool(ref["done"].all()) and int(ref["is_base"].sum()) == 1
+
+    # interrupted after 2 of 4 batches
+    out = tmp_path / "r.zarr"
+
+    def stop(k, total):
+        if k == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(st, out, serial=True, on_batch=stop)
+    part = open_store(out).load()
+    assert part["done"].values.tolist() == [True] * 4 + [False] * 4
+    assert np.isnan(part["separation_speed_rpm"].values[4:]).all()
+    # a second run without --resume refuses the existing store
+    assert main(["explore", str(p), "--out", str(out), "--workers", "0"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    # resume on a local Dask cluster (1 worker process) through the CLI, with the CSV
+    csv_path = tmp_path / "r.csv"
+    assert main(["explore", str(p), "--out", str(out), "--resume", "--workers", "1", "--csv", str(csv_path)]) == 0
+    txt = capsys.readouterr().out
+    assert "4 designs run" in txt and "(2 of 4 batches were already in the store)" in txt and "base design rank" in txt
+    res = open_store(out).load()
+    _same(res, ref)                        # each design exactly once, as in the uninterrupted run
+    rows = csv_path.read_text().splitlines()
+    assert len(rows) == 9 and rows[0].startswith("design,is_base,done,valid,reason,rate [N/mm],law,")
+    # resume refuses a changed study
+    s["factors"]["rate"]["range"] = [25.0, 34.0]
+    p.write_text(yaml.safe_dump(s, sort_keys=False))
+    assert main(["explore", str(p), "--out", str(out), "--resume", "--workers", "0"]) == 2
+    assert "holds another study" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# a real dask scheduler and two dask workers on localhost
+# ---------------------------------------------------------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _dask_cli() -> list[str]:
+    exe = Path(sys.executable).parent / "dask"
+    return [str(exe)] if exe.exists() else [shutil.which("dask") or "dask"]
+
+
+def test_study_through_an_external_dask_scheduler_and_two_workers(tmp_path, capsys):
+    from distributed import Client
+
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ)
+    procs = []
+    logs = []
+    try:
+        log = open(tmp_path / "scheduler.log", "w")
+        logs.append(log)
+        procs.append(subprocess.Popen(_dask_cli() + ["scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                                     "--no-dashboard"], stdout=log, stderr=log, env=env,
+                                      cwd=tmp_path, start_new_session=True))
+        for k in range(2):
+            log = open(tmp_path / f"worker{k}.log", "w")
+            logs.append(log)
+            procs.append(subprocess.Popen(_dask_cli() + ["worker", addr, "--host", "127.0.0.1", "--nthreads", "1",
+                                                         "--no-nanny", "--no-dashboard", "--name", f"w{k}"],
+                                          stdout=log, stderr=log, env=env, cwd=tmp_path, start_new_session=True))
+        with Client(addr, timeout="60s") as cl:
+            cl.wait_for_workers(2, timeout=60)
+            assert len(cl.scheduler_info()["workers"]) == 2
+        s = study({"type": "latin-hypercube", "samples": 9, "seed": 8},
+                  {"rate": {"path": RATE, "range": [25.0, 33.0]}, "lash": {"path": LASH, "range": [0.6, 0.75]}},
+                  batch_size=1)
+        p = tmp_path / "s.yaml"
+        p.write_text(yaml.safe_dump(s))
+        out = tmp_path / "r.zarr"
+        assert main(["explore", str(p), "--out", str(out), "--scheduler", addr]) == 0, capsys.readouterr().err
+        txt = capsys.readouterr().out
+        assert f"scheduler {addr}" in txt and "10 designs run" in txt
+        res = open_store(out).load()
+        assert bool(res["done"].all()) and bool(res["valid"].all())
+        from valvetrain_twin.studies import load_study
+
+        ref_out = tmp_path / "ref.zarr"
+        run_study(load_study(p), ref_out, serial=True)
+        _same(res, open_store(ref_out).load())
+        # the tasks ran on the two workers (the store records who computed each design)
+        assert set(map(str, res["worker"].values)) == {"w0", "w1"}
+    finally:
+        for pr in procs[::-1]:
+            if pr.poll() is None:
+                os.killpg(pr.pid, signal.SIGTERM)
+        for pr in procs[::-1]:
+            try:
+                pr.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(pr.pid, signal.SIGKILL)
+                pr.wait(timeout=5)
+        for log in logs:
+            log.close()
