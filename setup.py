@@ -28,6 +28,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.csv") + glob("config/*.xml"))),
+        ("share/" + package_name + "/config/studies", sorted(glob("config/studies/*.yaml"))),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
     ],
     python_requires=">=3.10",
@@ -40,6 +41,11 @@ setup(
         "rosbags>=0.11,<0.12",
         "rerun-sdk>=0.39,<0.42",  # 0.41 on Python >= 3.11, 0.39 (last for 3.10) on 3.10
         "psutil>=5.9",
+        # design studies (valvetrain-twin explore): Dask engine, results as xarray Datasets in Zarr stores
+        "dask>=2024.1",
+        "distributed>=2024.1",
+        "xarray>=2024.1",
+        "zarr>=2.16",  # 3.1 on Python >= 3.11, 2.18 (last for 3.10) on 3.10
     ],
     extras_require={
         "ros": ROS_WHEELS,

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
-CORE = ("cam", "dynamics", "monitor", "analysis")
+CORE = ("cam", "dynamics", "monitor", "analysis", "studies")
 # what each layer may import from the package (besides its own modules and the shared edge modules)
 SHARED = {"errors", "config", "units", "contract"}
 ALLOWED = {
@@ -23,6 +23,7 @@ ALLOWED = {
     "dynamics": {"cam"},
     "monitor": {"cam", "dynamics"},
     "analysis": {"cam", "dynamics", "monitor", "record"},
+    "studies": {"cam", "dynamics"},
 }
 
 

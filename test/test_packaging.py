@@ -56,7 +56,8 @@ def test_constraints_pin_every_direct_dependency():
     missing = sorted(n for n in names if n not in pins and n.startswith(("ros-", "numpy", "scipy", "pyyaml",
                                                                        "matplotlib", "numba", "rosbags",
                                                                        "rerun", "psutil", "pytest", "mcap",
-                                                                       "colcon", "catkin")))
+                                                                       "colcon", "catkin", "dask",
+                                                                       "distributed", "xarray", "zarr")))
     assert not missing, f"not pinned in constraints.txt: {missing}"
 
 
@@ -103,6 +104,8 @@ def test_colcon_build_installs_what_ros2_run_needs(colcon_install):
     assert shipped, "no config files shipped"
     assert sorted(p.name for p in (share / "config").glob("*.yaml")) == shipped
     assert (share / "config" / "fastdds_profile.xml").is_file(), "the nodes' Fast DDS profile is not installed"
+    studies = sorted(p.name for p in (REPO / "config" / "studies").glob("*.yaml"))
+    assert studies and sorted(p.name for p in (share / "config" / "studies").glob("*.yaml")) == studies
     for exe in EXECUTABLES:
         path = prefix / "lib" / "valvetrain_twin" / exe
         assert path.is_file(), f"{path} missing: `ros2 run valvetrain_twin {exe}` would fail"

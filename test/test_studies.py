@@ -333,3 +333,20 @@ def test_study_through_an_external_dask_scheduler_and_two_workers(tmp_path, caps
                 pr.wait(timeout=5)
         for log in logs:
             log.close()
+
+
+def test_docs_list_every_response_and_the_examples_parse():
+    from valvetrain_twin.studies import PER_SPEED, RESPONSES, load_study
+
+    doc = (REPO / "docs" / "studies.md").read_text()
+    missing = [k for k in list(RESPONSES) + list(PER_SPEED) if f"`{k}`" not in doc]
+    assert not missing, f"docs/studies.md does not describe {missing}"
+    examples = sorted((REPO / "config" / "studies").glob("*.yaml"))
+    assert len(examples) >= 2
+    types = set()
+    for p in examples:
+        st = load_study(p)
+        assert p.name in doc and st.model == "1dof"
+        types.add(st.design_type)
+        assert design_count(st) == len(generate(st)) <= 300
+    assert {"latin-hypercube", "monte-carlo"} <= types
