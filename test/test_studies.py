@@ -321,6 +321,33 @@ def test_study_through_an_external_dask_scheduler_and_two_workers(tmp_path, caps
         _same(res, open_store(ref_out).load())
         # the tasks ran on the two workers (the store records who computed each design)
         assert set(map(str, res["worker"].values)) == {"w0", "w1"}
+
+        # a worker killed mid-study: its tasks run on the other one, every design is in the store once
+        s2 = study({"type": "latin-hypercube", "samples": 23, "seed": 9},
+                   {"rate": {"path": RATE, "range": [25.0, 33.0]}, "preload": {"path": PRELOAD, "range": [500, 600]}},
+                   batch_size=1, speeds={"from_rpm": 1800, "to_rpm": 2800, "step_rpm": 50})
+        p2 = tmp_path / "s2.yaml"
+        p2.write_text(yaml.safe_dump(s2))
+        st2 = load_study(p2)
+        lost: list[int] = []
+        with Client(addr, timeout="30s") as cl:
+            w1 = next(a for a, w in cl.scheduler_info()["workers"].items() if w["name"] == "w1")
+
+            def kill_w1(k, total):
+                if k == 1 and procs[2].poll() is None:
+                    keys = cl.processing().get(w1, [])
+                    lost.extend(int(str(key).split("-")[2]) for key in keys)
+                    os.killpg(procs[2].pid, signal.SIGKILL)
+                    procs[2].wait(timeout=10)
+
+            out2 = tmp_path / "killed.zarr"
+            run_study(st2, out2, client=cl, on_batch=kill_w1)
+        assert procs[2].poll() is not None and lost, "w1 was not killed while it held tasks"
+        got = open_store(out2).load()
+        ref2 = tmp_path / "ref2.zarr"
+        run_study(st2, ref2, serial=True)
+        _same(got, open_store(ref2).load())
+        assert any(str(got["worker"].values[i]) == "w0" for i in lost)
     finally:
         for pr in procs[::-1]:
             if pr.poll() is None:
