@@ -26,7 +26,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- not in rosdep's base keys on every distro: installed by pip from constraints.txt -->
-  <!-- rosbags, rerun-sdk, numba; dask, distributed, xarray, zarr (design studies) -->
+  <!-- rosbags, rerun-sdk, numba; dask, distributed, xarray, zarr, optuna (design studies) -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_copyright</test_depend>

@@ -46,6 +46,7 @@ setup(
         "distributed>=2024.1",
         "xarray>=2024.1",
         "zarr>=2.16",  # 3.1 on Python >= 3.11, 2.18 (last for 3.10) on 3.10
+        "optuna>=5.0",  # NSGA-II of valvetrain-twin optimize (Trial.set_constraint: 5.0)
     ],
     extras_require={
         "ros": ROS_WHEELS,

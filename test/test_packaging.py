@@ -57,7 +57,7 @@ def test_constraints_pin_every_direct_dependency():
                                                                        "matplotlib", "numba", "rosbags",
                                                                        "rerun", "psutil", "pytest", "mcap",
                                                                        "colcon", "catkin", "dask",
-                                                                       "distributed", "xarray", "zarr")))
+                                                                       "distributed", "xarray", "zarr", "optuna")))
     assert not missing, f"not pinned in constraints.txt: {missing}"
 
 

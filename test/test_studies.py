@@ -376,4 +376,45 @@ def test_docs_list_every_response_and_the_examples_parse():
         assert p.name in doc and st.model == "1dof"
         types.add(st.design_type)
         assert design_count(st) == len(generate(st)) <= 300
-    assert {"latin-hypercube", "monte-carlo"} <= types
+    assert {"latin-hypercube", "monte-carlo", "optimize"} <= types
+
+
+# ---------------------------------------------------------------------------------------------
+# optimize (NSGA-II)
+# ---------------------------------------------------------------------------------------------
+def test_optimize_beats_the_base_design_and_writes_configs_that_load(tmp_path, capsys):
+    import xarray as xr
+
+    s = yaml.safe_load((REPO / "config" / "studies" / "exhaust_optimize.yaml").read_text())
+    s["config"] = str(CFG)
+    s["speeds"] = {"from_rpm": 2100, "to_rpm": 3000, "step_rpm": 50}
+    s.pop("separation_resolution_rpm")
+    s["optimize"].update(population=12, generations=4, seed=3)
+    p = tmp_path / "opt.yaml"
+    p.write_text(yaml.safe_dump(s, sort_keys=False))
+    out = tmp_path / "opt"
+    assert main(["optimize", str(p), "--out", str(out)]) == 0, capsys.readouterr().err
+    txt = capsys.readouterr().out
+    assert "48 trials" in txt
+    ds = xr.open_zarr(out / "trials.zarr", consolidated=False).load()
+    assert ds.sizes["design"] == 48 and int(ds["pareto"].sum()) >= 1
+    base_sep, base_v = ds.attrs["base_separation_speed_rpm"], ds.attrs["base_max_seating_velocity_m_s"]
+    par = ds.isel(design=np.flatnonzero(ds["pareto"].values))
+    beats = (par["separation_speed_rpm"] > base_sep) & (par["max_seating_velocity_m_s"] < base_v)
+    assert bool(beats.any()), "no Pareto design beats the base design on both objectives"
+    # the Pareto set: feasible (lift area >= base, spring force <= 1150 N) and mutually non-dominated
+    st_base = parse_study(dict(s, design={"type": "full-factorial"}, factors={
+        "rate": {"path": RATE, "levels": [29.0]}}))
+    base = evaluate(st_base.job(), {}, {})["scalars"]
+    assert (par["lift_area_mm_crank_deg"] >= base["lift_area_mm_crank_deg"] - 1e-9).all()
+    assert (par["max_spring_force_n"] <= 1150).all()
+    assert base["separation_speed_rpm"] == base_sep
+    # each Pareto design is a config simulate takes, and it reproduces its trial
+    cfgs = sorted(out.glob("pareto_*.yaml"))
+    assert len(cfgs) == int(ds["pareto"].sum())
+    cfg, _ = load_config(cfgs[0])
+    job = dict(st_base.job(), base_config=cfg)
+    again = evaluate(job, {}, {})["scalars"]
+    assert again["separation_speed_rpm"] in par["separation_speed_rpm"].values
+    assert main(["simulate", "--config", str(cfgs[0]), "--rpm", "2100", "--json"]) == 0
+    assert (out / "pareto.png").stat().st_size > 1000

@@ -18,7 +18,7 @@ from .errors import TwinError
 
 #: sub-command modules, in help order
 COMMANDS = ("profile", "figures", "simulate", "sweep", "float_speed", "demo", "record",
-            "analyze", "replay", "explore")
+            "analyze", "replay", "explore", "optimize")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -55,6 +55,9 @@ def run(args) -> int:
     if args.rank_by not in RESPONSES:
         raise InputError(f"--rank-by {args.rank_by!r}: not a response", f"choose one of: {', '.join(RESPONSES)}")
     st = load_study(args.study)
+    if st.design_type == "optimize":
+        raise InputError(f"study {args.study!r} has no design: section (it is for `valvetrain-twin optimize`)",
+                         "add a design: section to explore it")
     out = Path(args.out)
     if out.exists() and not args.resume:
         raise InputError(f"--out {str(out)!r} exists", "add --resume to continue that study, or choose another path")

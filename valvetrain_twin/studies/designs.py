@@ -21,7 +21,9 @@ from .study import Factor, Study, config_value
 
 
 def design_count(st: Study) -> int:
-    """Number of designs the study makes (base design included)."""
+    """Number of designs the study makes (base design included); 0 for an optimize-only study."""
+    if st.design_type == "optimize":
+        return 0
     if st.design_type == "full-factorial":
         n = 1
         for f in st.factors:
@@ -66,6 +68,8 @@ def base_values(st: Study) -> dict:
 def generate(st: Study) -> list[dict]:
     """All designs of the study, in order: list of {factor name: value}. Deterministic for a seed."""
     designs: list[dict] = []
+    if st.design_type == "optimize":  # an optimize-only study: its designs come from the optimiser
+        return designs
     names = [f.name for f in st.factors]
     k = len(st.factors)
     if st.design_type == "full-factorial":

@@ -39,7 +39,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
 
     if scheduler:
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise InputError(f"--scheduler {scheduler!r}: cannot connect ({exc})",
                              "start `dask scheduler` there, or leave --scheduler out for a local cluster") from None
@@ -49,6 +49,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
             client.close()
         return
     n = workers or cpu_count()
+    import warnings
+
+    # the scheduler's HTTP server moves to a free port when another cluster holds 8787 (it says so as a warning)
+    warnings.filterwarnings("ignore", message=r"Port \d+ is already in use", category=UserWarning)
     for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker"):
         logging.getLogger(name).setLevel(logging.ERROR)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
@@ -61,11 +65,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
         cluster.close()
 
 
-def pending_batches(out: Path, st, n: int, resume: bool) -> tuple[list[tuple[int, int]], int]:
+def pending_batches(out: Path, st, designs: list[dict], resume: bool) -> tuple[list[tuple[int, int]], int]:
     """Create the store (or check it on resume); the batches still to run and the batch size used."""
-    designs = generate(st)
-    if len(designs) != n:  # pragma: no cover - generate is deterministic
-        raise AssertionError("design count")
+    n = len(designs)
     if resume and Path(out).exists():
         ds = store.open_store(out)
         fp = ds.attrs.get("study_fingerprint")
@@ -92,35 +94,46 @@ def run_study(st, out: str | Path, *, scheduler: str | None = None, workers: int
     out = Path(out)
     designs = generate(st)
     n = len(designs)
-    todo, bs = pending_batches(out, st, n, resume)
-    total = len(batches(n, bs))
-    done0 = total - len(todo)
-    job = st.job()
-    paths = {f.name: f.path for f in st.factors}
-    speeds = job["speeds_rpm"]
-    t0 = time.perf_counter()
-    failed: list[str] = []
-    n_done = done0
-    d_done = n - sum(b - a for a, b in todo)
-    if progress:
-        progress(d_done, n)
-
-    def finished(results):
-        nonlocal n_done, d_done
-        store.write_batch(out, speeds, results)
-        n_done += 1
-        d_done += len(results)
+    existing = resume and out.exists()
+    todo: list[tuple[int, int]] = []
+    if existing:
+        todo, bs = pending_batches(out, st, designs, True)
+    elif out.exists():
+        raise InputError(f"--out {str(out)!r} exists", "add --resume to continue that study, or remove it / choose "
+                         "another path")
+    if serial or (existing and not todo):
+        ctx = contextlib.nullcontext(None)
+    else:  # connect (or start the local cluster) before the store is created: a bad --scheduler leaves nothing
+        ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers)
+    with ctx as cl:
+        if not existing:
+            todo, bs = pending_batches(out, st, designs, False)
+        total = len(batches(n, bs))
+        done0 = total - len(todo)
+        job = st.job()
+        paths = {f.name: f.path for f in st.factors}
+        speeds = job["speeds_rpm"]
+        t0 = time.perf_counter()
+        failed: list[str] = []
+        n_done = done0
+        d_done = n - sum(b - a for a, b in todo)
         if progress:
             progress(d_done, n)
-        if on_batch:
-            on_batch(n_done, total)
 
-    if todo and serial:
-        for a, b in todo:
-            finished(run_batch(job, [(i, designs[i]) for i in range(a, b)], paths))
-    elif todo:
-        ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers)
-        with ctx as cl:
+        def finished(results):
+            nonlocal n_done, d_done
+            store.write_batch(out, speeds, results)
+            n_done += 1
+            d_done += len(results)
+            if progress:
+                progress(d_done, n)
+            if on_batch:
+                on_batch(n_done, total)
+
+        if todo and cl is None:
+            for a, b in todo:
+                finished(run_batch(job, [(i, designs[i]) for i in range(a, b)], paths))
+        elif todo:
             from distributed import as_completed
 
             job_f = cl.scatter(job, broadcast=True)

@@ -143,3 +143,27 @@ def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict
     _to_zarr(xr.Dataset(data), out, region={"design": slice(a, b)})
     # the flag last: a batch cut short before it is run again on --resume
     _to_zarr(xr.Dataset({"done": ("design", np.ones(m, dtype=bool))}), out, region={"design": slice(a, b)})
+
+
+def fill(ds, results: list[tuple[int, dict]]):
+    """``ds`` (from :func:`empty_dataset`) with the results [(design index, evaluate() dict)] put in, in memory."""
+    for i, r in results:
+        for k in RESPONSES:
+            ds[k].values[i] = r["scalars"].get(k, math.nan)
+        if r["per_speed"] is not None:
+            for k in PER_SPEED:
+                ds[k].values[i] = r["per_speed"][k]
+        ds["valid"].values[i] = bool(r["valid"])
+        ds["reason"].values[i] = r["reason"][:500]
+        ds["eval_s"].values[i] = r.get("eval_s", math.nan)
+        ds["worker"].values[i] = str(r.get("worker", ""))
+        ds["done"].values[i] = True
+    return ds
+
+
+def write_whole(ds, out: Path) -> None:
+    """Write a Dataset to a new Zarr store in one go."""
+    try:
+        _to_zarr(ds, out, mode="w-")
+    except OSError as exc:
+        raise InputError(f"{str(out)!r}: cannot write the store ({exc.strerror or exc})", "choose a writable path") from None

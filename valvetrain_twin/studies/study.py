@@ -29,7 +29,7 @@ MAX_DESIGNS = 100_000
 MAX_SPEEDS = 2000
 
 _STUDY_KEYS = ("study", "description", "config", "valve", "model", "speeds", "spacing_deg",
-               "separation_resolution_rpm", "batch_size", "design", "factors")
+               "separation_resolution_rpm", "batch_size", "design", "optimize", "factors")
 _FACTOR_KEYS = ("path", "levels", "range", "n_levels", "integer", "tolerance", "distribution", "nominal", "unit")
 _DESIGN_KEYS = ("type", "samples", "seed", "include_base")
 
@@ -94,6 +94,7 @@ class Study:
     factors: list[Factor]
     raw: dict = field(default_factory=dict)
     description: str = ""
+    optimize: Any = None       # valvetrain_twin.studies.optimize.OptimizeSpec when the study has ``optimize:``
 
     @property
     def rated_rpm(self) -> float | None:
@@ -163,9 +164,12 @@ def parse_study(data: Mapping, path: Path | None = None) -> Study:
         return ConfigError(f"{where}: {msg}", hint, path=key)
 
     try:
-        check_keys(data, _STUDY_KEYS, "study", required=("factors", "design", "speeds"))
+        check_keys(data, _STUDY_KEYS, "study", required=("factors", "speeds"))
     except ConfigError as exc:
         raise err(str(exc), key=exc.path) from None
+    if "design" not in data and "optimize" not in data:
+        raise err("study.design: required section is missing", "give design: (explore) and/or optimize: (optimize)",
+                  key="design")
     name = str(data.get("study") or (path.stem if path else "study"))
     # base config
     cfg_ref = data.get("config")
@@ -200,12 +204,14 @@ def parse_study(data: Mapping, path: Path | None = None) -> Study:
     except ConfigError as exc:
         raise err(str(exc), key=exc.path) from None
     # design
-    des = data["design"]
+    des = data.get("design", {"type": "optimize"})
     try:
         check_keys(des, _DESIGN_KEYS, "design", required=("type",))
-        dtype = check_choice(des["type"], "design.type", DESIGN_TYPES)
+        dtype = des["type"] if "design" not in data else check_choice(des["type"], "design.type", DESIGN_TYPES)
         samples = des.get("samples")
-        if dtype != "full-factorial":
+        if dtype == "optimize":
+            pass
+        elif dtype != "full-factorial":
             if samples is None:
                 raise ConfigError(f"design.samples: required for a {dtype} design", path="design.samples")
             samples = int(check_number(samples, "design.samples", lo=1, hi=MAX_DESIGNS, integer=True))
@@ -223,10 +229,19 @@ def parse_study(data: Mapping, path: Path | None = None) -> Study:
     except ConfigError as exc:
         raise err(str(exc), key=exc.path) from None
     factors = _factors(data["factors"], dtype, base, err)
+    opt = None
+    if "optimize" in data:
+        from .optimize import parse_optimize
+
+        opt = parse_optimize(data["optimize"], where)
+        for f in factors:
+            if f.tolerance is not None:
+                raise err(f"factors.{f.name}.tolerance: optimize needs levels or a range", key=f"factors.{f.name}")
     st = Study(name=name, path=path, config_path=cfg_path, base_config=base, valve=valve, model=model,
                speeds_rpm=speeds, spacing_deg=spacing, separation_resolution_rpm=res, batch_size=batch,
                design_type=dtype, samples=samples, seed=seed, include_base=inc, factors=factors,
-               raw=json.loads(json.dumps(dict(data), default=str)), description=str(data.get("description", "")))
+               raw=json.loads(json.dumps(dict(data), default=str)), description=str(data.get("description", "")),
+               optimize=opt)
     from .designs import design_count
 
     n = design_count(st)

@@ -1,0 +1,132 @@
+"""Designs per second of a design study (issue 14 §4): in-process serial against a Dask LocalCluster
+of 1 and 2 worker processes, in one run.
+
+    .venv/bin/python benchmarks/bench_explore.py [--designs 200] [--models 1dof ohc] [--batch-size 10]
+                                                 [--step-rpm 50] [--repeats 1]
+
+Modes: ``loop`` = :func:`valvetrain_twin.studies.evaluate.evaluate` per design in this process (no
+store, no Dask: the in-process loop); ``serial`` = ``run_study(serial=True)`` (the loop plus the
+Zarr writes); ``dask N`` = ``run_study(client=...)``. The study: a Latin hypercube of ``--designs`` designs of the shipped exhaust train (spring rate,
+preload, lash, return law), speeds 1500-2700 rpm by ``--step-rpm`` plus rated and overspeed, each
+design through :func:`valvetrain_twin.studies.run_study` into a new Zarr store (store writes
+included, as ``explore`` does them). Serial = ``run_study(serial=True)`` in this process; Dask =
+``run_study(client=...)`` on a LocalCluster (processes, 1 thread each) started and warmed up (each
+worker has loaded the numba kernels) before the clock starts, so the figures are the steady cost
+per design, not the cluster's start. The modes alternate per repeat; the medians are printed with:
+
+- Dask's overhead per design: 1 - rate(1 worker) / rate(loop) (target <= 5 %; the client writes
+  the store while the worker computes the next batch, so it can be negative);
+- the scaling efficiency from 1 to 2 workers: rate(2) / (2 rate(1)) (target >= 85 %).
+
+Wall time on a shared 2-core machine: other jobs take cores from the 2-worker run first, so its
+figure is a lower bound of what two free cores give.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from valvetrain_twin.studies import generate, parse_study, run_study  # noqa: E402
+from valvetrain_twin.studies.evaluate import evaluate  # noqa: E402
+
+
+def make_study(n: int, model: str, batch: int, step: float, seed: int = 1):
+    return parse_study({
+        "study": f"bench_{model}", "config": str(REPO / "config" / "dmu_engine.yaml"), "valve": "exhaust",
+        "model": model, "speeds": {"from_rpm": 1500, "to_rpm": 2700, "step_rpm": step}, "batch_size": batch,
+        "design": {"type": "latin-hypercube", "samples": n, "seed": seed, "include_base": False},
+        "factors": {
+            "rate": {"path": "valvetrains.exhaust.springs.0.rate_n_per_mm", "range": [25.0, 33.0]},
+            "preload": {"path": "valvetrains.exhaust.springs.0.preload_n", "range": [480.0, 620.0]},
+            "lash": {"path": "events.exhaust.lash_mm", "range": [0.6, 0.75]},
+            "law": {"path": "events.exhaust.return.law", "levels": ["modified-sine", "cycloidal", "poly-345"]},
+        }})
+
+
+def warm(model: str) -> float:
+    """Load the kernels of ``model`` in this process (a worker's first task would do it)."""
+    st = make_study(2, model, 2, 600.0)
+    t = time.perf_counter()
+    evaluate(st.job(), {"rate": 29.0, "preload": 550.0, "lash": 0.69, "law": "cycloidal"},
+             {f.name: f.path for f in st.factors})
+    return time.perf_counter() - t
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--designs", type=int, default=200)
+    ap.add_argument("--models", nargs="+", default=["1dof", "ohc"])
+    ap.add_argument("--batch-size", type=int, default=10)
+    ap.add_argument("--step-rpm", type=float, default=50.0)
+    ap.add_argument("--repeats", type=int, default=1)
+    args = ap.parse_args()
+    from distributed import Client, LocalCluster
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_explore_"))
+    print(f"# bench_explore: {args.designs} designs (LHS), batch {args.batch_size}, speeds 1500-2700 rpm step "
+          f"{args.step_rpm:g} + rated/overspeed; {os.cpu_count()} cpus; load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    clusters = {}
+    # imports and the first store of the process (xarray's and zarr's), outside the clock
+    run_study(make_study(2, "1dof", 2, 600.0), tmp / "warm.zarr", serial=True)
+    try:
+        for k in (1, 2):
+            cl = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None,
+                              silence_logs=logging.ERROR)
+            clusters[k] = (cl, Client(cl))
+        rows = []
+        for model in args.models:
+            st = make_study(args.designs, model, args.batch_size, args.step_rpm)
+            n_speeds = len(st.eval_speeds())
+            warm(model)
+            for _, c in clusters.values():
+                c.run(warm, model)
+            designs = generate(st)
+            paths = {f.name: f.path for f in st.factors}
+            times: dict[str, list[float]] = {"loop": [], "serial": [], "dask 1 worker": [], "dask 2 workers": []}
+            for r in range(args.repeats):
+                for mode in times:
+                    out = tmp / f"{model}_{mode.replace(' ', '_')}_{r}.zarr"
+                    t0 = time.perf_counter()
+                    if mode == "loop":
+                        for d in designs:
+                            evaluate(st.job(), d, paths)
+                    elif mode == "serial":
+                        run_study(st, out, serial=True)
+                    else:
+                        run_study(st, out, client=clusters[1 if "1" in mode else 2][1])
+                    times[mode].append(time.perf_counter() - t0)
+                    shutil.rmtree(out, ignore_errors=True)
+            med = {m: statistics.median(v) for m, v in times.items()}
+            rate = {m: args.designs / t for m, t in med.items()}
+            over = 1.0 - rate["dask 1 worker"] / rate["loop"]
+            eff = rate["dask 2 workers"] / (2.0 * rate["dask 1 worker"])
+            for m in times:
+                print(f"{model:5s} {m:15s} {med[m]:7.2f} s  {rate[m]:7.2f} designs/s  "
+                      f"({1e3 * med[m] / args.designs / n_speeds:.2f} ms per design-speed)")
+            print(f"{model:5s} Dask overhead per design (1 worker vs the loop): {100 * over:+.1f} % (target <= 5 %); "
+                  f"scaling 1 -> 2 workers: {100 * eff:.0f} % (target >= 85 %)")
+            rows.append((model, rate, over, eff))
+        print(f"# load average after: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    finally:
+        for cl, c in clusters.values():
+            c.close()
+            cl.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
