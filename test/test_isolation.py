@@ -169,9 +169,20 @@ def _commands(tmp_path: Path):
                           "--rpm-step", "100", "--resolution", "50", "--processes", "1"], []
     yield "analyze", ["analyze", _bag(bag), "--out", "out"], ["out"]
     yield "repair", ["record", "--repair", _bag(tmp_path / "cut_bag"), "--out", "fixed"], ["fixed"]
+    yield "explore", ["explore", _study(tmp_path / "study.yaml"), "--out", "r.zarr", "--workers", "1", "--csv", "r.csv",
+                      "--plots", "plots"], ["r.zarr", "r.csv", "plots"]
 
 
-@pytest.mark.parametrize("name", ["profile", "figures", "simulate", "sweep", "float-speed", "analyze", "repair"])
+def _study(path: Path) -> Path:
+    """A tiny design study (2 designs + the base, 1dof, 3 speeds) for explore on a local Dask cluster."""
+    path.write_text(f"config: {DMU}\nmodel: 1dof\nspeeds: [2100, 2300, 2500]\nbatch_size: 1\n"
+                    "design: {type: latin-hypercube, samples: 2, seed: 1}\n"
+                    "factors: {rate: {path: valvetrains.exhaust.springs.0.rate_n_per_mm, range: [26, 32]}}\n")
+    return path
+
+
+@pytest.mark.parametrize("name", ["profile", "figures", "simulate", "sweep", "float-speed", "analyze", "repair",
+                                  "explore"])
 def test_command_keeps_to_its_output(name, tmp_path):
     sb = _sandbox(tmp_path)
     _, args, outputs = next(c for c in _commands(tmp_path) if c[0] == name)
