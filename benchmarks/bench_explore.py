@@ -16,7 +16,14 @@ per design, not the cluster's start. The modes alternate per repeat; the medians
 
 - Dask's overhead per design: 1 - rate(1 worker) / rate(loop) (target <= 5 %; the client writes
   the store while the worker computes the next batch, so it can be negative);
-- the scaling efficiency from 1 to 2 workers: rate(2) / (2 rate(1)) (target >= 85 %).
+- the scaling efficiency from 1 to 2 workers: rate(2) / (2 rate(1)) (target >= 85 %);
+- per mode, the share of the wall time the workers spent inside evaluate() (the store's ``eval_s``
+  summed over the designs, over workers x wall): what Dask's scheduling, transfers and the store
+  writes leave of the workers' time, measured within one run and so less moved by other jobs.
+
+Last, how the cost grows: the in-process loop at 100 and 25 rpm steps gives the cost per design
+(CPU time) as a fixed part (loading the valvetrain, the cam's lift area and harmonics) plus a part per speed;
+a study costs designs x that, divided over the workers.
 
 Wall time on a shared 2-core machine: other jobs take cores from the 2-worker run first, so its
 figure is a lower bound of what two free cores give.
@@ -70,6 +77,8 @@ def main() -> int:
     ap.add_argument("--batch-size", type=int, default=10)
     ap.add_argument("--step-rpm", type=float, default=50.0)
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--cost-designs", type=int, default=30, help="designs of the cost-growth runs")
+    ap.add_argument("--cost-only", action="store_true", help="only the cost-growth runs (no Dask)")
     args = ap.parse_args()
     from distributed import Client, LocalCluster
 
@@ -82,12 +91,12 @@ def main() -> int:
     # imports and the first store of the process (xarray's and zarr's), outside the clock
     run_study(make_study(2, "1dof", 2, 600.0), tmp / "warm.zarr", serial=True)
     try:
-        for k in (1, 2):
+        for k in (() if args.cost_only else (1, 2)):
             cl = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None,
                               silence_logs=logging.ERROR)
             clusters[k] = (cl, Client(cl))
         rows = []
-        for model in args.models:
+        for model in ([] if args.cost_only else args.models):
             st = make_study(args.designs, model, args.batch_size, args.step_rpm)
             n_speeds = len(st.eval_speeds())
             warm(model)
@@ -96,6 +105,7 @@ def main() -> int:
             designs = generate(st)
             paths = {f.name: f.path for f in st.factors}
             times: dict[str, list[float]] = {"loop": [], "serial": [], "dask 1 worker": [], "dask 2 workers": []}
+            busy: dict[str, list[float]] = {m: [] for m in times}
             for r in range(args.repeats):
                 for mode in times:
                     out = tmp / f"{model}_{mode.replace(' ', '_')}_{r}.zarr"
@@ -108,17 +118,41 @@ def main() -> int:
                     else:
                         run_study(st, out, client=clusters[1 if "1" in mode else 2][1])
                     times[mode].append(time.perf_counter() - t0)
+                    if mode != "loop":  # the workers' own time in evaluate() (eval_s of the store)
+                        from valvetrain_twin.studies import open_store
+
+                        busy[mode].append(float(open_store(out)["eval_s"].sum()))
                     shutil.rmtree(out, ignore_errors=True)
             med = {m: statistics.median(v) for m, v in times.items()}
             rate = {m: args.designs / t for m, t in med.items()}
             over = 1.0 - rate["dask 1 worker"] / rate["loop"]
             eff = rate["dask 2 workers"] / (2.0 * rate["dask 1 worker"])
             for m in times:
+                util = ""
+                if busy[m]:
+                    k = 2 if "2" in m else 1
+                    util = f"; workers busy in evaluate() {100 * statistics.median(busy[m]) / (k * med[m]):.0f} % of the wall"
                 print(f"{model:5s} {m:15s} {med[m]:7.2f} s  {rate[m]:7.2f} designs/s  "
-                      f"({1e3 * med[m] / args.designs / n_speeds:.2f} ms per design-speed)")
+                      f"({1e3 * med[m] / args.designs / n_speeds:.2f} ms per design-speed{util})")
             print(f"{model:5s} Dask overhead per design (1 worker vs the loop): {100 * over:+.1f} % (target <= 5 %); "
                   f"scaling 1 -> 2 workers: {100 * eff:.0f} % (target >= 85 %)")
             rows.append((model, rate, over, eff))
+        # how the cost grows: the in-process loop at two speed steps gives a + b x speeds per design
+        for model in args.models:
+            warm(model)
+            pts = []
+            for step in (100.0, 25.0):
+                st = make_study(args.cost_designs, model, args.batch_size, step, seed=2)
+                designs, paths = generate(st), {f.name: f.path for f in st.factors}
+                t0 = time.process_time()   # CPU time: what the other jobs on a shared machine change least
+                for d in designs:
+                    evaluate(st.job(), d, paths)
+                pts.append((len(st.eval_speeds()), (time.process_time() - t0) / len(designs)))
+            (n1, t1), (n2, t2) = pts
+            b = (t2 - t1) / (n2 - n1)
+            a = t1 - b * n1
+            print(f"{model:5s} CPU per design (loop, {args.cost_designs} designs at {n1} and {n2} speeds): "
+                  f"{1e3 * a:.0f} ms + {1e3 * b:.2f} ms x speeds")
         print(f"# load average after: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     finally:
         for cl, c in clusters.values():
