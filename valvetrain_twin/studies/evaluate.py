@@ -68,7 +68,8 @@ def evaluate(job: dict, values: dict, paths: dict) -> dict:
     """Evaluate one design: ``values`` {factor name: value}, ``paths`` {factor name: config path}.
 
     Returns {"valid", "reason", "scalars": {response: value}, "per_speed": {quantity: array over
-    job["speeds_rpm"]}, "eval_s"}. TwinErrors (and numeric failures) make an invalid design.
+    job["speeds_rpm"]}, "eval_s"}. TwinErrors (and numeric failures) make an invalid design; any other
+    exception too, with its reason marked as an internal error.
     """
     from ..config import apply_overrides
     from ..errors import TwinError
@@ -83,6 +84,8 @@ def evaluate(job: dict, values: dict, paths: dict) -> dict:
         out = _nan_result(str(exc))
     except (ArithmeticError, ValueError) as exc:  # a numeric failure of one design is its result
         out = _nan_result(f"{type(exc).__name__}: {exc}")
+    except Exception as exc:  # noqa: BLE001 - any other failure is recorded too (a bug: it says so), the study goes on
+        out = _nan_result(f"internal error (a bug; please report it): {type(exc).__name__}: {exc}")
     out["eval_s"] = time.perf_counter() - t0
     return out
 
