@@ -252,11 +252,13 @@ def test_zarr_round_trip_interrupt_and_resume(tmp_path, capsys):
     assert "--resume" in capsys.readouterr().err
     # resume on a local Dask cluster (1 worker process) through the CLI, with the CSV
     csv_path = tmp_path / "r.csv"
-    assert main(["explore", str(p), "--out", str(out), "--resume", "--workers", "1", "--csv", str(csv_path)]) == 0
+    assert main(["explore", str(p), "--out", str(out), "--resume", "--workers", "1", "--csv", str(csv_path),
+                 "--plots", str(tmp_path / "plots")]) == 0
     txt = capsys.readouterr().out
     assert "4 designs run" in txt and "(2 of 4 batches were already in the store)" in txt and "base design rank" in txt
     res = open_store(out).load()
     _same(res, ref)                        # each design exactly once, as in the uninterrupted run
+    assert all((tmp_path / "plots" / f).stat().st_size > 10000 for f in ("main_effects.png", "scatter_matrix.png"))
     rows = csv_path.read_text().splitlines()
     assert len(rows) == 9 and rows[0].startswith("design,is_base,done,valid,reason,rate [N/mm],law,")
     # resume refuses a changed study

@@ -32,8 +32,8 @@ def register(sub) -> argparse.ArgumentParser:
                    help="worker processes of the local cluster (default: the machine's cores); 0: run in this "
                         "process without Dask")
     p.add_argument("--csv", metavar="FILE", help="also write one row per design to a CSV file")
-    p.add_argument("--plots", metavar="DIR", help="write main_effects.png (and for a Monte Carlo "
-                   "separation_speed.png) into DIR")
+    p.add_argument("--plots", metavar="DIR", help="write main_effects.png, scatter_matrix.png (and for a "
+                   "Monte Carlo separation_speed.png) into DIR")
     p.add_argument("--rank-by", default="separation_speed_rpm", metavar="RESPONSE",
                    help="response the table is ranked by (default separation_speed_rpm)")
     p.add_argument("--top", type=int, default=10, metavar="N", help="designs shown in the ranked table (default 10)")
@@ -108,7 +108,8 @@ def _report(args, st, out: Path) -> None:
         report.write_csv(ds, args.csv)
         print(f"csv: {args.csv}")
     if args.plots:
-        paths = [save_figure(report.plot_main_effects(ds), Path(args.plots) / "main_effects.png", "--plots")]
+        paths = [save_figure(report.plot_main_effects(ds), Path(args.plots) / "main_effects.png", "--plots"),
+                 save_figure(report.plot_scatter_matrix(ds), Path(args.plots) / "scatter_matrix.png", "--plots")]
         if st.design_type == "monte-carlo":
             paths.append(save_figure(report.plot_separation_distribution(ds), Path(args.plots) /
                                      "separation_speed.png", "--plots"))

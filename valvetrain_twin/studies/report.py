@@ -218,3 +218,54 @@ def plot_separation_distribution(ds):
                  f"{float(ds['speed_rpm'].values.max()):.0f} rpm (model {ds.attrs.get('model')})", fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def plot_scatter_matrix(ds, responses=("separation_speed_rpm", "max_seating_velocity_m_s",
+                                       "min_contact_force_overspeed_n", "lift_area_mm_crank_deg")):
+    """Scatter matrix of the numeric factors and a few responses over the valid designs (histograms on
+    the diagonal); a categorical factor colours the points. Returns the Figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = ds["valid"].values & ds["done"].values
+    names = factor_names(ds)
+    num = [n for n in names if ds[n].values.dtype.kind in "fiu"]
+    cat = next((n for n in names if n not in num), None)
+    cols = num + [r for r in responses if r in ds]
+    data = {c: ds[c].values[ok].astype(float) for c in cols}
+    if "separation_speed_rpm" in data:
+        data["separation_speed_rpm"] = np.where(ds["separation_found"].values[ok] > 0.5,
+                                                data["separation_speed_rpm"], np.nan)
+    if cat is not None:
+        labels = np.array([str(v) for v in ds[cat].values[ok]], dtype=object)
+        levels = list(dict.fromkeys(labels))
+        colors = np.array([levels.index(v) for v in labels])
+    else:
+        levels, colors = [], np.zeros(int(ok.sum()))
+    k = len(cols)
+    fig, axes = plt.subplots(k, k, figsize=(1.9 * k + 1, 1.9 * k + 1), squeeze=False)
+    for i, ci in enumerate(cols):
+        for j, cj in enumerate(cols):
+            ax = axes[i][j]
+            if i == j:
+                x = data[ci][np.isfinite(data[ci])]
+                if x.size:
+                    ax.hist(x, bins=15, color="0.6")
+            else:
+                ax.scatter(data[cj], data[ci], c=colors, s=6, cmap="tab10", vmin=0, vmax=9)
+            if i == k - 1:
+                ax.set_xlabel(_SHORT.get(cj, (cj,))[0], fontsize=7)
+            if j == 0:
+                ax.set_ylabel(_SHORT.get(ci, (ci,))[0], fontsize=7)
+            ax.tick_params(labelsize=6)
+    if levels:
+        import matplotlib.lines as mlines
+
+        handles = [mlines.Line2D([], [], marker="o", ls="", color=plt.cm.tab10(n), label=lv)
+                   for n, lv in enumerate(levels[:10])]
+        fig.legend(handles=handles, title=cat, fontsize=7, title_fontsize=7, loc="upper right")
+    fig.suptitle(f"{ds.attrs.get('study_name')}: scatter matrix ({int(ok.sum())} valid designs)", fontsize=9)
+    fig.tight_layout()
+    return fig
