@@ -261,6 +261,11 @@ def test_zarr_round_trip_interrupt_and_resume(tmp_path, capsys):
     assert all((tmp_path / "plots" / f).stat().st_size > 10000 for f in ("main_effects.png", "scatter_matrix.png"))
     rows = csv_path.read_text().splitlines()
     assert len(rows) == 9 and rows[0].startswith("design,is_base,done,valid,reason,rate [N/mm],law,")
+    import csv as _csv
+
+    table = list(_csv.DictReader(csv_path.read_text().splitlines()))
+    assert [float(r["rate [N/mm]"]) for r in table] == ref["rate"].values.tolist()      # full precision
+    assert [float(r["separation_speed_rpm [rpm]"]) for r in table] == ref["separation_speed_rpm"].values.tolist()
     # resume refuses a changed study
     s["factors"]["rate"]["range"] = [25.0, 34.0]
     p.write_text(yaml.safe_dump(s, sort_keys=False))

@@ -122,7 +122,7 @@ def write_csv(ds, path: str | Path) -> None:
             for i in range(ds.sizes["design"]):
                 row = [i, int(ds["is_base"].values[i]), int(ds["done"].values[i]), int(ds["valid"].values[i]),
                        str(ds["reason"].values[i])]
-                row += [_fmt_val(cols[n][i]) for n in names]
+                row += [repr(float(cols[n][i])) if cols[n].dtype.kind in "fiu" else str(cols[n][i]) for n in names]
                 row += ["" if not math.isfinite(float(resp[r][i])) else repr(float(resp[r][i])) for r in RESPONSES]
                 w.writerow(row)
     except OSError as exc:
