@@ -18,7 +18,15 @@ from .errors import TwinError
 
 #: sub-command modules, in help order
 COMMANDS = ("profile", "figures", "simulate", "sweep", "float_speed", "demo", "record",
-            "analyze", "replay", "explore", "optimize")
+            "analyze", "replay", "bench_import", "compare", "calibrate", "explore", "optimize")
+#: sub-command name of a module whose name cannot be it (``import`` is a Python keyword); the others:
+#: the module name with ``-`` for ``_`` (float_speed -> float-speed)
+COMMAND_NAMES = {"bench_import": "import"}
+
+
+def command_name(module: str) -> str:
+    """The sub-command name that ``commands/<module>.py`` registers."""
+    return COMMAND_NAMES.get(module, module.replace("_", "-"))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,7 +56,8 @@ def add_config_args(p: argparse.ArgumentParser, required: bool = False) -> None:
     p.add_argument("--config", metavar="FILE", required=required,
                    help="YAML config (default: the shipped config/dmu_engine.yaml)")
     p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
-                   help="override any config value, e.g. --set valvetrains.exhaust.valve.mass_kg=0.3 (repeatable)")
+                   help="override any config value, e.g. --set valvetrains.exhaust.valve.mass_kg=0.3 (repeatable; "
+                        "every key with its unit and limits: docs/config_schema.md)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -66,7 +66,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ..config import MAX_ENGINE_RPM, check_config_path, config_roots, load_config
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
 from ..crank_input import CrankInputGuard
-from ..live_sim import LiveSim
+from ..live_sim import TRACK_TAU_S, LiveSim
 from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
 from ..units import DEG, RPM
@@ -178,6 +178,8 @@ class SimNode(Node):
         except TypeError:  # a Stepper without that option
             self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"])
         self._pending_vt = None
+        #: in-process consumers of every published block (twin_node: the monitor), called as sink(block)
+        self.block_sinks: list = []
         self._vt = vt                   # the valvetrain in force (the stepper takes it at its next step)
         max_rpm = declare(self, "max_engine_rpm", 0.0, "crank readings faster than this are dropped as implausible "
                           "[rpm]; 0 = 2 x the engine's overspeed (engine.overspeed_rpm), as the CLI's limit",
@@ -190,7 +192,11 @@ class SimNode(Node):
         self.live = LiveSim(self.stepper, self.guard, settle=True,
                             late_s=declare(self, "late_s", 0.02, "a crank reading later than this is integrated "
                                            "through on a speed ramp and counted as late [s]", lo=0.0, hi=60.0,
-                                           read_only=True))
+                                           read_only=True),
+                            track_tau_s=declare(self, "angle_filter_s", TRACK_TAU_S, "time constant of the crank-angle "
+                                                "tracking filter: the angle's disagreement with the reported speed "
+                                                "is smoothed over it (encoder noise), 0 = angles as read [s]",
+                                                lo=0.0, hi=1.0, read_only=True))
 
         self.pub_samples = self.create_publisher(Float64MultiArray, "valvetrain/samples", qos_profile("samples"))
         self.pub_js = self.create_publisher(JointState, "valvetrain/joint_states", qos_profile("sensor"))
@@ -459,6 +465,11 @@ class SimNode(Node):
             self.pub_samples.publish(pack_block(part, CHANNELS, self._msg))
             self.samples_published += len(part)
             self.blocks_published += 1
+            for sink in self.block_sinks:
+                try:
+                    sink(part)
+                except Exception as exc:  # noqa: BLE001 - a consumer's fault never stops the dynamics
+                    self._log_once("sink", f"in-process block consumer failed: {type(exc).__name__}: {exc}")
         now = time.monotonic()
         if self.publish_js and now >= self._js_next:
             self._js_next = max(self._js_next + self._js_period, now)
@@ -497,7 +508,10 @@ class SimNode(Node):
         self._last_level = level
         dyn = {"model": self.cfg["model"], "valve": self.cfg["valve"], "spacing_deg": self.cfg["spacing_deg"],
                "samples_published": self.samples_published, "blocks_published": self.blocks_published,
-               "nonfinite_rows_dropped": self.dropped_nonfinite_rows}
+               "nonfinite_rows_dropped": self.dropped_nonfinite_rows,
+               # readers matched with the samples publisher (DDS endpoint matching, not the graph): the demo
+               # starts the crank only when the recorder is among them, so that no first block is missed
+               "samples_subscribers": self.pub_samples.get_subscription_count()}
         dyn.update(self.live.status_values())
         n_err = self.guard.counts.get("sim_error", 0)
         if n_err != getattr(self, "_last_sim_errors", 0):
