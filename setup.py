@@ -29,6 +29,7 @@ setup(
         ("share/" + package_name, ["package.xml", "README.md"]),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.csv") + glob("config/*.xml"))),
         ("share/" + package_name + "/config/bench", sorted(glob("config/bench/*.yaml"))),
+        ("share/" + package_name + "/config/studies", sorted(glob("config/studies/*.yaml"))),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
     ],
     python_requires=">=3.10",
@@ -43,6 +44,12 @@ setup(
         "psutil>=5.9",
         "asammdf>=8.0,<9",  # bench data: ASAM MDF4 files (valvetrain-twin import)
         "npTDMS>=1.9,<2",   # bench data: NI TDMS files (1.14 on Python >= 3.11, 1.13 on 3.10)
+        # design studies (valvetrain-twin explore): Dask engine, results as xarray Datasets in Zarr stores
+        "dask>=2024.1",
+        "distributed>=2024.1",
+        "xarray>=2024.1",
+        "zarr>=2.16",  # 3.1 on Python >= 3.11, 2.18 (last for 3.10) on 3.10
+        "optuna>=5.0",  # NSGA-II of valvetrain-twin optimize (Trial.set_constraint: 5.0)
     ],
     extras_require={
         "ros": ROS_WHEELS,
