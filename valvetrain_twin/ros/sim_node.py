@@ -30,7 +30,7 @@ Parameters (declared with descriptors and ranges; ``config/sim_node.yaml``):
 ``config_file`` (YAML of the dynamics, '' = shipped ``config/dmu_engine.yaml``), ``valve``,
 ``model`` (1dof | 2dof | ohc), ``spacing_deg`` [cam deg], ``set`` (string array of
 ``yaml.path=value`` overrides of that YAML, exactly like the CLI's ``--set``, e.g.
-``valvetrains.exhaust.spring.stiffness_n_mm=60.0``), block and guard settings. ``valve``,
+``valvetrains.exhaust.springs.0.preload_n=600.0``), block and guard settings. ``valve``,
 ``model``, ``spacing_deg``, ``config_file`` and ``set`` may change at runtime (``ros2 param set``
 or a SetParameters call): the change is validated first (the valvetrain is loaded), refused with
 the loader's reason when invalid, and applied from the next block.
@@ -51,7 +51,6 @@ such a change cannot carry typed values in the same atomic call.
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
@@ -63,43 +62,21 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
-from ..config import MAX_ENGINE_RPM, check_config_path, config_roots, load_config
+from ..config import MAX_ENGINE_RPM, config_roots
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
 from ..crank_input import CrankInputGuard
-from ..live_sim import TRACK_TAU_S, LiveSim
+from ..dynamics import MODELS, Stepper
 from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
+from ..live_sim import TRACK_TAU_S, LiveSim
+from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from . import vt_params
 from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, run_node, sec_to_stamp, \
     stamp_to_sec
 
-MODELS = ("1dof", "2dof", "ohc")
-_RECONF = ("config_file", "valve", "model", "spacing_deg", "set")
 SPACING_DEG = SPACING_RANGE_DEG   # the Stepper's output spacing range [cam deg]
 _I = CHANNEL_INDEX
-
-
-def _dynamics():
-    """(load_valvetrain, Stepper) of the dynamics layer (package exports, or its modules)."""
-    try:
-        from ..dynamics import Stepper, load_valvetrain
-    except ImportError:
-        from ..dynamics.params import load_valvetrain
-        from ..dynamics.stepper import Stepper
-    return load_valvetrain, Stepper
-
-
-def load_for(config_file: str, overrides, valve: str, typed=None):
-    """(valvetrain, config path) for the node's parameters; a bad value raises ConfigError.
-
-    ``typed`` ({YAML path: value}) are the typed valvetrain parameters set explicitly; they are
-    written over the YAML after the ``set`` overrides (see :class:`SimNode`)."""
-    load_valvetrain, _ = _dynamics()
-    data, path = load_config(config_file or None, [o for o in (overrides or []) if o.strip()])
-    if typed:
-        data = vt_params.with_values(data, typed)
-    return load_valvetrain(data, valve=valve), path
 
 
 def _param_value(leaf, value):
@@ -108,11 +85,20 @@ def _param_value(leaf, value):
 
 
 class SimNode(Node):
-    """The simulation node (see module docstring)."""
+    """The simulation node (see module docstring): ROS parameters, topics and diagnostics around the
+    ROS-free parts: :class:`~valvetrain_twin.sim_config.SimConfig` (the configuration and its precedence
+    rules), :class:`~valvetrain_twin.live_sim.LiveSim` (guard + dynamics) and
+    :class:`~valvetrain_twin.sim_config.BlockBatcher` (rows into blocks)."""
+
+    # the configuration in force (SimConfig's)
+    cfg = property(lambda self: self.conf.cfg)
+    config_path = property(lambda self: self.conf.path)
+    _vt = property(lambda self: self.conf.valvetrain)
+    _vt_over = property(lambda self: self.conf.typed)
 
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
-        self.cfg = {
+        cfg = {
             "config_file": declare(self, "config_file", "", "dynamics YAML ('' = shipped config/dmu_engine.yaml)"),
             "valve": declare(self, "valve", "exhaust", "valve (valvetrains.<valve> in the YAML)"),
             "model": declare(self, "model", "1dof", "dynamics model: 1dof | 2dof | ohc",
@@ -124,7 +110,7 @@ class SimNode(Node):
         extra = declare(self, "allowed_config_roots", [], "folders a runtime config_file may be in, besides the "
                         "shipped config folder, the working directory and the start config_file's folder",
                         array_type="string", read_only=True)
-        start = [os.path.dirname(os.path.realpath(self.cfg["config_file"]))] if self.cfg["config_file"] else []
+        start = [os.path.dirname(os.path.realpath(cfg["config_file"]))] if cfg["config_file"] else []
         self.config_roots = config_roots([*extra, *start])
         self.block_min = declare(self, "block_min_samples", 1024, "send a block once it holds this many samples "
                                  "(or at block_max_delay_s)", lo=1, hi=100000, read_only=True)
@@ -153,34 +139,21 @@ class SimNode(Node):
         self._js_next = 0.0
         diag_rate = declare(self, "diagnostics_rate_hz", 1.0, "diagnostics rate [Hz]", lo=0.1, hi=100.0,
                             read_only=True)
-        for k in ("model",):
-            if self.cfg[k] not in MODELS:
-                raise ConfigError(f"sim_node parameter model = {self.cfg[k]!r}: unknown model",
-                                  f"choose one of: {', '.join(MODELS)}")
         speed_quantum = declare(self, "speed_quantum", 1e-3, "relative speed resolution of the stepper's "
                                 "propagator cache [-] (firing-order ripple makes every reading a new speed)",
                                 lo=1e-6, hi=0.05, read_only=True)
-        _, Stepper = _dynamics()
         # typed valvetrain parameters: one per numeric leaf of valvetrains.<valve> (+ rocker ratio, lash)
-        self._vt_leaves: dict = {}      # name -> vt_params.Leaf (YAML + set values)
-        self._vt_over: dict = {}        # name -> value: typed parameters set explicitly (win over set)
+        self._vt_leaves: dict = {}      # name -> vt_params.Leaf: the declared ones (YAML + set values)
         self._internal = False          # True while the node sets / declares its own parameters
-        data, self.config_path = load_config(self.cfg["config_file"] or None,
-                                             [o for o in self.cfg["set"] if o.strip()])
-        load_valvetrain, _ = _dynamics()
-        vt, leaves = vt_params.describe_leaves(data, self.cfg["valve"], load_valvetrain)
-        self._declare_leaves(leaves, at_start=True)
-        if self._vt_over:  # typed values from the params file / -p: checked by the loader like any change
-            vt = load_valvetrain(vt_params.with_values(data, self._vt_over), valve=self.cfg["valve"])
-        try:
-            self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"],
-                                   speed_quantum=speed_quantum)
-        except TypeError:  # a Stepper without that option
-            self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"])
+        self.conf = SimConfig(cfg, self.config_roots)       # ConfigError: a bad start, one line
+        # typed values from the params file / -p: checked by the loader like any change
+        self.conf.start_typed(self._declare_leaves(list(self.conf.leaves.values()), at_start=True))
+        vt = self.conf.valvetrain
+        self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"],
+                               speed_quantum=speed_quantum)
         self._pending_vt = None
         #: in-process consumers of every published block (twin_node: the monitor), called as sink(block)
         self.block_sinks: list = []
-        self._vt = vt                   # the valvetrain in force (the stepper takes it at its next step)
         max_rpm = declare(self, "max_engine_rpm", 0.0, "crank readings faster than this are dropped as implausible "
                           "[rpm]; 0 = 2 x the engine's overspeed (engine.overspeed_rpm), as the CLI's limit",
                           lo=0.0, hi=MAX_ENGINE_RPM, read_only=True)
@@ -210,13 +183,10 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
 
-        self._pending: list[np.ndarray] = []
-        self._pending_n = 0
-        self._pending_since = 0.0
+        self.batch = BlockBatcher(self.block_min, self.block_max, self.block_delay)
         self._msg = Float64MultiArray()
         self.samples_published = 0
         self.blocks_published = 0
-        self.dropped_nonfinite_rows = 0
         self._logged: set[str] = set()
         self._last_level = ""
         self.create_timer(max(self.block_delay, 0.02), self._flush_if_old)  # input stopped: the rest goes out
@@ -244,11 +214,12 @@ class SimNode(Node):
         self.get_logger().info(f"dynamics kernels ready in {time.monotonic() - t0:.1f} s")
 
     # ------------------------------------------------------------------------------- parameters
-    def _declare_leaves(self, leaves, at_start: bool = False) -> None:
+    def _declare_leaves(self, leaves, at_start: bool = False) -> dict:
         """Declare the typed valvetrain parameters ``leaves`` (values: YAML + set). At start a params
-        file / ``-p`` value is taken (and recorded as an explicit typed value); at runtime the YAML's."""
+        file / ``-p`` value is taken (returned as an explicit typed value); at runtime the YAML's."""
         from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
+        explicit: dict = {}
         self._internal = True
         try:
             for leaf in leaves:
@@ -265,9 +236,10 @@ class SimNode(Node):
                                       path=leaf.name) from None
                 self._vt_leaves[leaf.name] = leaf
                 if at_start and p.value != leaf.value:
-                    self._vt_over[leaf.name] = p.value
+                    explicit[leaf.name] = p.value
         finally:
             self._internal = False
+        return explicit
 
     def _sync_leaves(self, new_leaves) -> None:
         """Make the declared typed parameters follow a new valvetrain section (valve, config_file or
@@ -297,81 +269,39 @@ class SimNode(Node):
                 self._internal = False
 
     def _validate(self, params) -> SetParametersResult:
+        """A parameter change is checked by SimConfig (the valvetrain it gives is loaded); refused with
+        the loader's one-line reason, or kept to be applied by :meth:`_apply`."""
         if self._internal:
             return SetParametersResult(successful=True)
-        new = dict(self.cfg)
-        touched = False
-        typed = {}
-        for p in params:
-            if p.name in _RECONF:
-                new[p.name] = p.value
-                touched = True
-            elif p.name in self._vt_leaves:
-                typed[p.name] = p.value
-        if not touched and not typed:
-            return SetParametersResult(successful=True)
-        if typed and (new["valve"] != self.cfg["valve"] or new["config_file"] != self.cfg["config_file"]):
-            return SetParametersResult(successful=False, reason=(
-                "change valve / config_file alone: its valvetrain parameters are declared anew from the YAML; "
-                f"then set {', '.join(sorted(typed))}"))
-        over = self._next_overrides(new, typed)
-        if new["model"] not in MODELS:
-            return SetParametersResult(successful=False,
-                                       reason=f"model {new['model']!r} unknown: choose one of {', '.join(MODELS)}")
-        sp = new["spacing_deg"]
-        if not (math.isfinite(sp) and SPACING_DEG[0] <= sp <= SPACING_DEG[1]):  # rclpy's range lets NaN pass
-            return SetParametersResult(successful=False, reason=f"spacing_deg = {sp!r}: must be a finite number "
-                                       f">= {SPACING_DEG[0]:g} and <= {SPACING_DEG[1]:g} cam deg")
+        changes = {p.name: p.value for p in params if p.name in RECONF}
+        typed = {p.name: p.value for p in params if p.name in self._vt_leaves}
         try:
-            if new["config_file"] and new["config_file"] != self.cfg["config_file"]:
-                # a runtime change may come from anyone on the domain: only files under the allowed roots
-                check_config_path(new["config_file"], self.config_roots)
-            load_valvetrain, _ = _dynamics()
-            data, path = load_config(new["config_file"] or None, [o for o in new["set"] if o.strip()])
-            leaves = None
-            if touched:  # the section may have changed: its leaves (and the loader's ranges) anew
-                _, leaves = vt_params.describe_leaves(data, new["valve"], load_valvetrain)
-                names = {leaf.name for leaf in leaves}
-                over = {k: v for k, v in over.items() if k in names}
-            vt = load_valvetrain(vt_params.with_values(data, over), valve=new["valve"])
+            prop = self.conf.propose(changes, typed)
         except TwinError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         except Exception as exc:  # noqa: BLE001 - a refused change must never kill the node
             return SetParametersResult(successful=False, reason=f"{type(exc).__name__}: {exc}")
-        self._pending_vt = (vt, path, new, over, leaves)
+        if prop is not None:
+            self._pending_vt = prop
         return SetParametersResult(successful=True)
-
-    def _next_overrides(self, new: dict, typed: dict) -> dict:
-        """Explicit typed values after this change. Precedence: YAML < set < typed; a new valve or
-        config file drops the explicit typed values (the section is read anew); a `set` item added or
-        changed by this call wins over an explicit typed value at or below its path (the later write);
-        a typed value in this call wins over everything."""
-        if new["valve"] != self.cfg["valve"] or new["config_file"] != self.cfg["config_file"]:
-            return {}
-        over = dict(self._vt_over)
-        fresh = [o for o in new["set"] if o not in self.cfg["set"]]
-        prefixes = vt_params.paths_touched_by(fresh)
-        over = {k: v for k, v in over.items() if not vt_params.under(k, prefixes)}
-        over.update(typed)
-        return over
 
     def _apply(self, params) -> None:
         if self._internal or self._pending_vt is None or \
-                not any(p.name in _RECONF or p.name in self._vt_leaves for p in params):
+                not any(p.name in RECONF or p.name in self._vt_leaves for p in params):
             return
-        vt, path, new, over, leaves = self._pending_vt
+        prop = self._pending_vt
         self._pending_vt = None
+        new = prop.cfg
         self._flush()  # a block never mixes two configurations
         try:
-            self.live.reconfigure(valvetrain=vt, model=new["model"], spacing_deg=new["spacing_deg"])
+            self.live.reconfigure(valvetrain=prop.valvetrain, model=new["model"], spacing_deg=new["spacing_deg"])
         except TwinError as exc:  # validated already; keep running with the old model
             self.get_logger().error(f"parameter change not applied: {exc}")
             return
-        self.cfg, self.config_path = new, path
-        self._vt, self._derived_cache = vt, None
-        self._vt_over = over
-        if leaves is not None:
-            self._sync_leaves(leaves)
+        self.conf.commit(prop)
+        self._derived_cache = None
+        if prop.leaves is not None:
+            self._sync_leaves(prop.leaves)
         typed = ", ".join(f"{p.name.rsplit('.', 1)[-1]} = {p.value:g}" for p in params if p.name in self._vt_leaves)
         self.get_logger().info(f"applied from the next block: valve {new['valve']}, model {new['model']}, "
                                f"spacing {new['spacing_deg']:g} cam deg, {len(new['set'])} override(s)"
@@ -422,14 +352,13 @@ class SimNode(Node):
             self._add(block)
         if r.error:
             self._log_once("sim_error", f"dynamics failed ({r.error}); restarting at the next reading")
-            self._pending, self._pending_n = [], 0
+            self.batch.clear()
 
     def _after_input(self, batch: bool) -> None:
         """Once per message: the pending samples go out once they span ``block_max_delay_s`` of sample
         time (a batch, or a slow encoder's reading, at once: waiting for the next message would only add
         its period to the latency); diagnostics at once when the input's level changed."""
-        p = self._pending
-        if p and (batch or p[-1][-1, _I["time"]] - p[0][0, _I["time"]] >= self.block_delay):
+        if self.batch.pending and (batch or self.batch.pending_span(_I["time"]) >= self.block_delay):
             self._flush()
         if self._restarted or self.guard.level(time.monotonic()) != self._last_level:
             self._restarted = False
@@ -437,31 +366,24 @@ class SimNode(Node):
 
     # ----------------------------------------------------------------------------------- output
     def _add(self, block: np.ndarray) -> None:
-        if not np.isfinite(block).all():
-            good = np.isfinite(block).all(axis=1)
-            self.dropped_nonfinite_rows += int((~good).sum())
+        dropped = self.batch.dropped_nonfinite
+        parts = self.batch.add(block, time.monotonic())
+        if self.batch.dropped_nonfinite != dropped:
             self._log_once("nonfinite_output", "dynamics produced non-finite rows: dropped (never published)")
-            block = block[good]
-            if not len(block):
-                return
-        if not self._pending:
-            self._pending_since = time.monotonic()
-        self._pending.append(block)
-        self._pending_n += len(block)
-        if self._pending_n >= self.block_min or time.monotonic() - self._pending_since >= self.block_delay:
-            self._flush()
+        self._send(parts)
 
     def _flush_if_old(self) -> None:
-        if self._pending and time.monotonic() - self._pending_since >= self.block_delay:
+        if self.batch.due(time.monotonic()):
             self._flush()
 
     def _flush(self) -> None:
-        if not self._pending:
+        self._send(self.batch.flush())
+
+    def _send(self, parts: list) -> None:
+        """Publish blocks (and hand them to the in-process sinks); the newest sample to joint_states."""
+        if not parts:
             return
-        block = self._pending[0] if len(self._pending) == 1 else np.concatenate(self._pending)
-        self._pending, self._pending_n = [], 0
-        for s in range(0, len(block), self.block_max):
-            part = block[s:s + self.block_max]
+        for part in parts:
             self.pub_samples.publish(pack_block(part, CHANNELS, self._msg))
             self.samples_published += len(part)
             self.blocks_published += 1
@@ -473,7 +395,7 @@ class SimNode(Node):
         now = time.monotonic()
         if self.publish_js and now >= self._js_next:
             self._js_next = max(self._js_next + self._js_period, now)
-            last = block[-1]
+            last = parts[-1][-1]
             js = JointState()
             sec_to_stamp(float(last[_I["time"]]), js.header.stamp)
             js.name = ["camshaft", "valve"]
@@ -508,7 +430,7 @@ class SimNode(Node):
         self._last_level = level
         dyn = {"model": self.cfg["model"], "valve": self.cfg["valve"], "spacing_deg": self.cfg["spacing_deg"],
                "samples_published": self.samples_published, "blocks_published": self.blocks_published,
-               "nonfinite_rows_dropped": self.dropped_nonfinite_rows,
+               "nonfinite_rows_dropped": self.batch.dropped_nonfinite,
                # readers matched with the samples publisher (DDS endpoint matching, not the graph): the demo
                # starts the crank only when the recorder is among them, so that no first block is missed
                "samples_subscribers": self.pub_samples.get_subscription_count()}

@@ -148,6 +148,13 @@ def leaf_of(path: str, value: float | int, f: Field | None, leaves: Mapping[str,
     return leaf
 
 
+def leaves_of(data: Mapping, valve: str) -> list:
+    """[Leaf, ...] of ``valvetrains.<valve>`` of ``data`` without loading the valvetrain (the caller
+    loads it once, with its typed values: :meth:`valvetrain_twin.sim_config.SimConfig.propose`)."""
+    leaves = numeric_leaves(data, valve)
+    return [leaf_of(path, value, schema_field(data, path), leaves) for path, value in leaves.items()]
+
+
 def describe_leaves(data: Mapping, valve: str, load_valvetrain=None):
     """(valvetrain, [Leaf, ...]) for ``valvetrains.<valve>`` of ``data``: loads it once (a bad value
     raises ConfigError); each leaf's range is its schema field's."""
