@@ -76,6 +76,12 @@ def _to_bag_qos(q):
                t(q.liveliness_lease_duration), bool(q.avoid_ros_namespace_conventions))
 
 
+#: the writer thread wakes every WRITER_TICK_S to drain the queue, or at once when this much waits:
+#: woken per message (~450/s in the demo) it contended for the GIL with the executor thread (a py-spy
+#: profile of the recorder: Event.set + Condition.wait ~40 % of its samples)
+WAKE_BACKLOG_BYTES = 2_000_000
+WRITER_TICK_S = 0.05
+
 class Recorder(Node):
     """The recorder node (see module docstring). ``done`` turns True after ``duration_s`` or a write error."""
 
@@ -201,7 +207,8 @@ class Recorder(Node):
             backlog = self._q_in - self._q_out
             if backlog > self.queue_peak_bytes:
                 self.queue_peak_bytes = backlog
-            self._wake.set()
+            if backlog > WAKE_BACKLOG_BYTES:   # else the writer drains the queue at its next 50 ms tick
+                self._wake.set()
 
         return cb
 
@@ -227,7 +234,7 @@ class Recorder(Node):
                     if self._stop_writer:
                         return
                     w.maybe_flush()
-                    self._wake.wait(0.05)
+                    self._wake.wait(WRITER_TICK_S)
                     self._wake.clear()
                     continue
                 if decl is not None:
