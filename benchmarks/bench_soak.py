@@ -291,9 +291,18 @@ def run_soak(engine_s: float, time_scale: float, out_dir: Path, env: dict, spaci
                 if n != "crank_publisher" and p.poll() is not None:
                     raise RuntimeError(f"{n} died with {p.returncode}: {(out_dir / f'{n}.log').read_text()[-2000:]}")
         t_wall = time.monotonic() - t0
-        end = time.monotonic() + 3.0            # the last blocks and events
-        while time.monotonic() < end:
+        # the last blocks and events: sim_node may still be working through the crank's backlog (at x50 on
+        # a loaded machine it was 165 engine s = 3.3 s wall behind when the crank ended, and a fixed 3 s
+        # drain cut the run short): wait until the stream reaches the end or stops growing for 3 s
+        end_cap = time.monotonic() + 120.0
+        seen, quiet_since = stream.samples, time.monotonic()
+        while time.monotonic() < end_cap:
             ex.spin_once(timeout_sec=0.05)
+            if stream.samples != seen:
+                seen, quiet_since = stream.samples, time.monotonic()
+            reached = stream.t0 is not None and stream.last_t - stream.t0 >= 0.99 * duration
+            if time.monotonic() - quiet_since >= (1.0 if reached else 3.0):
+                break
     finally:
         stop_rss.set()
         for n in ("crank_publisher", "sim_node", "monitor_node", "recorder"):
