@@ -206,7 +206,7 @@ def _demo_context(monkeypatch, tmp_path, domain_id):
 
     def hook(ctx):
         seen["ctx"] = ctx
-        from valvetrain_twin.record import demo_hooks
+        from valvetrain_twin import demo_hooks
 
         seen["recorder"] = demo_hooks._recorder_process(ctx) if demo_hooks._installed.get("record") else []
         seen["specs"] = [demo.node_spec("sim_node", "sim_node", ctx.params_file)]
@@ -219,7 +219,7 @@ def _demo_context(monkeypatch, tmp_path, domain_id):
 
 
 def test_demo_environment_is_localhost_only_with_the_given_domain(monkeypatch, tmp_path):
-    from valvetrain_twin.record import demo_hooks
+    from valvetrain_twin import demo_hooks
 
     demo_hooks._installed.update(record=True, rerun="off", analyze=True, compression="zstd")
     # a hostile environment: another domain, static peers abroad, the old localhost switch

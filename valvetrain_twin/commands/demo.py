@@ -32,7 +32,7 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("--composed", action="store_true",
                    help="run sim_node and monitor_node in one process (twin_node; the monitor takes the blocks by a "
                         "direct call): less CPU on a slow machine, the same topics for the recorder and outside tools")
-    # recorder + Rerun (valvetrain_twin.record.demo_hooks)
+    # recorder + Rerun (valvetrain_twin.demo_hooks)
     p.add_argument("--no-record", dest="record", action="store_false",
                    help="do not record the run to <run folder>/bag (nor analyse it)")
     p.add_argument("--rerun", choices=("off", "spawn", "serve"), default="off",
@@ -46,7 +46,7 @@ def register(sub) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     from ..demo import run_demo
-    from ..record.demo_hooks import install
+    from ..demo_hooks import install
 
     install(record=getattr(args, "record", True), rerun=getattr(args, "rerun", "off"))
     run_demo(duration=args.duration, profile=args.profile, out_dir=args.out, time_scale=args.time_scale,

@@ -1,5 +1,7 @@
 """The recorder and the Rerun output of ``valvetrain-twin demo`` (plugged into :mod:`valvetrain_twin.demo`).
 
+It lives beside the demo it plugs into (not in ``record/``, which holds storage only).
+
 :func:`install` adds
 
 * an extra process: the ``recorder`` node writing every topic to ``<run folder>/bag`` (MCAP, zstd),
@@ -18,15 +20,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..contract import CRANK_TOPICS
+from . import demo
+from .contract import CRANK_TOPICS
+from .demo import ProcessSpec
 
 _installed: dict = {}
 
 
 def install(record: bool = True, rerun: str = "off", analyze: bool = True, compression: str = "zstd") -> None:
     """Register the hooks (idempotent: a second call replaces the settings)."""
-    from .. import demo
-
     _installed.update(record=record, rerun=rerun, analyze=analyze, compression=compression)
     if _installed.get("done"):
         return
@@ -36,8 +38,6 @@ def install(record: bool = True, rerun: str = "off", analyze: bool = True, compr
 
 
 def _recorder_process(ctx):
-    from ..demo import ProcessSpec
-
     if not _installed.get("record"):
         return []
     bag = Path(ctx.out_dir) / "bag"
@@ -59,10 +59,10 @@ def _post_run(ctx, summary: dict) -> dict | None:
         return out
     if not _installed.get("analyze"):
         return out
-    from ..analysis.bag_analysis import analyze_bag, compare_events, completeness
-    from ..analysis.report import write_report
-    from ..config import load_config
-    from .rerun_log import rrd_verify
+    from .analysis.bag_analysis import analyze_bag, compare_events, completeness
+    from .analysis.report import write_report
+    from .config import load_config
+    from .record.rerun_log import rrd_verify
 
     a = analyze_bag(bag)
     # the bag against what the publishers said they published, as this process heard it live (their
