@@ -5,7 +5,7 @@ in the same run.
 The files: ``--minutes`` of a DAQ at ``--fs`` Hz (default: 0.1 cam deg per sample at 2100 rpm =
 63 kHz) with a wrapped crank-angle channel (float32), lift, acceleration and spring force (float64)
 and an engine-speed channel at 100 Hz; the lift is the kinematic cycloidal law of
-``record/synthetic.lift_law`` (content does not matter for speed). Imported onto a 0.1 cam deg grid
+``benchmarks/_synthetic_bags.lift_law`` (content does not matter for speed). Imported onto a 0.1 cam deg grid
 (mapping config/bench/mdf4_angle_channel.yaml / an angle-channel TDMS mapping), MCAP bag.
 
 Run: nice -n 15 .venv/bin/python benchmarks/bench_import.py [--minutes 1] [--rpm 2100] [--spacing-deg 0.1]
@@ -18,15 +18,19 @@ import datetime
 import math
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # benchmarks._synthetic_bags (test fixture, not shipped)
+
 
 def make_channels(minutes, fs, rpm):
-    from valvetrain_twin.record.synthetic import lift_law
+    from benchmarks._synthetic_bags import lift_law
 
     n = int(minutes * 60 * fs)
     t = np.arange(n) / fs

@@ -22,10 +22,14 @@ import textwrap
 import time
 from pathlib import Path
 
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # benchmarks._synthetic_bags (test fixture, not shipped)
+
 CHILD = textwrap.dedent("""
     import sys, time
+    sys.path.insert(0, sys.argv[4])  # the repository: benchmarks._synthetic_bags
+    from benchmarks._synthetic_bags import twin_messages
     from valvetrain_twin.record.bag import BagWriter
-    from valvetrain_twin.record.synthetic import twin_messages
     w = BagWriter(sys.argv[1], storage=sys.argv[2], flush_period=float(sys.argv[3])).open()
     w.add_contract_topics()
     for i, (topic, t, m) in enumerate(twin_messages(rpm_start=1200, duration=600.0)):
@@ -41,8 +45,8 @@ def one(tmp: Path, storage: str, flush: float, seconds: float) -> tuple[float, i
     script = tmp / "child.py"
     script.write_text(CHILD)
     bag = tmp / f"bag_{storage}_{time.monotonic_ns()}"
-    p = subprocess.Popen([sys.executable, str(script), str(bag), storage, str(flush)], stdout=subprocess.PIPE,
-                         text=True)
+    p = subprocess.Popen([sys.executable, str(script), str(bag), storage, str(flush), str(REPO)],
+                         stdout=subprocess.PIPE, text=True)
     progress = []
     try:
         t0 = None

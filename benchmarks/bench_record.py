@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # benchmarks._synthetic_bags (test fixture, not shipped)
 
 
 def main() -> None:
@@ -25,10 +29,10 @@ def main() -> None:
     ap.add_argument("--rpm", type=float, default=2100.0)
     ap.add_argument("--spacing-deg", type=float, default=0.25)
     a = ap.parse_args()
+    from benchmarks._synthetic_bags import block_msg, sample_blocks, twin_messages
     from valvetrain_twin.analysis.bag_analysis import analyze_bag
     from valvetrain_twin.record.bag import BagWriter, typestore
     from valvetrain_twin.record.rerun_log import TwinRerun
-    from valvetrain_twin.record.synthetic import block_msg, sample_blocks, twin_messages
     from valvetrain_twin.units import engine_rpm_to_cam_rad_s
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_record_"))

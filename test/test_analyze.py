@@ -17,7 +17,7 @@ from valvetrain_twin.cli import main as cli_main
 from valvetrain_twin.contract import CHANNEL_INDEX as CI, CHANNELS, N_CHANNELS
 from valvetrain_twin.errors import BagError
 from valvetrain_twin.record.bag import BagWriter
-from valvetrain_twin.record.synthetic import string_msg, twin_messages, write_synthetic_bag
+from benchmarks._synthetic_bags import string_msg, twin_messages, write_synthetic_bag
 
 FLOAT_RPM = 1800.0
 
@@ -174,7 +174,7 @@ def test_model_against_its_own_bag_and_a_perturbed_one(tmp_path):
     """A bag made by the Stepper itself is matched to rounding; +0.1 mm on the lift shows as 0.1 mm rms."""
     from valvetrain_twin.config import default_config_path, load_config
     from valvetrain_twin.dynamics import Stepper, load_valvetrain
-    from valvetrain_twin.record.synthetic import block_msg
+    from benchmarks._synthetic_bags import block_msg
 
     cfg, _ = load_config(None)
     st = Stepper(load_valvetrain(cfg, "exhaust"), model="1dof", spacing_deg=0.5)

@@ -110,7 +110,7 @@ def test_analyze_finds_every_live_bounce_in_a_synthetic_bag(tmp_path):
     from valvetrain_twin.analysis.bag_analysis import analyze_bag
     from valvetrain_twin.contract import CHANNELS
     from valvetrain_twin.monitor import StreamMonitor
-    from valvetrain_twin.record.synthetic import block_msg, string_msg, write_synthetic_bag
+    from benchmarks._synthetic_bags import block_msg, string_msg, write_synthetic_bag
 
     t0 = 1.7e9
     rec = syn.recording(14, 2 * math.pi * 20.0, spacing_deg=0.5, t0=t0)   # 2400 rpm engine

@@ -23,7 +23,7 @@ import pytest
 
 from valvetrain_twin.analysis.bag_analysis import load_bag
 from valvetrain_twin.record.bag import BagWriter, typestore
-from valvetrain_twin.record.synthetic import twin_messages, write_synthetic_bag
+from benchmarks._synthetic_bags import twin_messages, write_synthetic_bag
 
 from test_record_bag import interrupt_sqlite_write, snapshot
 

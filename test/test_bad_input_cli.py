@@ -150,7 +150,7 @@ def _blocked_paths(tmp_path: Path) -> dict[str, Path]:
 
 
 def _bag(tmp_path: Path) -> Path:
-    from valvetrain_twin.record.synthetic import twin_messages, write_synthetic_bag
+    from benchmarks._synthetic_bags import twin_messages, write_synthetic_bag
 
     b = tmp_path / "bag"
     write_synthetic_bag(b, twin_messages(rpm_start=1200, duration=0.4))

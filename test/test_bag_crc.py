@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from valvetrain_twin.record.bag import BagReader, BagWriter, check_mcap_chunks
-from valvetrain_twin.record.synthetic import twin_messages
+from benchmarks._synthetic_bags import twin_messages
 
 
 def _write(path, compression="none", chunks=6):

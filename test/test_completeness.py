@@ -1,7 +1,7 @@
 """Nothing lost without a word (issue 10 item 5): a bag is compared with what the publishers say
 they published; crank gaps on the publisher's stamp grid, cam-angle holes of the sample blocks
 (a restart's deliberate break apart), missing events; the demo's report says it. ROS-free: the
-bags are synthetic (record/synthetic.py) with the publishers' diagnostics written into them."""
+bags are synthetic (benchmarks/_synthetic_bags.py) with the publishers' diagnostics written into them."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from valvetrain_twin.analysis.bag_analysis import (analyze_bag, completeness, lo
                                                    summary_text)
 from valvetrain_twin.contract import CHANNEL_INDEX as CI, N_CHANNELS
 from valvetrain_twin.record.bag import BagReader, BagWriter, typestore
-from valvetrain_twin.record.synthetic import string_msg, twin_messages
+from benchmarks._synthetic_bags import string_msg, twin_messages
 
 SPACING = math.radians(0.5)
 CRANK_HZ = 200.0

@@ -135,7 +135,7 @@ def _check_isolated(sb: dict, r, repo_before: set[str], outputs: list[str]) -> N
 
 
 def _bag(path: Path) -> Path:
-    from valvetrain_twin.record.synthetic import twin_messages, write_synthetic_bag
+    from benchmarks._synthetic_bags import twin_messages, write_synthetic_bag
 
     write_synthetic_bag(path, twin_messages(rpm_start=1800, duration=0.5))
     return path

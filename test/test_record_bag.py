@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 import yaml
 
+from benchmarks._synthetic_bags import twin_messages, write_synthetic_bag
 from valvetrain_twin.contract import CHANNEL_INDEX, N_CHANNELS, TOPICS
 from valvetrain_twin.errors import BagError, InputError
 from valvetrain_twin.record.bag import BagReader, BagWriter, repair_bag, scan_mcap
-from valvetrain_twin.record.synthetic import twin_messages, write_synthetic_bag
 
 PY = sys.executable
+REPO = Path(__file__).resolve().parent.parent  # the children import benchmarks._synthetic_bags from it
 
 
 @pytest.fixture(scope="module")
@@ -152,8 +153,9 @@ def test_not_a_bag(tmp_path):
 
 _KILL_CHILD = textwrap.dedent("""
     import sys, time
+    sys.path.insert(0, sys.argv[4])  # the repository: benchmarks._synthetic_bags
+    from benchmarks._synthetic_bags import twin_messages
     from valvetrain_twin.record.bag import BagWriter
-    from valvetrain_twin.record.synthetic import twin_messages
     msgs = twin_messages(rpm_start=1200, duration=600.0 if sys.argv[3] == 'long' else 2.0)
     w = BagWriter(sys.argv[1], storage=sys.argv[2], flush_period=0.5).open()
     w.add_contract_topics()
@@ -180,7 +182,7 @@ def test_hard_kill_keeps_all_but_the_last_second(tmp_path, storage):
     script = tmp_path / "child.py"
     script.write_text(_KILL_CHILD)
     bag = tmp_path / "bag"
-    p = subprocess.Popen([PY, str(script), str(bag), storage, "long"], stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen([PY, str(script), str(bag), storage, "long", str(REPO)], stdout=subprocess.PIPE, text=True)
     progress = []
     try:
         while True:
@@ -216,8 +218,9 @@ def test_clean_stop_closes_the_bag(tmp_path, sig):
     script = tmp_path / "child.py"
     script.write_text(textwrap.dedent("""
         import signal, sys, time
+        sys.path.insert(0, sys.argv[2])  # the repository: benchmarks._synthetic_bags
+        from benchmarks._synthetic_bags import twin_messages
         from valvetrain_twin.record.bag import BagWriter
-        from valvetrain_twin.record.synthetic import twin_messages
         stop = []
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda *a: stop.append(1))
@@ -229,7 +232,7 @@ def test_clean_stop_closes_the_bag(tmp_path, sig):
             time.sleep(0.0005)
         w.close(); print('closed', w.message_count, flush=True)
     """))
-    p = subprocess.Popen([PY, str(script), str(tmp_path / "bag")], stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen([PY, str(script), str(tmp_path / "bag"), str(REPO)], stdout=subprocess.PIPE, text=True)
     try:
         assert p.stdout.readline().strip() == "ready"
         p.send_signal(sig)
@@ -251,9 +254,10 @@ def test_full_disk_is_a_clear_error_and_keeps_what_was_written(tmp_path):
     script = tmp_path / "child.py"
     script.write_text(textwrap.dedent("""
         import resource, signal, sys, time
+        sys.path.insert(0, sys.argv[2])  # the repository: benchmarks._synthetic_bags
+        from benchmarks._synthetic_bags import twin_messages
         from valvetrain_twin.errors import BagError
         from valvetrain_twin.record.bag import BagWriter
-        from valvetrain_twin.record.synthetic import twin_messages
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         msgs = twin_messages(duration=5.0)
         w = BagWriter(sys.argv[1], flush_period=0.01).open(); w.add_contract_topics()
@@ -267,7 +271,7 @@ def test_full_disk_is_a_clear_error_and_keeps_what_was_written(tmp_path):
             print('ERR', e, flush=True)
             sys.exit(2)
     """))
-    p = subprocess.run([PY, str(script), str(tmp_path / "bag")], capture_output=True, text=True, timeout=60)
+    p = subprocess.run([PY, str(script), str(tmp_path / "bag"), str(REPO)], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
     assert "disk is full" in p.stdout and "messages received are on disk and kept" in p.stdout
     assert "Traceback" not in p.stderr

@@ -12,7 +12,7 @@ import pytest
 
 from valvetrain_twin.contract import CHANNEL_INDEX as CI, N_CHANNELS
 from valvetrain_twin.record.rerun_log import SERIES, Geometry, TwinRerun, rrd_verify
-from valvetrain_twin.record.synthetic import sample_blocks
+from benchmarks._synthetic_bags import sample_blocks
 
 
 def _rrd_rows(path) -> dict[str, int]:
@@ -61,7 +61,7 @@ def test_geometry_from_samples_matches_the_law():
     """Without a config the lobe comes from the recorded kinematic lift / rocker ratio."""
     blocks = np.vstack(list(sample_blocks(rpm_start=1000, duration=0.3, spacing_deg=0.5)))
     g = Geometry.from_samples(blocks, n=720, rocker_ratio=1.5)
-    from valvetrain_twin.record.synthetic import lift_law
+    from benchmarks._synthetic_bags import lift_law
 
     x, _, _ = lift_law(g.phi)
     np.testing.assert_allclose(g.lift * 1.5, x, atol=2e-5)

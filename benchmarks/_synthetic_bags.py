@@ -5,6 +5,10 @@ cycloidal valve lift (the paper's eq. 12, x = h·[φ/β − sin(2πφ/β)/(2π)]
 plus, above a chosen speed, an imposed "float" window where ``contact_lost`` is 1 — so that a bag
 with known events exists before the dynamics and monitor layers are available. It is a test
 fixture, not a model: the physics of the twin is in ``valvetrain_twin.dynamics``.
+
+Not shipped (it was ``valvetrain_twin/benchmarks/_synthetic_bags.py``; ``record/`` holds storage only). Tests
+import it as ``benchmarks._synthetic_bags`` (test/conftest.py puts the repository on ``sys.path``),
+benchmarks after ``sys.path.insert(0, REPO)`` as bench_verdicts.py does for ``benchmarks._load``.
 """
 
 from __future__ import annotations
@@ -15,9 +19,9 @@ from typing import Iterator
 
 import numpy as np
 
-from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, N_CHANNELS, channel_label
-from ..units import DEG, MM, engine_rpm_to_cam_rad_s
-from .bag import typestore
+from valvetrain_twin.contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, N_CHANNELS, channel_label
+from valvetrain_twin.record.bag import BagWriter, typestore
+from valvetrain_twin.units import DEG, MM, engine_rpm_to_cam_rad_s
 
 CI = CHANNEL_INDEX
 
@@ -147,8 +151,6 @@ def twin_messages(rpm_start: float = 600.0, rpm_end: float | None = None, durati
 
 def write_synthetic_bag(path, messages=None, **writer_kw):
     """Write ``messages`` (default :func:`twin_messages`) to a new bag; returns the BagWriter (closed)."""
-    from .bag import BagWriter
-
     msgs = twin_messages() if messages is None else messages
     with BagWriter(path, **writer_kw) as w:
         w.add_contract_topics()
