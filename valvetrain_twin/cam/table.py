@@ -14,7 +14,7 @@ cam follower; an optional header row; ``#`` starts a comment; comma, semicolon, 
 separator. Angles are camshaft angles in the twin's convention (0 = firing TDC of the cylinder,
 docs/interfaces.md). The table must start and end on the base circle (lift ~ 0).
 
-The result is a :class:`~valvetrain_twin.cam.event.ValveEvent` with a single ``measured`` segment,
+The result is a :class:`~valvetrain_twin.cam.segments.ValveEvent` with a single ``measured`` segment,
 so it is used exactly like an event built from laws (``cam``, ``valve``, ``table``).
 """
 
@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..units import DEG, MM
-from .event import Segment, ValveEvent
+from .segments import Segment, ValveEvent
 from .laws import Law
 
 #: fewest rows accepted (a quintic smoothing spline needs a handful of points per feature)
