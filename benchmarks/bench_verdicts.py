@@ -328,7 +328,7 @@ def _valvetrain(derived: dict):
     data, _ = load_config(derived.get("config_file") or None, list(derived.get("overrides") or []))
     typed = derived.get("typed_overrides") or {}
     if typed:
-        from valvetrain_twin.ros import vt_params
+        from valvetrain_twin import vt_params
 
         data = vt_params.with_values(data, typed)
     return load_valvetrain(data, valve=derived.get("valve") or "exhaust")

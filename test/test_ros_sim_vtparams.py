@@ -201,7 +201,7 @@ def test_start_override_valve_switch_and_bad_start_value(ros_env):
 def test_leaves_units_and_ranges_follow_the_loader():
     from valvetrain_twin.config import check_number
     from valvetrain_twin.errors import ConfigError
-    from valvetrain_twin.ros import vt_params
+    from valvetrain_twin import vt_params
 
     data = load_config(None)[0]
     for valve in ("exhaust", "intake"):

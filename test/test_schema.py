@@ -140,7 +140,7 @@ def test_no_inline_number_checks_left_in_the_loaders():
     for rel in ("valvetrain_twin/dynamics/params.py", "valvetrain_twin/cam/event.py"):
         text = (REPO / rel).read_text()
         assert "check_number(" not in text and "_num(" not in text, rel
-    vt_params = (REPO / "valvetrain_twin/ros/vt_params.py").read_text()
+    vt_params = (REPO / "valvetrain_twin/vt_params.py").read_text()
     assert "threading" not in vt_params and "check_number" not in vt_params
 
 
@@ -267,7 +267,7 @@ def test_an_alias_bomb_value_is_reported_bounded():
 # -------------------------------------------------------------------------------- ROS descriptors
 def test_ros_descriptor_ranges_are_the_schema_ranges(ros_env):
     pytest.importorskip("rcl_interfaces")
-    from valvetrain_twin.ros import vt_params
+    from valvetrain_twin import vt_params
 
     n = 0
     for name in SHIPPED:

@@ -11,7 +11,7 @@ table of fields and sub-sections. From these tables
   with bounded reprs only (a YAML alias bomb is never expanded);
 * the dataclass defaults come (:meth:`Section.si_default`);
 * the ROS parameter descriptors of ``sim_node`` take their ranges (:func:`field_at` in
-  ``ros/vt_params.py``);
+  ``vt_params.py``);
 * the reference ``docs/config_schema.md`` is generated (:func:`markdown`; a test keeps it equal).
 
 The tables themselves live with their loaders: :mod:`valvetrain_twin.cam.schema` (``events:``) and

@@ -4,7 +4,7 @@
 ``config_file`` (the dynamics YAML, '' = the shipped one), ``valve``, ``model``, ``spacing_deg``
 [cam deg] and ``set`` (``yaml.path=value`` overrides, as the CLI's ``--set``), plus the typed
 valvetrain parameters (one per numeric leaf of ``valvetrains.<valve>`` and the event's
-``rocker_ratio`` / ``lash_mm``, :mod:`valvetrain_twin.ros.vt_params`, named by YAML path, in the
+``rocker_ratio`` / ``lash_mm``, :mod:`valvetrain_twin.vt_params`, named by YAML path, in the
 YAML's units). Precedence: YAML < ``set`` < typed values set explicitly; a ``set`` item added or
 changed later wins over a typed value at or below its path (the later write); a new ``valve`` or
 ``config_file`` reads the section anew and drops the explicit typed values, and cannot carry typed
@@ -29,7 +29,7 @@ from .config import check_config_path, load_config
 from .dynamics import MODELS, load_valvetrain
 from .dynamics.stepper import SPACING_RANGE_DEG
 from .errors import ConfigError
-from .ros import vt_params
+from . import vt_params
 
 #: the node parameters that select the valvetrain and the dynamics (all may change at runtime)
 RECONF = ("config_file", "valve", "model", "spacing_deg", "set")

@@ -3,7 +3,7 @@
 One :class:`~valvetrain_twin.schema.Field` per YAML key, with its unit (the key's suffix), limits,
 default and description. :func:`valvetrain_twin.dynamics.params.load_valvetrain` validates with these
 tables, the dataclass defaults of :mod:`valvetrain_twin.dynamics.params` come from them, sim_node's
-typed parameters take their ranges from them (``ros/vt_params.py``) and ``docs/config_schema.md`` is
+typed parameters take their ranges from them (``vt_params.py``) and ``docs/config_schema.md`` is
 generated from them (:func:`reference`).
 ``scale`` converts the YAML value to SI. Source of the quantities: the paper's Figs 2a/2b and §3.1
 (reduced model), Wahl, "Mechanical Springs" (1963) for the springs, Johnson, "Contact Mechanics"
