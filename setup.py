@@ -56,7 +56,8 @@ setup(
         # colcon: the installed-layout test runs a real `colcon build` of this package
         "test": ["pytest>=7", "hypothesis>=6.100", "mcap>=1.1", "mcap-ros2-support>=0.5",
                  "colcon-core", "colcon-ros", "colcon-python-setup-py", "colcon-package-information",
-                 "colcon-library-path", "colcon-recursive-crawl", "catkin-pkg"],
+                 "colcon-library-path", "colcon-recursive-crawl", "catkin-pkg",
+                 "ruff"],  # test/test_lint.py runs it with ruff.toml
     },
     zip_safe=True,
     maintainer="valvetrain_twin developers",

@@ -21,7 +21,6 @@ figures still depend on the machine (timings differ up to 4x between machines of
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
 import pytest
 
 from valvetrain_twin.analysis.bag_analysis import (analyze_bag, completeness, load_bag, publisher_counts,

@@ -110,7 +110,7 @@ def test_qs_separation_speed_is_the_threshold(cfg):
     th = np.linspace(0, 2 * math.pi, 400001)
     k = vt.event.valve(th)
     open_ = k.lift > 0
-    f = lambda ww: (d["preload_n"] + d["k_rv_n_m"] * k.lift + d["m_rv_kg"] * ww ** 2 * k.acceleration)[open_].min()
+    f = lambda ww: (d["preload_n"] + d["k_rv_n_m"] * k.lift + d["m_rv_kg"] * ww ** 2 * k.acceleration)[open_].min()  # noqa: E731
     assert f(0.999 * w) > 0 > f(1.001 * w)
 
 

@@ -242,7 +242,7 @@ def _fbd(vt, model, w):
             return dict(a=(fcam - fspr - g + fseat) / m, fc=i * fcam, fs=fseat, sr=fspr, ss=fspr,
                         tq=i * fcam * xp, x=x, v=v)
 
-        rhs = lambda t, y: [y[1], forces(t, y)["a"]]
+        rhs = lambda t, y: [y[1], forces(t, y)["a"]]  # noqa: E731
         x0 = -F0 / (ks + k_seat)
         return rhs, forces, np.array([x0, 0.0])
 
@@ -334,7 +334,7 @@ def test_stepper_against_free_body_equations(dmu, model, rpm):
     sol = solve_ivp(rhs, (0.0, t[-1]), y0, method="DOP853", rtol=1e-10, atol=1e-13, t_eval=t, max_step=2e-5)
     assert sol.success
     ref = [forces(tt, yy) for tt, yy in zip(sol.t, sol.y.T)]
-    get = lambda key: np.array([r[key] for r in ref])
+    get = lambda key: np.array([r[key] for r in ref])  # noqa: E731
     lift = get("x")
     assert lift.max() > 10e-3 and (get("fs") == 0).any() and (get("fc") == 0).any()
     # measured 6 nm; a 2 % error in the follower mass or dropping the bending damping gives 0.7-2.9 µm

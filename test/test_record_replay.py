@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valvetrain_twin.contract import N_CHANNELS
 from valvetrain_twin.record.bag import BagReader
 
 pytestmark = pytest.mark.ros

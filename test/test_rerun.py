@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from valvetrain_twin.contract import CHANNEL_INDEX as CI, N_CHANNELS
+from valvetrain_twin.contract import CHANNEL_INDEX as CI
 from valvetrain_twin.record.rerun_log import SERIES, Geometry, TwinRerun, rrd_verify
 from benchmarks._synthetic_bags import sample_blocks
 

@@ -12,7 +12,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ from valvetrain_twin.cli import main
 from valvetrain_twin.config import load_config
 from valvetrain_twin.dynamics import load_valvetrain
 from valvetrain_twin.dynamics.batch import sweep
-from valvetrain_twin.errors import ConfigError, InputError
+from valvetrain_twin.errors import ConfigError
 from valvetrain_twin.studies import design_count, evaluate, generate, open_store, parse_study, run_study
 
 REPO = Path(__file__).resolve().parent.parent

@@ -148,7 +148,6 @@ def steps(rpms: Sequence[float], step_s: float, transition_s: float = 0.5) -> Sp
     s = check_number(step_s, "profile.step_s", lo=0, lo_open=True, unit="s")
     tr = check_number(transition_s, "profile.transition_s", lo=0, lo_open=True, hi=s, hi_open=True, unit="s")
     ts, out = [0.0], [ws[0]]
-    t = 0.0
     for i, w in enumerate(ws):
         t_end = (i + 1) * s
         ts.append(t_end - (tr if i + 1 < len(ws) else 0.0))
@@ -156,7 +155,6 @@ def steps(rpms: Sequence[float], step_s: float, transition_s: float = 0.5) -> Sp
         if i + 1 < len(ws):
             ts.append(t_end)
             out.append(ws[i + 1])
-        t = t_end
     return SpeedProfile(np.array(ts), np.array(out), "steps")
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import errno
 import functools
-import io
 import os
 import shutil
 import sqlite3
