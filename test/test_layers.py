@@ -50,7 +50,8 @@ ALLOWED: dict[str, set[str]] = {
     # analysis may read bags through record (record must not import analysis)
     "analysis": SHARED | {"cam", "dynamics", "monitor", "record"},
     "studies": SHARED | {"cam", "dynamics"},
-    # storage: bag.py and friends; rerun_log.py (presentation) draws the cam lift and the monitor's events
+    # storage: bag.py; rerun_log.py (presentation, to move beside the analysis) draws the cam lift and the
+    # monitor's events: drop cam and monitor here when it has moved
     "record": SHARED | {"cam", "monitor"},
     # bench data: reads files, writes bags (record), runs the model and the analysis
     "bench": SHARED | {"cam", "dynamics", "monitor", "analysis", "record"},
@@ -74,8 +75,9 @@ ALLOWED: dict[str, set[str]] = {
 }
 ROS_PACKAGES = {"ros"}   # import rclpy at module level; everything else must import without it
 
-#: module-level import cycles inside a package that are known and accepted (package __init__ re-exports;
-#: a new cycle fails test_no_new_module_cycles)
+#: module-level import cycles inside one package, known and left for later steps of issue 12 (dynamics: through
+#: the package __init__'s re-exports; studies: lazy imports between study, evaluate, optimize and designs).
+#: A new cycle fails test_no_new_module_cycles; remove an entry when its cycle is gone.
 KNOWN_MODULE_CYCLES: list[set[str]] = [
     {"valvetrain_twin.dynamics", "valvetrain_twin.dynamics.batch", "valvetrain_twin.dynamics.integrator",
      "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},

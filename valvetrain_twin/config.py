@@ -11,12 +11,13 @@ import difflib
 import math
 import os
 import reprlib
+import sys
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import yaml
 
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 
 #: the package's own config folder (source tree or installed share/ via ament layout)
 PACKAGE_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -31,7 +32,6 @@ def default_config_path(name: str = "dmu_engine.yaml") -> Path:
         candidates.append(Path(get_package_share_directory("valvetrain_twin")) / "config" / name)
     except Exception:  # noqa: BLE001 - ament index absent or package not indexed
         pass
-    import sys
 
     candidates.append(Path(sys.prefix) / "share" / "valvetrain_twin" / "config" / name)
     for c in candidates:
@@ -314,8 +314,6 @@ def check_engine_rpm(value: Any, name: str, overspeed_rpm: float | None = None) 
     """An engine speed [rpm] given on the command line: finite, at least :data:`MIN_ENGINE_RPM` and at
     most 2 x the engine's overspeed (``engine.overspeed_rpm``) when it is known, else at most
     :data:`MAX_ENGINE_RPM`. Raises InputError naming the option, the value and the limit with its reason."""
-    from .errors import InputError
-
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
         raise InputError(f"{name} {brepr(value)}: the engine speed must be a finite number > 0 rpm")
     v = float(value)

@@ -32,7 +32,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .config import check_number
+from .config import check_choice, check_number
 from .errors import ConfigError, InputError
 from .units import DEG, RPM
 
@@ -206,7 +206,6 @@ def build_profile(name: str, *, rpm: float = 600.0, low_rpm: float = 600.0, high
         if not csv_path:
             raise ConfigError("profile 'csv' needs a trace file", "set csv_path to a CSV with time_s,engine_rpm")
         return from_csv(csv_path)
-    from .config import check_choice
 
     check_choice(name, "profile", PROFILE_NAMES)
     raise AssertionError  # pragma: no cover
@@ -246,8 +245,6 @@ class Imperfections:
         for n in ("stall_at_s", "jump_at_s", "nan_at_s", "jump_deg"):
             check_number(getattr(self, n), n)
         if self.stall_mode not in ("freeze", "silent"):
-            from .config import check_choice
-
             check_choice(self.stall_mode, "stall_mode", ("freeze", "silent"))
 
 

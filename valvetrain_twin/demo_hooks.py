@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 from . import demo
+from .config import load_config
 from .contract import CRANK_TOPICS
 from .demo import ProcessSpec
 
@@ -61,7 +62,6 @@ def _post_run(ctx, summary: dict) -> dict | None:
         return out
     from .analysis.bag_analysis import analyze_bag, compare_events, completeness
     from .analysis.report import write_report
-    from .config import load_config
     from .record.rerun_log import rrd_verify
 
     a = analyze_bag(bag)

@@ -23,10 +23,12 @@ value there); the reason says which.
 
 from __future__ import annotations
 
+import io
 import math
 import re
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -263,8 +265,6 @@ def calibrate(bag_or_path, config: str, fit: list[str], overrides=None, model: s
 def write_calibrated(config: str, out: str, cal: Calibration) -> None:
     """Write ``config`` with the identifiable estimates set (comments kept where ruamel.yaml is
     installed, else a plain YAML dump), headed by a comment that says what was fitted to what."""
-    from pathlib import Path
-
     import yaml
 
     text = Path(config).read_text(encoding="utf-8")
@@ -284,7 +284,6 @@ def write_calibrated(config: str, out: str, cal: Calibration) -> None:
         for e in cal.estimates:
             if e.identifiable:
                 _set(data, e.path.split("."), float(e.value))
-        import io
 
         buf = io.StringIO()
         ry.dump(data, buf)

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import load_config
 from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_READING_CHANNELS, MAX_CRANK_BATCH, channel_label
 from ..errors import BenchDataError
 from ..units import DEG
@@ -223,7 +224,6 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
                "mapping": m.path, "spacing_deg": math.degrees(spacing), "spacing_rad": spacing,
                "channels": [n for n, _ in cols], "measured": sorted(filled)}
     if config:
-        from ..config import load_config
         from ..dynamics import derived_quantities, load_valvetrain
 
         cfg, cpath = load_config(config, overrides)

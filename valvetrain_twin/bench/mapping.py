@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+import yaml
+
 from ..config import brepr, check_keys, check_number, did_you_mean, load_yaml
 from ..contract import CHANNELS
 from ..errors import ConfigError
@@ -268,8 +270,6 @@ def load_mapping(path: str | Path) -> BenchMapping:
 def mapping_from_dict(data: dict, path: str = "<mapping>") -> BenchMapping:
     """:func:`load_mapping` of a dict (tests, scripts): written to nothing, checked the same way."""
     import tempfile
-
-    import yaml
 
     with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
         yaml.safe_dump(data, f)

@@ -12,10 +12,12 @@ from __future__ import annotations
 import csv
 import difflib
 import gc
+import importlib
 import io
 import logging
 import math
 import re
+import struct
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,8 +80,6 @@ class BenchFile:
 def _need(module: str, name: str, dist: str | None = None):
     """``module.name``, or a BenchDataError saying how to install the library (a ROS-distro install
     that skipped the pip line of the README)."""
-    import importlib
-
     try:
         return getattr(importlib.import_module(module), name)
     except ImportError:
@@ -93,8 +93,6 @@ def _check_mdf_links(path: Path) -> None:
     short (a DAQ killed while writing, a copy broken off) fails here with one line instead of
     asammdf's ``seek out of range`` deep in its parser. Layout: ASAM MDF 4.1 §4.3 (ID block, 64
     bytes) and §4.4 (HD block at 64: ``##HD``, reserved, length u64, link count u64, links u64 ...)."""
-    import struct
-
     size = path.stat().st_size
     with open(path, "rb") as f:
         head = f.read(64 + 24 + 8 * 6)

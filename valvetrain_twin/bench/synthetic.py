@@ -22,6 +22,7 @@ grid. Channels (SI inside, written in the units named in :data:`FILE_UNITS`):
 
 from __future__ import annotations
 
+import datetime
 import math
 from dataclasses import dataclass
 
@@ -115,8 +116,6 @@ def make_recording(config: str, valve: str, rpm=2000.0, duration: float = 0.5, f
 
 def write_mdf4(rec: Recording, path) -> None:
     """Write ``rec`` as ASAM MDF 4.10 with asammdf's writer: fast channels in one group, n_Mot in another."""
-    import datetime
-
     from asammdf import MDF, Signal
 
     mdf = MDF(version="4.10")

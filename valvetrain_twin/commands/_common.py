@@ -4,6 +4,7 @@ a mode where they do not apply."""
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 from typing import Iterable, Mapping
@@ -39,8 +40,6 @@ def save_figure(fig, path, option: str, dpi: int = 110) -> Path:
     """``fig.savefig(path)`` and close the figure; a write failure is an InputError naming ``option``.
     The image is rendered in memory and written with one checked write: matplotlib's own file
     writing reported success on a full disk (``--plot /dev/full``)."""
-    import io
-
     import matplotlib.pyplot as plt
 
     try:

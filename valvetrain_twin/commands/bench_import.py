@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from ..errors import InputError
 
@@ -34,8 +35,6 @@ def register(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
     from ..bench.importer import import_bench, list_channels
     from ..bench.mapping import SUFFIXES, load_mapping
     from ._dyn_common import dump_json

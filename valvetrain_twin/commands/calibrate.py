@@ -5,6 +5,7 @@ parameters to a measured bag, with confidence intervals, correlations and identi
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def register(sub) -> argparse.ArgumentParser:
@@ -35,7 +36,6 @@ def register(sub) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     from dataclasses import asdict
-    from pathlib import Path
 
     from ..bench.calibrate import calibrate, write_calibrated
     from ..errors import InputError

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import TwinError
+from ..errors import BagError, TwinError
 
 
 def register(sub) -> argparse.ArgumentParser:
@@ -24,7 +24,6 @@ def register(sub) -> argparse.ArgumentParser:
 def _preflight(args) -> None:
     """Check what can be checked before ROS starts, so that a fault is the command's one line
     (``valvetrain-twin: error: ...``) and not the node's log: the bag opens, --topics selects something."""
-    from ..errors import BagError
     from ..record.bag import BagReader
 
     reader = BagReader(args.bag)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import did_you_mean
 from ..errors import SimulationError
 from .params import Valvetrain
 
@@ -178,7 +179,6 @@ def reduced_1dof_numbers(vt: Valvetrain) -> dict:
 def build_model(vt: Valvetrain, model: str) -> LinearModel:
     """Assemble the linear system of ``model`` ("1dof", "2dof", "ohc") for valvetrain ``vt``."""
     if model not in MODELS:
-        from ..config import did_you_mean
         raise SimulationError(f"unknown model {model!r}{did_you_mean(model, MODELS)}",
                               f"choose one of: {', '.join(MODELS)}")
     if vt.is_reduced and model != "1dof":

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..config import brepr
+from ..config import brepr, check_config_path, load_config
 
 #: orders computed (the highest ``harmonic_max`` allowed is 200)
 N_ORDERS = 200
@@ -59,7 +59,6 @@ def cam_orders_from_derived(derived: Mapping[str, Any] | None, n_orders: int = N
         return None, "no valve named in the derived quantities"
     try:
         from ..cam.event import load_event
-        from ..config import check_config_path, load_config
 
         over = d.get("overrides") or []
         if not isinstance(over, list) or not all(isinstance(o, str) for o in over):

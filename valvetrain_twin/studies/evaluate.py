@@ -12,6 +12,7 @@ read no files.
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -153,8 +154,6 @@ def _run(job: dict, cfg: dict) -> dict:
 
 def worker_name() -> str:
     """Name of the Dask worker running this task, else ``local:<pid>``."""
-    import os
-
     try:
         from distributed import get_worker
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -49,7 +50,6 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
             client.close()
         return
     n = workers or cpu_count()
-    import warnings
 
     # the scheduler's HTTP server moves to a free port when another cluster holds 8787 (it says so as a warning)
     warnings.filterwarnings("ignore", message=r"Port \d+ is already in use", category=UserWarning)
