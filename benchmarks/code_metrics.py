@@ -192,7 +192,7 @@ def main(argv=None) -> int:
         print(json.dumps(m, indent=1))
         return 0
     print(f"files: {m['files']}")
-    print("package import graph (importer -> imported: number of import sites):")
+    print("package import graph (importer -> imported: number of names imported, wherever the import sits):")
     for a, bs in m["package_imports"].items():
         print(f"  {a:14s} -> " + ", ".join(f"{b} {n}" for b, n in bs.items()))
     print(f"package cycles: {m['package_cycles'] or 'none'}")
