@@ -155,8 +155,10 @@ def plot_harmonics(a: Analysis, path: Path) -> Path:
     return path
 
 
-def write_report(a: Analysis, out: Path, plots: bool = True, rrd: bool = True, config=None) -> dict[str, Path]:
-    """Write summary.txt, summary.json, the PNGs and analysis.rrd to ``out``; returns name -> path."""
+def write_report(a: Analysis, out: Path, plots: bool = True, rrd: bool = True, config=None,
+                 rrd_full: bool = False) -> dict[str, Path]:
+    """Write summary.txt, summary.json, the PNGs and analysis.rrd to ``out``; returns name -> path.
+    ``rrd_full``: every sample in the .rrd (see :func:`~valvetrain_twin.record.rerun_log.log_analysis`)."""
     out.mkdir(parents=True, exist_ok=True)
     files = {"summary.txt": out / "summary.txt", "summary.json": out / "summary.json"}
     files["summary.txt"].write_text(summary_text(a) + "\n", encoding="utf-8")
@@ -168,5 +170,5 @@ def write_report(a: Analysis, out: Path, plots: bool = True, rrd: bool = True, c
     if rrd and a.bag.samples.shape[0]:
         from ..record.rerun_log import log_analysis
 
-        files["analysis.rrd"] = log_analysis(a, out / "analysis.rrd", config=config)
+        files["analysis.rrd"] = log_analysis(a, out / "analysis.rrd", config=config, full_resolution=rrd_full)
     return files

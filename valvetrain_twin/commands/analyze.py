@@ -31,6 +31,9 @@ def register(sub) -> argparse.ArgumentParser:
                         "valvetrain/monitor_params, else the monitor's defaults")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
+    p.add_argument("--rrd-full", action="store_true",
+                   help="every sample and a 3D frame per 2° in analysis.rrd (~10x larger; default: one sample "
+                        "per ~4° of cam, full resolution around event onsets and over the last cycles)")
     add_config_args(p)
     p.set_defaults(func=run)
     return p
@@ -76,7 +79,8 @@ def run(args) -> int:
     except ConfigError:
         cfg = None  # the 3D view then draws the cam from the recorded kinematic lift
     try:
-        files = write_report(a, out, plots=not args.no_plots, rrd=not args.no_rrd, config=cfg)
+        files = write_report(a, out, plots=not args.no_plots, rrd=not args.no_rrd, config=cfg,
+                             rrd_full=args.rrd_full)
     except OSError as exc:
         raise InputError(f"--out {str(out)!r}: cannot write {exc.filename or 'the report'} ({exc.strerror or exc})",
                          "free space or choose another folder with --out") from None

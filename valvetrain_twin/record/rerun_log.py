@@ -4,18 +4,28 @@
 ``send_columns`` (one call per entity per block: millions of samples/s, against ~25k/s for one
 ``rr.log`` per sample):
 
-* timelines ``cam_angle`` (sequence, unwrapped cam angle in **millidegrees**: Rerun sequence
-  timelines are integers; 0.25° = 250) and ``time`` (duration, s since the first sample);
-* every channel as a named series with its unit (``signals/lift/valve_lift`` "valve lift [mm]",
-  ``signals/forces/contact_force`` "contact force [N]", ... display units: mm, m/s, m/s², N, N·m, rpm);
+* timelines ``time`` (duration, s since the first sample; the **main** timeline, the one the
+  blueprint opens on) and ``cam_deg`` (sequence, the unwrapped cam angle in **whole degrees**:
+  Rerun sequence timelines are integers; on it only the 3D frames and the events);
+* one entity per panel, its channels as named series with units (``signals/lift`` "valve lift [mm]"
+  + "kinematic lift [mm]", ``signals/forces`` contact/seat/spring forces [N], ``signals/torque``
+  [N·m], ``signals/speed`` engine speed [rpm], ``signals/flags/*`` contact lost / seated [0/1]);
+  every panel opens on the last ``window_s`` seconds of the run (a few whole cam revolutions), not
+  on the viewer's default zoom;
+* **size**: a person cannot see 0.25° detail over minutes of run, so the series keep every
+  ``decimate``-th sample (default: one sample per ~4° of cam, :data:`SERIES_DEG`), and the 3D one
+  frame per ``frame_deg`` (default 15°, 24 per revolution); ``keep`` masks (``log_block(b, keep=)``)
+  hold full resolution where it matters (:func:`log_analysis`: every flagged event ±1 cycle and the
+  last cycles). ``decimate=1, frame_deg=2`` is the full-resolution file (~10x larger);
 * monitor events as ``TextLog`` entries (``events``) and markers on the lift plot
-  (``signals/lift/events``);
+  (``signals/lift_events``), on both timelines;
 * a 3D view of the valvetrain at the simulated state (``valvetrain/...``): the cam lobe drawn from the
   lift law (the cam event of the config; else the recorded kinematic lift) rotating, the follower
   riding on it, the rocker tilting about its pivot, the valve moving by its *dynamic* lift and the
-  spring between head and retainer compressing with it — all as batched ``Transform3D`` columns,
-  one frame every ``frame_deg`` cam degrees;
-* a blueprint (3D view + events | lift, velocity, acceleration, forces) sent as default.
+  spring between head and retainer compressing with it — all as batched ``Transform3D`` columns;
+  the camera looks at the whole drawing (cam to valve head) from the front;
+* a blueprint (3D view, events, speed, torque | lift, velocity, acceleration, forces, flags) sent
+  as default.
 
 ``close()`` flushes and disconnects, so that the file has its footer and passes ``rerun rrd verify``.
 """
@@ -34,38 +44,64 @@ from ..contract import CHANNEL_INDEX, CHANNEL_NAMES
 CI = CHANNEL_INDEX
 TWO_PI = 2.0 * math.pi
 
-#: channel -> (entity, display name with unit, scale from SI)
-SERIES = {
-    "valve_lift": ("signals/lift/valve_lift", "valve lift [mm]", 1e3),
-    "kinematic_lift": ("signals/lift/kinematic_lift", "kinematic lift [mm]", 1e3),
-    "valve_velocity": ("signals/velocity/valve_velocity", "valve velocity [m/s]", 1.0),
-    "valve_acceleration": ("signals/acceleration/valve_acceleration", "valve acceleration [m/s²]", 1.0),
-    "contact_force": ("signals/forces/contact_force", "contact force [N]", 1.0),
-    "seat_force": ("signals/forces/seat_force", "seat force [N]", 1.0),
-    "spring_force_retainer": ("signals/forces/spring_force_retainer", "spring force, retainer [N]", 1.0),
-    "spring_force_seat": ("signals/forces/spring_force_seat", "spring force, head [N]", 1.0),
-    "drive_torque": ("signals/torque/drive_torque", "cam drive torque [N·m]", 1.0),
-    "cam_speed": ("signals/speed/engine_speed", "engine speed [rpm]", 60.0 / math.pi),  # cam rad/s -> engine rpm
-    "contact_lost": ("signals/state/contact_lost", "contact lost [1]", 1.0),
-    "seated": ("signals/state/seated", "valve seated [1]", 1.0),
+#: panel entity -> (view title, [(channel, series name with unit, scale from SI)])
+PANELS = {
+    "signals/lift": ("valve lift [mm]", [("valve_lift", "valve lift [mm]", 1e3),
+                                          ("kinematic_lift", "kinematic lift [mm]", 1e3)]),
+    "signals/velocity": ("valve velocity [m/s]", [("valve_velocity", "valve velocity [m/s]", 1.0)]),
+    "signals/acceleration": ("valve acceleration [m/s²]",
+                             [("valve_acceleration", "valve acceleration [m/s²]", 1.0)]),
+    "signals/forces": ("forces [N]", [("contact_force", "contact force [N]", 1.0),
+                                      ("seat_force", "seat force [N]", 1.0),
+                                      ("spring_force_retainer", "spring force, retainer [N]", 1.0),
+                                      ("spring_force_seat", "spring force, head [N]", 1.0)]),
+    "signals/torque": ("cam drive torque [N·m]", [("drive_torque", "cam drive torque [N·m]", 1.0)]),
+    # cam rad/s -> engine rpm (the cam turns at half the crank speed)
+    "signals/speed": ("engine speed [rpm]", [("cam_speed", "engine speed [rpm]", 60.0 / math.pi)]),
+    "signals/flags/contact_lost": ("contact lost [0/1]", [("contact_lost", "contact lost [0/1]", 1.0)]),
+    "signals/flags/seated": ("valve seated [0/1]", [("seated", "valve seated [0/1]", 1.0)]),
 }
+#: channel -> (entity, series name with unit, scale from SI), one row per channel
+SERIES = {ch: (ent, name, scale) for ent, (_t, chans) in PANELS.items() for ch, name, scale in chans}
+FLAG_COLORS = {"signals/flags/contact_lost": [230, 40, 40], "signals/flags/seated": [60, 120, 230]}
+#: default cam degrees between logged series samples (decimation; 1 = every sample)
+SERIES_DEG = 4.0
+#: engine speed is logged every SPEED_EVERY-th decimated sample (it changes slowly: ~every 10°)
+SPEED_EVERY = 3
+#: default view window [s] of the time-series panels (cursor-relative)
+WINDOW_S = 0.5
 EVENT_COLORS = {"float": [230, 40, 40], "bounce": [255, 150, 0], "resonance": [160, 60, 220],
                 "omega_ratio": [60, 120, 230]}
 
 
-def blueprint():
+def blueprint(window_s: float = WINDOW_S, eye: tuple | None = None):
+    """Default layout: every time-series panel opens on the last ``window_s`` s of the time cursor
+    (whole cam revolutions with data), the 3D view from ``eye`` = (position, look target) [m]."""
+    import rerun as rr
     import rerun.blueprint as rrb
 
+    def ts(origin, name, contents=None):
+        axis = rrb.TimeAxis(view_range=rr.TimeRange(start=rrb.TimeRangeBoundary.cursor_relative(seconds=-window_s),
+                                                    end=rrb.TimeRangeBoundary.cursor_relative()))
+        return rrb.TimeSeriesView(origin=origin, name=name, contents=contents or "$origin/**", axis_x=axis,
+                                  plot_legend=rrb.PlotLegend(corner="RightTop", visible=True))
+
+    view3d = {}
+    if eye is not None:
+        view3d["eye_controls"] = rrb.EyeControls3D(position=eye[0], look_target=eye[1], eye_up=(0.0, 1.0, 0.0))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(origin="valvetrain", name="valvetrain (3D)"),
-                         rrb.TextLogView(origin="events", name="monitor events"), row_shares=[3, 1]),
-            rrb.Vertical(rrb.TimeSeriesView(origin="signals/lift", name="lift [mm]"),
-                         rrb.TimeSeriesView(origin="signals/velocity", name="velocity [m/s]"),
-                         rrb.TimeSeriesView(origin="signals/acceleration", name="acceleration [m/s²]"),
-                         rrb.TimeSeriesView(origin="signals/forces", name="forces [N]")),
+            rrb.Vertical(rrb.Spatial3DView(origin="valvetrain", name="valvetrain (3D)", **view3d),
+                         rrb.TextLogView(origin="events", name="monitor events"),
+                         ts("signals/speed", "engine speed [rpm]"),
+                         ts("signals/torque", "cam drive torque [N·m]"), row_shares=[4, 2, 1.3, 1.3]),
+            rrb.Vertical(ts("signals", "valve lift [mm]", ["signals/lift/**", "signals/lift_events/**"]),
+                         ts("signals/velocity", "valve velocity [m/s]"),
+                         ts("signals/acceleration", "valve acceleration [m/s²]"),
+                         ts("signals/forces", "forces [N]"),
+                         ts("signals/flags", "contact lost / seated [0/1]"), row_shares=[2, 1.3, 1.5, 1.5, 1]),
             column_shares=[2, 3]),
-        rrb.TimePanel(timeline="cam_angle"),
+        rrb.TimePanel(timeline="time", play_state="paused"),
         collapse_panels=False,
     )
 
@@ -120,6 +156,16 @@ class Geometry:
     def cam_lift_at(self, theta: np.ndarray) -> np.ndarray:
         return np.interp(np.mod(theta, TWO_PI), self.phi, self.lift, period=TWO_PI)
 
+    def eye(self) -> tuple[tuple, tuple]:
+        """Camera (position, look target) [m] of the 3D view: in front (+z) of the drawing's centre, far
+        enough for the whole of it (cam lobe at full lift to valve head, and the labels) in view."""
+        r = self.r0 + float(self.lift.max())
+        x0, x1 = -r - 0.01, self.x_valve + 0.03
+        y0, y1 = self.y_head - 0.040, max(r, self.y_rocker) + 0.01
+        cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        dist = 1.4 * max(x1 - x0, y1 - y0)
+        return (cx, cy, dist), (cx, cy, 0.0)
+
     def lobe(self) -> np.ndarray:
         """Cam outline in the cam's body frame: radius r0 + lift(ψ) at body angle ψ from +y."""
         r = self.r0 + self.lift
@@ -155,13 +201,18 @@ class TwinRerun:
     geometry:
         :class:`Geometry` of the 3D view (``None``: built from the first blocks' kinematic lift).
     frame_deg:
-        cam degrees between 3D frames.
+        cam degrees between 3D frames (default 15: 24 per revolution).
+    decimate:
+        log every ``decimate``-th sample of the series (``None``: one per :data:`SERIES_DEG` cam
+        degrees at the spacing of the first block; 1: every sample).
+    window_s:
+        seconds of run the time-series panels show (behind the time cursor).
     """
 
     def __init__(self, rrd: str | Path | None = None, *, spawn: bool = False, serve: bool = False,
                  grpc_port: int = 9876, app_id: str = "valvetrain_twin", geometry: Geometry | None = None,
-                 frame_deg: float = 2.0, recording_id: str | None = None, connect_url: str | None = None,
-                 batch_samples: int = 2048):
+                 frame_deg: float = 15.0, recording_id: str | None = None, connect_url: str | None = None,
+                 batch_samples: int = 2048, decimate: int | None = None, window_s: float = WINDOW_S):
         import rerun as rr
 
         self.rr = rr
@@ -184,18 +235,25 @@ class TwinRerun:
             self.url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
         if not sinks:
             raise ValueError("TwinRerun needs an .rrd path, spawn=True, serve=True or connect_url")
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint(window_s, geometry.eye() if geometry else None))
         self.geometry = geometry
+        self.window_s = float(window_s)
+        self._eye_sent = geometry is not None
         self.frame_step = max(1e-6, math.radians(frame_deg))
+        self.decimate = None if decimate is None else max(1, int(decimate))
+        self._count = 0                      # samples sent so far (decimation phase across blocks)
+        self._flag_last: dict[str, float] = {}
         self._next_frame = None
         self._t0: float | None = None
         self._static_done = False
         self._geom_static = False
         self._pending: list[np.ndarray] = []
         self._buf: list[np.ndarray] = []
+        self._keep: list[np.ndarray] = []
         self._buf_n = 0
         self.batch_samples = int(batch_samples)
-        self.n_samples = 0
+        self.n_samples = 0                   # samples received
+        self.n_logged = 0                    # samples logged to the series
         self.n_frames = 0
         self._closed = False
         self._log_static_series()
@@ -203,9 +261,10 @@ class TwinRerun:
     # ------------------------------------------------------------------ static parts
     def _log_static_series(self):
         rr = self.rr
-        for ch, (path, name, _scale) in SERIES.items():
-            self.rec.log(path, rr.SeriesLines(names=name, widths=1.0), static=True)
-        self.rec.log("signals/lift/events", rr.SeriesPoints(names="monitor events", markers="cross", marker_sizes=6.0,
+        for ent, (_title, chans) in PANELS.items():
+            kw = {"colors": FLAG_COLORS[ent]} if ent in FLAG_COLORS else {}
+            self.rec.log(ent, rr.SeriesLines(names=[c[1] for c in chans], widths=[1.5] * len(chans), **kw), static=True)
+        self.rec.log("signals/lift_events", rr.SeriesPoints(names="monitor events", markers="cross", marker_sizes=6.0,
                                                             colors=[230, 40, 40]), static=True)
         self.rec.log("events", rr.TextDocument("Monitor events of the twin (float, bounce, resonance) with cam-angle "
                                                "range and speed."), static=True)
@@ -238,11 +297,23 @@ class TwinRerun:
         log("valvetrain/spring_base/spring/coil", rr.LineStrips3D([g.spring_helix()], radii=0.0008,
                                                                   colors=[90, 200, 90], labels="valve spring"))
         self._geom_static = True
+        if not self._eye_sent:  # geometry known only now (built from the first blocks): frame the 3D view
+            self.rec.send_blueprint(blueprint(self.window_s, g.eye()), make_active=False, make_default=True)
+            self._eye_sent = True
 
     # ------------------------------------------------------------------ logging
-    def log_block(self, block: np.ndarray, channels: Sequence[str] = CHANNEL_NAMES) -> None:
+    def _index(self, th: np.ndarray, t: np.ndarray, cam: bool = True) -> list:
+        rr = self.rr
+        idx = [rr.TimeColumn("time", duration=t - self._t0)]
+        if cam and th is not None:
+            idx.append(rr.TimeColumn("cam_deg", sequence=np.rint(np.degrees(th)).astype(np.int64)))
+        return idx
+
+    def log_block(self, block: np.ndarray, channels: Sequence[str] = CHANNEL_NAMES,
+                  keep: np.ndarray | None = None) -> None:
         """Log one sample block (n x C, contract columns unless ``channels`` says otherwise).
 
+        ``keep`` (n booleans): samples logged whatever the decimation (full resolution there).
         Blocks are gathered until ``batch_samples`` samples are waiting (~80 ms of the twin at 2100 rpm
         and 0.25°) and then sent in one ``send_columns`` per entity: the per-call cost dominates for
         small blocks. ``flush()`` / ``close()`` send what waits."""
@@ -256,6 +327,7 @@ class TwinRerun:
                     full[:, CI[n]] = b[:, j]
             b = full
         self._buf.append(b)
+        self._keep.append(np.zeros(b.shape[0], bool) if keep is None else np.asarray(keep, bool))
         self._buf_n += b.shape[0]
         if self._buf_n >= self.batch_samples:
             self._send_buffer()
@@ -264,23 +336,55 @@ class TwinRerun:
         if not self._buf:
             return
         b = self._buf[0] if len(self._buf) == 1 else np.vstack(self._buf)
-        self._buf, self._buf_n = [], 0
-        self._send(b)
+        k = self._keep[0] if len(self._keep) == 1 else np.concatenate(self._keep)
+        self._buf, self._keep, self._buf_n = [], [], 0
+        self._send(b, k)
 
-    def _send(self, b: np.ndarray) -> None:
+    def _decimation(self, th: np.ndarray) -> int:
+        if self.decimate is None:
+            d = np.abs(np.diff(th))
+            d = d[np.isfinite(d) & (d > 0)]
+            spacing = float(np.median(d)) if d.size else math.radians(SERIES_DEG)
+            self.decimate = max(1, int(round(math.radians(SERIES_DEG) / spacing)))
+        return self.decimate
+
+    def _send(self, b: np.ndarray, keep: np.ndarray) -> None:
         rr = self.rr
         th = b[:, CI["cam_angle"]]
         t = b[:, CI["time"]]
         if self._t0 is None:
             self._t0 = float(t[0]) if np.isfinite(t[0]) else 0.0
-        idx = [rr.TimeColumn("cam_angle", sequence=np.rint(np.degrees(th) * 1e3).astype(np.int64)),
-               rr.TimeColumn("time", duration=t - self._t0)]
-        for ch, (path, _name, scale) in SERIES.items():
-            col = b[:, CI[ch]]
-            if not np.isfinite(col).any():
+        n = self._decimation(th)
+        gidx = np.arange(b.shape[0]) + self._count
+        self._count += b.shape[0]
+        pick = (gidx % n == 0) | keep
+        last = np.zeros(b.shape[0], bool)
+        last[-1] = True
+        sparse = (gidx % (n * SPEED_EVERY) == 0) | last
+        s = b[pick]
+        idx_dense = self._index(s[:, CI["cam_angle"]], s[:, CI["time"]], cam=False)
+        for ent, (_title, chans) in PANELS.items():
+            if ent in FLAG_COLORS:   # 0/1 flags: the samples either side of every change (an exact step)
+                v = b[:, CI[chans[0][0]]]
+                if not np.isfinite(v).any():
+                    continue
+                v = np.where(np.isfinite(v), v, -1.0)
+                prev = np.concatenate([[self._flag_last.get(ent, np.nan)], v[:-1]])
+                ch = v != prev
+                rows = ch | np.concatenate([ch[1:], [False]]) | last
+                self._flag_last[ent] = v[-1]
+                f = b[rows]
+                self.rec.send_columns(ent, indexes=self._index(None, f[:, CI["time"]], cam=False),
+                                      columns=rr.Scalars.columns(scalars=f[:, CI[chans[0][0]]] * chans[0][2]))
                 continue
-            self.rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=col * scale))
+            rows_b, idx = (b[sparse], None) if ent == "signals/speed" else (s, idx_dense)
+            cols = np.stack([rows_b[:, CI[c]] * scale for c, _name, scale in chans], axis=1)
+            if not np.isfinite(cols).any():
+                continue
+            idx = idx or self._index(None, rows_b[:, CI["time"]], cam=False)
+            self.rec.send_columns(ent, indexes=idx, columns=rr.Scalars.columns(scalars=cols))
         self.n_samples += b.shape[0]
+        self.n_logged += s.shape[0]
         self._log_frames(b)
 
     def _log_frames(self, b: np.ndarray) -> None:
@@ -308,8 +412,7 @@ class TwinRerun:
         g = self.geometry
         f = b[pick]
         thf = f[:, CI["cam_angle"]]
-        idx = [rr.TimeColumn("cam_angle", sequence=np.rint(np.degrees(thf) * 1e3).astype(np.int64)),
-               rr.TimeColumn("time", duration=f[:, CI["time"]] - self._t0)]
+        idx = self._index(thf, f[:, CI["time"]])
         cam = g.cam_lift_at(thf)
         lift = f[:, CI["valve_lift"]]
         lift = np.where(np.isfinite(lift), lift, g.ratio * cam)
@@ -340,14 +443,14 @@ class TwinRerun:
         th = np.array([d.get("cam_start_rad") or 0.0 for d in rows], float)
         t = np.array([d.get("time_start_s") or 0.0 for d in rows], float)
         t0 = self._t0 if self._t0 is not None else float(t.min())
-        idx = [rr.TimeColumn("cam_angle", sequence=np.rint(np.degrees(th) * 1e3).astype(np.int64)),
-               rr.TimeColumn("time", duration=t - t0)]
+        idx = [rr.TimeColumn("time", duration=t - t0),
+               rr.TimeColumn("cam_deg", sequence=np.rint(np.degrees(th)).astype(np.int64))]
         text = [self._describe(d) for d in rows]
         level = ["ERROR" if d["kind"] in ("float", "bounce") else "WARN" for d in rows]
         colors = np.array([EVENT_COLORS.get(d["kind"], [200, 200, 200]) for d in rows], np.uint8)
         self.rec.send_columns("events", indexes=idx, columns=rr.TextLog.columns(text=text, level=level, color=colors))
         mark = np.array([(d.get("max_separation_m") or 0.0) * 0 + self._lift_at(d) for d in rows], float)
-        self.rec.send_columns("signals/lift/events", indexes=idx, columns=rr.Scalars.columns(scalars=mark))
+        self.rec.send_columns("signals/lift_events", indexes=idx, columns=rr.Scalars.columns(scalars=mark))
 
     def _lift_at(self, d) -> float:
         if self.geometry is None or d.get("cam_start_rad") is None:
@@ -394,8 +497,37 @@ class TwinRerun:
         self.close()
 
 
-def log_analysis(a, rrd: str | Path, config: dict | None = None, batch: int = 50_000) -> Path:
-    """The ``.rrd`` of ``analyze``: every block of the bag, the offline monitor events, the live ones."""
+def keep_mask(samples: np.ndarray, events: Iterable[Any] = (), last_cycles: int = 3,
+              margin_rad: float = TWO_PI, gap_rad: float = 20 * TWO_PI) -> np.ndarray:
+    """Samples kept at full resolution by :func:`log_analysis`: the last ``last_cycles`` cam revolutions
+    and ``margin_rad`` (one cam revolution) either side of every event *onset* — an event of a kind
+    that none of that kind precedes within ``gap_rad`` (20 cam revolutions; a float episode of 300 cycles keeps its
+    first cycles, not all 300: a person reads where it began; the rest is at the decimated rate)."""
+    th = samples[:, CI["cam_angle"]]
+    keep = np.zeros(th.size, bool)
+    if th.size == 0:
+        return keep
+    keep |= th >= np.nanmax(th) - last_cycles * TWO_PI
+    last_end: dict[str, float] = {}
+    rows = [e.to_dict() if hasattr(e, "to_dict") else dict(e) for e in events]
+    for d in sorted((d for d in rows if d.get("cam_start_rad") is not None), key=lambda d: d["cam_start_rad"]):
+        a, b = d["cam_start_rad"], d.get("cam_end_rad")
+        b = a if b is None else b
+        kind = str(d.get("kind"))
+        onset = a - last_end.get(kind, -math.inf) > gap_rad
+        last_end[kind] = max(b, last_end.get(kind, -math.inf))
+        if not onset:
+            continue
+        lo, hi = np.searchsorted(th, [a - margin_rad, b + margin_rad])  # th is the unwrapped (rising) angle
+        keep[lo:hi] = True
+    return keep
+
+
+def log_analysis(a, rrd: str | Path, config: dict | None = None, batch: int = 50_000,
+                 full_resolution: bool = False) -> Path:
+    """The ``.rrd`` of ``analyze``: the blocks of the bag (decimated, full resolution around every event
+    and over the last cycles; ``full_resolution``: every sample, a 3D frame per 2°), the offline monitor
+    events, the live ones. The panels open on the last 3 cam revolutions."""
     geom = None
     valve = (a.bag.derived or {}).get("valve", "exhaust")
     if config is not None:
@@ -406,9 +538,15 @@ def log_analysis(a, rrd: str | Path, config: dict | None = None, batch: int = 50
     if geom is None:
         geom = Geometry.from_samples(a.bag.samples)
     s = a.bag.samples
-    with TwinRerun(rrd, geometry=geom, app_id="valvetrain_twin_analyze") as tr:
+    window = WINDOW_S
+    w_end = s[-1, CI["cam_speed"]] if s.shape[0] else float("nan")
+    if np.isfinite(w_end) and w_end > 0:
+        window = float(np.clip(3 * TWO_PI / w_end, 0.05, 5.0))  # 3 cam revolutions at the final speed
+    keep = keep_mask(s, a.events) if not full_resolution else np.ones(s.shape[0], bool)
+    kw = {"decimate": 1, "frame_deg": 2.0} if full_resolution else {}
+    with TwinRerun(rrd, geometry=geom, app_id="valvetrain_twin_analyze", window_s=window, **kw) as tr:
         for i in range(0, s.shape[0], batch):  # offline: big batches (fewer, larger chunks)
-            tr.log_block(s[i:i + batch])
+            tr.log_block(s[i:i + batch], keep=keep[i:i + batch])
         tr.log_events(a.events)
         for t, level, msg in a.bag.diagnostics[:: max(1, len(a.bag.diagnostics) // 500)]:
             tr.log_status(t, level, msg)
