@@ -84,50 +84,62 @@ def dynamic_acceleration(cfg: dict, law: str, x0_mm: float, rpm: float, spacing_
     return th[m], a[m], kin[m], res.derived, res.summary()
 
 
+def dynamic_figure(cfg: dict, valve: str, cfg_path: Path, no: int, law: str, rpm: float):
+    """One of Figs 8 / 12 as a matplotlib Figure, in the style of Figs 5-7 (title "Fig. N — ...", ticks
+    every π/8, β0/2 dotted, grid, legend titled "max. cam lift"); the model parameters as a line of
+    text under the axes, clear of the curves."""
+    from .cam_figures import _LAW_LABEL, _pi_ticks, _plt
+
+    plt = _plt()
+    red = (cfg["valvetrains"][valve] or {}).get("reduced") or {}
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    d = None
+    handles = []
+    for i, (x0, col) in enumerate(zip(PAPER_X0_MM, ("C0", "C1", "C2"))):
+        th, a, kin, d, s = dynamic_acceleration(cfg, law, x0, rpm, valve=valve)
+        k = ax.plot(th, kin * 1e3, color=col, lw=0.9, ls="--", label="kinematic x'' (dashed)")[0]
+        handles.append(ax.plot(th, a * 1e3, color=col, lw=1.8,
+                               label=f"x0 = {x0:g} mm" + (" (float)" if s["float"] else ""))[0])
+        if i == 0:
+            kin_handle = k
+    span = float(th[-1]) if th.size else math.pi
+    ax.axvline(span / 2, color="0.5", lw=0.8, ls=":", gid="reference")
+    ax.axhline(0.0, color="0.3", lw=0.6, gid="reference")
+    _pi_ticks(ax, span)
+    ax.set_xlim(0, span)
+    ax.set_xlabel("cam angle φ [rad]")
+    ax.set_ylabel("x'' = a/ω² [mm/rad²]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(handles=handles + [kin_handle], title="max. cam lift", loc="best", fontsize=8)
+    ax.set_title(f"Fig. {no} — Lifting acceleration of a {_LAW_LABEL[law]} with dynamic effects\n"
+                 f"1-DOF model at {rpm:g} rpm: solid dynamic a/ω², dashed kinematic x''", fontsize=10.5)
+    w = rpm * math.pi / 60.0
+    b3 = f"b3 = {red['train_damping_n_s_per_m']:g} N·s/m, " if "train_damping_n_s_per_m" in red else ""
+    txt = (f"{cfg_path.name}, valvetrain {valve}: m_rv = {d['m_rv_kg']:.3g} kg, k_r = {d['k_r_n_m'] / 1e3:.4g} N/mm, "
+           f"k_rv = {d['k_rv_n_m'] / 1e3:.4g} N/mm, F0 = {d['preload_n']:.4g} N\n"
+           f"{b3}f = {d['f_n_hz']:.0f} Hz (eq 2), "
+           f"δ_d = (ω/Ω)² = {(w / d['omega_n_rad_s']) ** 2:.1e} (eq 9), "
+           + ("β0 = π" if abs(span - math.pi) < 1e-6 else f"event {math.degrees(span):.0f} cam deg"))
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
+    fig.text(0.01, 0.01, txt, fontsize=7, va="bottom", ha="left", color="0.25")
+    return fig
+
+
 def draw_dynamic_figures(out_dir, args=None, rpm: float | None = None, config=None) -> list[Path]:
     """Draw Figs 8 and 12 into ``out_dir``; returns the PNG paths. ``args.dpi`` is used when given, and
     ``args.config`` / ``args.overrides`` as in :func:`figure_config` (``config``: its result, if already made)."""
-    import matplotlib
+    from .cam_figures import _plt
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .cam_figures import _pi_ticks
-
+    plt = _plt()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg, valve, cfg_path = config if config is not None else figure_config(args)
     eng = cfg.get("engine") if isinstance(cfg.get("engine"), dict) else {}
     rpm = float(rpm or eng.get("rated_speed_rpm", 2100.0))
     dpi = int(getattr(args, "dpi", 120) or 120)
-    red = (cfg["valvetrains"][valve] or {}).get("reduced") or {}
     paths = []
     for no, law in FIGS:
-        fig, ax = plt.subplots(figsize=(7.5, 4.8))
-        d = None
-        for x0, col in zip(PAPER_X0_MM, ("C0", "C1", "C2")):
-            th, a, kin, d, s = dynamic_acceleration(cfg, law, x0, rpm, valve=valve)
-            ax.plot(th, kin * 1e3, color=col, lw=0.8, ls="--")
-            ax.plot(th, a * 1e3, color=col, lw=1.1, label=f"x0 = {x0:g} mm" + (" (float)" if s["float"] else ""))
-        ax.axhline(0, color="0.6", lw=0.6)
-        span = float(th[-1]) if th.size else math.pi
-        _pi_ticks(ax, span, step=math.pi / 4)
-        ax.set_xlim(0, span)
-        ax.set_xlabel("cam angle φ [rad]")
-        ax.set_ylabel("x'' [mm/rad²]")
-        ax.set_title(f"Fig {no}: {law} cam acceleration with dynamic effects (1-DOF, {rpm:g} rpm)\n"
-                     f"solid: dynamic a/ω², dashed: kinematic x''", fontsize=9)
-        w = rpm * math.pi / 60.0
-        b3 = f"b3 = {red['train_damping_n_s_per_m']:g} N·s/m, " if "train_damping_n_s_per_m" in red else ""
-        txt = (f"{cfg_path.name}, valvetrain {valve}: m_rv = {d['m_rv_kg']:.3g} kg, k_r = {d['k_r_n_m'] / 1e3:.4g} N/mm, "
-               f"k_rv = {d['k_rv_n_m'] / 1e3:.4g} N/mm, F0 = {d['preload_n']:.4g} N\n"
-               f"{b3}f = {d['f_n_hz']:.0f} Hz (eq 2), "
-               f"δ_d = (ω/Ω)² = {(w / d['omega_n_rad_s']) ** 2:.1e} (eq 9), "
-               + ("β0 = π" if abs(span - math.pi) < 1e-6 else f"event {math.degrees(span):.0f} cam deg"))
-        ax.text(0.01, 0.02, txt, transform=ax.transAxes, fontsize=7, va="bottom",
-                bbox=dict(facecolor="white", alpha=0.8, lw=0))
-        ax.legend(fontsize=8, loc="upper right")
-        fig.tight_layout()
+        fig = dynamic_figure(cfg, valve, cfg_path, no, law, rpm)
         p = out / f"fig{no:02d}_{law.replace('-', '_')}_dynamic_acceleration.png"
         fig.savefig(p, dpi=dpi)
         plt.close(fig)

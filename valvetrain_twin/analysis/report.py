@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .bag_analysis import Analysis, summary_text
 
-MAX_OVERLAID = 300
 
 
 def _mpl():
@@ -50,39 +50,95 @@ def write_json(a: Analysis, path: Path) -> Path:
     return path
 
 
-def plot_cycles(a: Analysis, path: Path) -> Path:
+#: cycles drawn one by one in cycles.png (the rest is the 5-95 % band)
+N_DRAWN = 5
+
+
+def _spans(ranges_deg, width: float = 1.0) -> list[tuple[float, float]]:
+    """Union of cam-angle ranges [deg] (mod 360) as sorted (start, end) spans on a ``width`` grid."""
+    cover = np.zeros(int(360 / width) + 1, bool)
+    for a0, a1 in ranges_deg:
+        a0, a1 = a0 % 360.0, a1 % 360.0
+        if a1 < a0:
+            cover[int(a0 / width):] = True
+            a0 = 0.0
+        cover[int(a0 / width):int(math.ceil(a1 / width)) + 1] = True
+    out, i = [], 0
+    while i < cover.size:
+        if cover[i]:
+            j = i
+            while j + 1 < cover.size and cover[j + 1]:
+                j += 1
+            out.append((i * width, min(360.0, (j + 1) * width)))
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
+def cycles_figure(a: Analysis):
+    """cycles.png: per channel the 5-95 % band and the median over all cycles, ``N_DRAWN`` cycles spread
+    over the speed range drawn and labelled by speed, the kinematic lift as a labelled reference, the
+    cam ranges with float / bounce events shaded once (the union of their ranges)."""
     plt = _mpl()
     c = a.cycles
     deg = np.degrees(c.angle)
     rows = [("valve_lift", 1e3, "valve lift [mm]"), ("valve_velocity", 1.0, "valve velocity [m/s]"),
             ("valve_acceleration", 1.0, "valve acceleration [m/s²]"), ("contact_force", 1.0, "contact force [N]")]
     n = c.index.size
-    pick = np.unique(np.linspace(0, n - 1, min(n, MAX_OVERLAID)).astype(int))
     sp = c.speed_rpm
-    finite = np.isfinite(sp)
-    lo, hi = (float(np.nanmin(sp)), float(np.nanmax(sp))) if finite.any() else (0.0, 1.0)
-    if hi <= lo:
-        hi = lo + 1.0
+    ok = np.isfinite(sp) & c.complete if c.complete.any() else np.isfinite(sp)
+    cand = np.flatnonzero(ok) if ok.any() else np.arange(n)
+    order = cand[np.argsort(sp[cand])] if ok.any() else cand
+    pick = order[np.unique(np.linspace(0, order.size - 1, min(order.size, N_DRAWN)).astype(int))]
     cmap = plt.get_cmap("viridis")
     fig, axes = plt.subplots(len(rows), 1, figsize=(10, 11), sharex=True)
+    evs = a.summary.get("events", [])
+    spans = {k: _spans([(e["cam_start_deg"], e["cam_end_deg"]) for e in evs if e["kind"] == k])
+             for k in ("float", "bounce")}
     for ax, (name, scale, label) in zip(axes, rows):
-        arr = c.data[name]
-        for i in pick:
-            col = cmap((sp[i] - lo) / (hi - lo)) if finite[i] else "0.5"
-            ax.plot(deg, arr[i] * scale, color=col, lw=0.6, alpha=0.8)
+        arr = c.data[name] * scale
+        with warnings.catch_warnings():  # all-NaN bins of a short recording
+            warnings.simplefilter("ignore", RuntimeWarning)
+            lo, med, hi = np.nanpercentile(arr, [5, 50, 95], axis=0)
+        ax.fill_between(deg, lo, hi, color="0.75", alpha=0.6, lw=0, label=f"5-95 % of {n} cycles")
+        ax.plot(deg, med, color="k", lw=1.0, label="median cycle")
+        for j, i in enumerate(pick):
+            col = cmap(j / max(1, len(pick) - 1))
+            ax.plot(deg, arr[i], color=col, lw=0.9,
+                    label=f"cycle at {sp[i]:.0f} rpm" if np.isfinite(sp[i]) else f"cycle {c.index[i]}")
+        if name == "valve_lift" and "kinematic_lift" in c.data:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                kin = np.nanmedian(c.data["kinematic_lift"], axis=0) * scale
+            ax.plot(deg, kin, color="C3", lw=1.2, ls="--", label="kinematic lift (cam law)")
+        if name == "contact_force":
+            ax.axhline(0.0, color="0.3", lw=0.6, gid="reference")
+        for kind, col in (("float", "red"), ("bounce", "orange")):
+            for k, (s0, s1) in enumerate(spans[kind]):
+                ax.axvspan(s0, s1, color=col, alpha=0.12, lw=0,
+                           label=f"{kind} events (cam range)" if k == 0 else "_nolegend_")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    for e in a.summary.get("events", [])[:200]:
-        if e["kind"] in ("float", "bounce"):
-            a0, a1 = e["cam_start_deg"], e["cam_end_deg"]
-            for ax in axes:
-                if a1 >= a0:
-                    ax.axvspan(a0, a1, color="red" if e["kind"] == "float" else "orange", alpha=0.03)
+    axes[0].legend(fontsize=7, loc="center right", ncol=2)  # the same lines in every panel: one legend
     axes[-1].set_xlabel("cam angle [deg] (0 = firing TDC)")
-    axes[-1].set_xlim(0, 360)
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
-    fig.colorbar(sm, ax=axes, label="engine speed [rpm]", shrink=0.6)
-    axes[0].set_title(f"{len(pick)} of {n} cycles overlaid, coloured by speed (float red, bounce orange)")
+    with warnings.catch_warnings():  # the x range: the valve event (lift above 1 % of its peak) ± 25°
+        warnings.simplefilter("ignore", RuntimeWarning)
+        top = np.nanmax(c.data["valve_lift"], axis=0)
+    open_ = np.flatnonzero(np.isfinite(top) & (top > 0.01 * np.nanmax(top))) if np.isfinite(top).any() else []
+    if len(open_) and open_[-1] - open_[0] < 0.8 * deg.size:
+        axes[-1].set_xlim(max(0.0, deg[open_[0]] - 25.0), min(360.0, deg[open_[-1]] + 25.0))
+    else:
+        axes[-1].set_xlim(0, 360)
+    axes[0].set_title(f"{n} cycles: band and median, {len(pick)} cycles across the speed range "
+                      f"({np.nanmin(sp):.0f}-{np.nanmax(sp):.0f} rpm)" if np.isfinite(sp).any() else f"{n} cycles")
+    fig.tight_layout()
+    return fig
+
+
+def plot_cycles(a: Analysis, path: Path) -> Path:
+    plt = _mpl()
+    fig = cycles_figure(a)
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
@@ -122,34 +178,54 @@ def plot_peaks(a: Analysis, path: Path) -> Path:
     return path
 
 
-def plot_harmonics(a: Analysis, path: Path) -> Path:
+def harmonics_figure(a: Analysis):
+    """harmonics.png: mean cam-order spectrum (the orders that meet the spring surge within the run's
+    speed range shaded) and the order x speed map with the lines k·ω = Ω (natural frequency, eq 2) and
+    k·ω = 2π f_surge (spring surge: the resonance events are about this line)."""
     plt = _mpl()
     h = a.harmonics
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.8))
+    d = a.summary.get("derived") or {}
     if h.get("orders"):
         amp = np.asarray(h["amplitude"]) * 1e3
         orders = np.asarray(h["orders"])
-        ax1.bar(orders, amp.mean(axis=0), color="C0")
-        ax1.set_xlabel("cam order [per cam revolution]")
-        ax1.set_ylabel("amplitude of a/ω² [mm/rad²]")
-        ax1.set_title("mean over complete cycles")
         sp = np.asarray(h["speed_rpm"])
+        ax1.bar(orders, amp.mean(axis=0), color="C0", label="mean amplitude over complete cycles")
+        ax1.set_xlabel("cam order k [per cam revolution]")
+        ax1.set_ylabel("amplitude of a/ω² [mm/rad²]")
+        fs = d.get("surge_hz")
+        if fs and sp.size:  # order k meets the surge when k · (rpm/120) = f_surge
+            k_lo, k_hi = 120.0 * fs / max(sp.max(), 1.0), 120.0 * fs / max(sp.min(), 1.0)
+            ax1.axvspan(k_lo, min(k_hi, orders[-1] + 0.5), color="m", alpha=0.12,
+                        label=f"orders at the spring surge {fs:.0f} Hz in {sp.min():.0f}-{sp.max():.0f} rpm")
+        ax1.set_xlim(orders[0] - 0.5, orders[-1] + 0.5)
+        ax1.legend(fontsize=8, loc="upper right")
+        ax1.grid(alpha=0.3)
         o = np.argsort(sp)
         im = ax2.pcolormesh(orders, sp[o], amp[o], shading="nearest", cmap="magma")
-        fig.colorbar(im, ax=ax2, label="mm/rad²")
-        ax2.set_xlabel("cam order")
+        fig.colorbar(im, ax=ax2, label="amplitude of a/ω² [mm/rad²]")
+        ax2.set_xlabel("cam order k [per cam revolution]")
         ax2.set_ylabel("engine speed [rpm]")
-        d = a.summary.get("derived") or {}
+        s = np.linspace(max(sp.min(), 1.0), sp.max(), 50)
         fn = d.get("f_n_hz")
-        if fn:  # order k excites Ω when k·ω = Ω: k = f_n / (cam rev/s) = 120 f_n / rpm
-            s = np.linspace(max(sp.min(), 1.0), sp.max(), 50)
-            ax2.plot(120.0 * fn / s, s, "c--", lw=1, label="k ω = Ω")
-            ax2.set_xlim(orders[0] - 0.5, orders[-1] + 0.5)
-            ax2.legend(fontsize=8)
+        if fn:
+            ax2.plot(120.0 * fn / s, s, "c--", lw=1.2, label=f"k ω = Ω (f_n {fn:.0f} Hz, eq 2)")
+        if fs:
+            ax2.plot(120.0 * fs / s, s, color="lime", ls="-", lw=1.6, label=f"k ω = 2π f_surge ({fs:.0f} Hz)")
+        ax2.set_xlim(orders[0] - 0.5, orders[-1] + 0.5)
+        ax2.set_ylim(sp.min(), sp.max())
+        if fn or fs:
+            ax2.legend(fontsize=8, loc="upper right")
     else:
         ax1.text(0.5, 0.5, "no complete cycle", ha="center", transform=ax1.transAxes)
     fig.suptitle("cam-harmonic orders of the valve acceleration")
     fig.tight_layout()
+    return fig
+
+
+def plot_harmonics(a: Analysis, path: Path) -> Path:
+    plt = _mpl()
+    fig = harmonics_figure(a)
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path

@@ -39,7 +39,9 @@ def register(sub) -> argparse.ArgumentParser:
     return p
 
 
-def plot_sweep(path, res: dict, title: str) -> None:
+def sweep_figure(res: dict, title: str, rated_rpm: float | None = None, overspeed_rpm: float | None = None):
+    """The figure of ``sweep --plot``: one unit per axis (twin axes labelled on both sides), every line
+    in a legend, the separation speeds (dynamic, quasi-static) and rated / overspeed marked."""
     import matplotlib
 
     from ..dynamics.batch import BOUNCE_MIN_HEIGHT_M
@@ -48,31 +50,61 @@ def plot_sweep(path, res: dict, title: str) -> None:
     import matplotlib.pyplot as plt
 
     r = res["results"]
-    rpm = np.array(res["rpm"])
-    fig, ax = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
-    ax[0].plot(rpm, [x["peak_acceleration_m_s2"] for x in r])
+    rpm = np.array(res["rpm"], float)
+    get = lambda k: np.array([np.nan if x.get(k) is None else x[k] for x in r], float)  # noqa: E731
+    fig, ax = plt.subplots(5, 1, figsize=(8.5, 12), sharex=True)
+    ax[0].plot(rpm, get("peak_acceleration_m_s2"), "C0.-", ms=3, label="peak |a|")
     ax[0].set_ylabel("peak |a| [m/s²]")
-    ax[1].plot(rpm, [x["min_contact_force_n"] for x in r])
-    ax[1].set_ylabel("min contact force\nwhile open [N]")
-    fl = [x["float_total_cam_deg"] for x in r]
+    ax[1].plot(rpm, get("min_contact_force_n"), "C0.-", ms=3, label="min contact force while open")
+    ax[1].axhline(0.0, color="0.3", lw=0.6, gid="reference")
+    ax[1].set_ylabel("contact force [N]")
     axf = ax[1].twinx()
-    axf.bar(rpm, fl, width=(rpm[1] - rpm[0]) if len(rpm) > 1 else 1.0, color="r", alpha=0.3)
+    width = (rpm[1] - rpm[0]) * 0.8 if len(rpm) > 1 else 1.0
+    axf.bar(rpm, get("float_total_cam_deg"), width=width, color="r", alpha=0.3, label="float (right)")
     axf.set_ylabel("float [cam deg / cycle]", color="r")
-    ax[2].plot(rpm, [x["seating_velocity_m_s"] for x in r], label="seating velocity [m/s]")
-    ax[2].plot(rpm, [x["bounces_per_cycle"] for x in r], label=f"bounces (>= {BOUNCE_MIN_HEIGHT_M * 1e6:g} µm) / cycle")
-    ax[2].legend(fontsize=8)
-    ax[3].plot(rpm, [x["surge_amplitude_n"] for x in r], label="surge amplitude [N]")
-    ax[3].plot(rpm, [x["peak_drive_torque_n_m"] for x in r], label="peak drive torque [N·m]")
-    ax[3].legend(fontsize=8)
-    ax[3].set_xlabel("engine speed [rpm]")
+    ax[2].plot(rpm, get("seating_velocity_m_s"), "C0.-", ms=3, label="seating velocity")
+    ax[2].set_ylabel("seating velocity [m/s]")
+    axb = ax[2].twinx()
+    axb.plot(rpm, get("bounces_per_cycle"), "C1s--", ms=3,
+             label=f"bounces ≥ {BOUNCE_MIN_HEIGHT_M * 1e6:g} µm (right)")
+    axb.set_ylabel("bounces per cycle [1]", color="C1")
+    ax[3].plot(rpm, get("surge_amplitude_n"), "C0.-", ms=3, label="spring surge amplitude")
+    ax[3].set_ylabel("surge amplitude [N]")
+    ax[4].plot(rpm, get("peak_drive_torque_n_m"), "C0.-", ms=3, label="peak cam drive torque")
+    ax[4].set_ylabel("drive torque [N·m]")
+    ax[4].set_xlabel("engine speed [rpm]")
+    marks = []
+    if res.get("dynamic_separation_speed_rpm"):
+        marks.append((res["dynamic_separation_speed_rpm"], dict(color="r", lw=0.9, ls="--"),
+                      f"separation (dynamic) {res['dynamic_separation_speed_rpm']:.0f} rpm"))
+    qs = res.get("qs_separation_speed_rpm")
+    if qs is not None and math.isfinite(qs) and qs <= rpm.max():
+        marks.append((qs, dict(color="k", lw=0.9, ls=":"), f"separation (quasi-static) {qs:.0f} rpm"))
+    if rated_rpm:
+        marks.append((rated_rpm, dict(color="g", lw=1.2, ls="-", alpha=0.6), f"rated {rated_rpm:g} rpm"))
+    if overspeed_rpm:
+        marks.append((overspeed_rpm, dict(color="m", lw=1.2, ls="-.", alpha=0.7), f"overspeed {overspeed_rpm:g} rpm"))
     for a in ax:
-        if res["dynamic_separation_speed_rpm"]:
-            a.axvline(res["dynamic_separation_speed_rpm"], color="r", lw=0.8, ls="--")
-        if math.isfinite(res["qs_separation_speed_rpm"]) and res["qs_separation_speed_rpm"] <= rpm.max():
-            a.axvline(res["qs_separation_speed_rpm"], color="k", lw=0.8, ls=":")
+        for x, style, lab in marks:
+            a.axvline(x, label=lab, **style)
+    for a, tw in ((ax[0], None), (ax[1], axf), (ax[2], axb), (ax[3], None), (ax[4], None)):
+        h, lab = a.get_legend_handles_labels()
+        if tw is not None:
+            h2, l2 = tw.get_legend_handles_labels()
+            h, lab = h + h2, lab + l2
+        if a is not ax[0]:  # the speed marks are listed once, in the top panel
+            keep = [i for i, t in enumerate(lab) if t not in {m[2] for m in marks}]
+            h, lab = [h[i] for i in keep], [lab[i] for i in keep]
+        a.legend(h, lab, fontsize=7.5, loc="upper left")
+        a.grid(alpha=0.3)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    save_figure(fig, path, "--plot")
+    return fig
+
+
+def plot_sweep(path, res: dict, title: str, rated_rpm: float | None = None,
+               overspeed_rpm: float | None = None) -> None:
+    save_figure(sweep_figure(res, title, rated_rpm, overspeed_rpm), path, "--plot")
 
 
 def run(args) -> int:
@@ -98,7 +130,8 @@ def run(args) -> int:
     res["wall_s"] = wall
     res["simulated_s"] = sim_time
     if args.plot:
-        plot_sweep(args.plot, res, f"{vt.name} valvetrain, {args.model}, sweep {args.rpm_from:g}-{args.rpm_to:g} rpm")
+        plot_sweep(args.plot, res, f"{vt.name} valvetrain, {args.model}, sweep {args.rpm_from:g}-{args.rpm_to:g} rpm",
+                   rated_rpm=vt.engine.get("rated_speed_rpm"), overspeed_rpm=vt.engine.get("overspeed_rpm"))
     if args.json:
         dump_json({"config": str(path), **res})
         return 0
