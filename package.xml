@@ -25,12 +25,19 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- not in rosdep's base keys on every distro: installed by pip from constraints.txt -->
-  <!-- rosbags, rerun-sdk, numba, asammdf (MDF4 bench files), npTDMS (TDMS bench files); dask, distributed,
-       xarray, zarr, optuna (design studies) -->
+  <exec_depend>python3-numba</exec_depend>
+  <!-- rosdep key of rosdistro's python.yaml that installs rosbags by pip -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- no rosdep key in rosdistro's python.yaml (checked against ros/rosdistro rosdep/python.yaml): install
+       them by pip with the tested pins, `pip install -c constraints.txt rerun-sdk asammdf npTDMS dask
+       distributed xarray zarr optuna` (docs/usage.md, "The ROS way"):
+       rerun-sdk (Rerun views), asammdf (MDF4 bench files), npTDMS (TDMS bench files);
+       dask, distributed, xarray, zarr, optuna (design studies) -->
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>ament_copyright</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- the benchmarks and two tests measure node processes with psutil; the twin itself does not use it -->
+  <test_depend>python3-psutil</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

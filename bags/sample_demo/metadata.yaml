@@ -16,7 +16,7 @@ rosbag2_bagfile_information:
   message_count: 3439
   relative_file_paths:
   - bag_0.mcap
-  ros_distro: rosbags
+  ros_distro: kilted
   starting_time:
     nanoseconds_since_epoch: 1797194910362955546
   storage_identifier: mcap

@@ -434,7 +434,9 @@ def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: 
 
     stop = Shutdown().install()
     use_twin_dds_profile()
-    argv = args if args is not None else sys.argv
+    argv = list(args if args is not None else sys.argv)
+    if "--log-file-name" not in argv:  # rcl's file log <name>_<pid>_<ms>.log, not python3_<pid>_<ms>.log
+        argv += ["--ros-args", "--log-file-name", name]
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - RCLError: a malformed --params-file or --ros-args

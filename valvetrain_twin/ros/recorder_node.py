@@ -328,6 +328,12 @@ class Recorder(Node):
         try:
             if not w.closed:
                 w.close(custom_data={"recorder_stats": json.dumps(st, sort_keys=True)})
+                from ..record.bag_meta import set_ros_distro
+
+                try:
+                    set_ros_distro(w.path)  # the distro in use, not rosbags' "rosbags"
+                except OSError as exc:
+                    print(f"[recorder] metadata.yaml keeps ros_distro 'rosbags': {exc}", file=sys.stderr, flush=True)
         except BagError as exc:
             self._fail(exc)
             return

@@ -38,15 +38,18 @@ class Replay(Node):
             self.get_logger().warning(w)
         spec = {t.name: t for t in TOPICS}
         self.pubs = {}
+        skipped: dict[str, str] = {}
         for name, ti in self.reader.topics.items():
             rel = name.lstrip("/")
             if topics and rel not in topics and name not in topics:
+                skipped[name] = "not in --topics"
                 continue
             short = next((k for k in spec if rel == k or rel.endswith("/" + k)), None)
             try:
                 cls = msg_class(ti.msgtype)
             except (ImportError, AttributeError, ValueError):
                 self.get_logger().warning(f"topic {name!r}: type {ti.msgtype!r} not importable: skipped")
+                skipped[name] = f"type {ti.msgtype} not importable"
                 continue
             qos = qos_profile(spec[short].qos) if short else qos_profile("sensor")
             self.pubs[name] = self.create_publisher(cls, rel, qos)
@@ -62,8 +65,11 @@ class Replay(Node):
         self.done = self._next is None
         self.exit_code = 0
         self.create_timer(0.001, self._tick)
-        print(f"[replay] {bag}: {self.reader.message_count} messages on {len(self.pubs)} topics at rate {self.rate:g}",
-              flush=True)
+        from ..record.bag_meta import replay_plan
+
+        counts = {n: int(getattr(ti, "count", 0) or 0) for n, ti in self.reader.topics.items()}
+        self.planned = sum(counts[n] for n in self.pubs)
+        print(f"[replay] {bag}: {replay_plan(counts, list(self.pubs), skipped)}, at rate {self.rate:g}", flush=True)
 
     def _tick(self):
         if self.done:
@@ -86,7 +92,10 @@ class Replay(Node):
             self.count += 1
             self._next = next(self._it, None)
         if self._next is None:
-            print(f"[replay] done: {self.count} messages in {time.monotonic() - self.t0_wall:.2f} s", flush=True)
+            from ..record.bag_meta import replay_done
+
+            print(f"[replay] {replay_done(self.count, self.planned)} in {time.monotonic() - self.t0_wall:.2f} s",
+                  flush=True)
             self.done = True
 
 
