@@ -171,3 +171,22 @@ def test_serve_grpc_sink_and_clean_close(tmp_path):
     tr.close()
     ok, text = rrd_verify(tmp_path / "x.rrd")
     assert ok, text
+
+
+def test_only_the_run_timelines(tmp_path):
+    """No wall-clock log_time/log_tick timelines (status lines are columns too): the recording's time
+    range is the run's, from `time`."""
+    from rerun.chunk import RrdReader
+
+    blocks = list(sample_blocks(rpm_start=1200, duration=0.2, spacing_deg=0.5, block_samples=300))
+    with TwinRerun(tmp_path / "s.rrd") as tr:
+        for b in blocks:
+            tr.log_block(b)
+        tr.log_status(0.1, "OK", "running")
+    names = set()
+    for c in RrdReader(tmp_path / "s.rrd").stream():
+        if not c.is_static:
+            names |= set(c.timeline_names)
+    assert names == {"time", "cam_deg"}, names
+    t, v, _ = _entity(tmp_path / "s.rrd", "/events/status")
+    assert v == [["running"]]

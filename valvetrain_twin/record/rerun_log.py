@@ -468,9 +468,12 @@ class TwinRerun:
                     f"{d.get('cam_end_deg', float('nan')):.1f} deg, {d.get('speed_rpm', float('nan')):.0f} rpm")
 
     def log_status(self, t: float, level: str, message: str) -> None:
+        """A diagnostics status line at time ``t`` [s] (sent as a column: no wall-clock ``log_time``
+        timeline, whose span — the milliseconds of writing the file — the viewer would show)."""
         rr = self.rr
-        self.rec.set_time("time", duration=t - (self._t0 or t))
-        self.rec.log("events/status", rr.TextLog(message, level={"OK": "INFO", "STALE": "WARN"}.get(level, level)))
+        self.rec.send_columns("events/status", indexes=[rr.TimeColumn("time", duration=[t - (self._t0 or t)])],
+                              columns=rr.TextLog.columns(text=[message],
+                                                         level=[{"OK": "INFO", "STALE": "WARN"}.get(level, level)]))
 
     def flush(self) -> None:
         self._send_buffer()
