@@ -75,8 +75,9 @@ EVENT_COLORS = {"float": [230, 40, 40], "bounce": [255, 150, 0], "resonance": [1
 
 
 def blueprint(window_s: float = WINDOW_S, eye: tuple | None = None):
-    """Default layout: every time-series panel opens on the last ``window_s`` s of the time cursor
-    (whole cam revolutions with data), the 3D view from ``eye`` = (position, look target) [m]."""
+    """Default layout: the time cursor follows the newest data (the end of a file), every time-series
+    panel opens on the last ``window_s`` s behind it (whole cam revolutions with data), the 3D view
+    from ``eye`` = (position, look target) [m]."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -95,13 +96,13 @@ def blueprint(window_s: float = WINDOW_S, eye: tuple | None = None):
                          rrb.TextLogView(origin="events", name="monitor events"),
                          ts("signals/speed", "engine speed [rpm]"),
                          ts("signals/torque", "cam drive torque [N·m]"), row_shares=[4, 2, 1.3, 1.3]),
-            rrb.Vertical(ts("signals", "valve lift [mm]", ["signals/lift/**", "signals/lift_events/**"]),
+            rrb.Vertical(ts("signals", "valve lift [mm]", ["/signals/lift/**", "/signals/lift_events/**"]),
                          ts("signals/velocity", "valve velocity [m/s]"),
                          ts("signals/acceleration", "valve acceleration [m/s²]"),
                          ts("signals/forces", "forces [N]"),
                          ts("signals/flags", "contact lost / seated [0/1]"), row_shares=[2, 1.3, 1.5, 1.5, 1]),
             column_shares=[2, 3]),
-        rrb.TimePanel(timeline="time", play_state="paused"),
+        rrb.TimePanel(timeline="time", play_state="following"),  # cursor at the newest data
         collapse_panels=False,
     )
 
