@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-TWO = 2 * np.pi
-
+from benchmarks._synthetic_bags import sample_blocks
 from valvetrain_twin.contract import CHANNEL_INDEX as CI, N_CHANNELS
 from valvetrain_twin.record.rerun_log import FLAG_COLORS, PANELS, Geometry, TwinRerun, keep_mask, rrd_verify
-from benchmarks._synthetic_bags import sample_blocks
+
+TWO = 2 * np.pi
 
 
 def _entity(path, entity):

@@ -764,7 +764,7 @@ def _summary(ctx: DemoContext, listener: _Listener | None, codes: dict, wall: fl
         "diagnostics_worst_status": listener.diag_worst_msg if listener else {},
         "monitor_params": listener.monitor_params if listener else {},
         # what the publishers say they published (their own diagnostics, heard live) against what this
-        # process heard; the recorder's bag is compared with the same counts (record/demo_hooks.py)
+        # process heard; the recorder's bag is compared with the same counts (demo_hooks.py)
         "published": _published(listener),
         "heard_live": {"samples": listener.samples if listener else 0, "blocks": listener.blocks if listener else 0,
                        "events": sum(1 for e in (listener.events if listener else []) if e.get("kind") != "restart"),

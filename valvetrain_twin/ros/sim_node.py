@@ -71,7 +71,7 @@ from ..errors import ConfigError, TwinError
 from ..live_sim import TRACK_TAU_S, LiveSim
 from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
-from . import vt_params
+from .. import vt_params
 from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, run_node, sec_to_stamp, \
     stamp_to_sec
 
