@@ -20,8 +20,9 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
-def bench_blocks(tmp_path_factory):
-    from valvetrain_twin.analysis.bag_analysis import load_bag
+def bench_bag(tmp_path_factory):
+    """A bag made by the bench import of a TDMS file (npTDMS writer, the 1dof paper model + noise,
+    encoder with jitter and a missing tooth)."""
     from valvetrain_twin.bench import synthetic as sy
     from valvetrain_twin.bench.importer import import_bench
     from valvetrain_twin.bench.mapping import mapping_from_dict
@@ -34,7 +35,14 @@ def bench_blocks(tmp_path_factory):
     m["valve"] = "paper"
     m["angle"]["encoder"]["reference_crank_deg"] = rec.first_index_crank_deg
     import_bench(d / "run.tdms", mapping_from_dict(m), d / "bag")
-    return list(load_bag(d / "bag").block_arrays())
+    return d / "bag"
+
+
+@pytest.fixture(scope="module")
+def bench_blocks(bench_bag):
+    from valvetrain_twin.analysis.bag_analysis import load_bag
+
+    return list(load_bag(bench_bag).block_arrays())
 
 
 def _run(ros_env, repo, tmp_path, blocks, warn_mm):
@@ -98,3 +106,55 @@ def test_monitor_node_bench_mode_reports_the_lift_deviation_per_cycle(ros_env, r
     seen = _run(ros_env, repo, tmp_path, bench_blocks, 0.001)
     level, msg, _values = seen[-1]
     assert level == "WARN" and "> 0.001 mm" in msg and math.isfinite(float(msg.split("max ")[1].split(" mm")[0]))
+
+
+def test_replay_of_an_imported_bench_bag_into_a_live_bench_monitor(ros_env, repo, tmp_path, bench_bag, bench_blocks):
+    """End to end, the way a bench engineer does it: `valvetrain-twin import` made the bag (fixture),
+    `valvetrain-twin replay` publishes it (a real process), a real monitor_node in bench mode compares
+    the measured lift with the model per cycle: OK within the noise, cycles counted."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from valvetrain_twin.ros.common import level_name, make_executor, qos_profile, spin_until
+
+    log = open(tmp_path / "monitor_replay.log", "w")  # noqa: SIM115
+    mon = subprocess.Popen([sys.executable, "-m", "valvetrain_twin.ros.monitor_node", "--ros-args",
+                            "-p", f"bench_config_file:={repo / 'config' / 'paper_fig2b.yaml'}",
+                            "-p", "bench_lift_warn_mm:=0.05"], env=ros_env, stdout=log,
+                           stderr=subprocess.STDOUT, cwd=str(repo))
+    seen = []
+    rclpy.init()
+    try:
+        node = rclpy.create_node("bench_replay_harness")
+
+        def on_diag(msg):
+            for st in msg.status:
+                if st.name.endswith("bench vs model"):
+                    seen.append((level_name(st.level), st.message, {kv.key: kv.value for kv in st.values}))
+
+        node.create_subscription(DiagnosticArray, "diagnostics", on_diag, qos_profile("diagnostics"))
+        ex = make_executor()
+        ex.add_node(node)
+        assert spin_until(ex, lambda: bool(seen), timeout=60.0, period=0.02), (tmp_path / "monitor_replay.log").read_text()
+        rep = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "replay", str(bench_bag), "--rate", "0.5",
+                              "--wait-subscribers", "1", "--topics", "valvetrain/samples"],
+                             env=ros_env, capture_output=True, text=True, timeout=120, cwd=str(repo))
+        assert rep.returncode == 0, rep.stdout + rep.stderr
+        want = len(bench_blocks) // 12 - 2
+        ok = spin_until(ex, lambda: seen and int(seen[-1][2]["cycles compared"]) >= want, timeout=20.0, period=0.02)
+        assert ok, (seen[-1:], rep.stdout, (tmp_path / "monitor_replay.log").read_text())
+        level, msg, values = seen[-1]
+        assert level == "OK", msg
+        assert float(values["last cycle lift max [mm]"]) < 0.02
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+        if mon.poll() is None:
+            mon.send_signal(signal.SIGTERM)
+            try:
+                mon.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                mon.kill()
+        log.close()
