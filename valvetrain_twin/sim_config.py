@@ -26,7 +26,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from .config import check_config_path, load_config
-from .dynamics import MODELS, load_valvetrain
+from .dynamics import load_valvetrain
+from .dynamics.models import model_names
 from .dynamics.stepper import SPACING_RANGE_DEG
 from .errors import ConfigError
 from . import vt_params
@@ -121,8 +122,8 @@ class SimConfig:
 
 
 def check_model(model: str) -> None:
-    if model not in MODELS:
-        raise ConfigError(f"model {model!r} unknown: choose one of {', '.join(MODELS)}")
+    if model not in model_names():
+        raise ConfigError(f"model {model!r} unknown: choose one of {', '.join(model_names())}")
 
 
 def check_spacing(sp: float) -> None:

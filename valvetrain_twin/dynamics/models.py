@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -32,6 +33,8 @@ from ..config import did_you_mean
 from ..errors import SimulationError
 from .params import Valvetrain
 
+#: the built-in models' names, in help order (the registry below holds them and any registered later:
+#: check a name with :func:`model_names`, which sees both)
 MODELS = ("1dof", "2dof", "ohc")
 N_IN = 4        # inputs: x_c, xdot_c, gas, 1
 # output functionals (rows of LinearModel.out): valve lift, valve velocity, spring force retainer end, seat end
@@ -176,73 +179,122 @@ def reduced_1dof_numbers(vt: Valvetrain) -> dict:
                 c_v=spring_alpha(vt) * vt.spring_rate, k_seat=vt.seat_stiffness, c_seat=vt.seat_damping)
 
 
+@dataclass(frozen=True)
+class ModelSpec:
+    """One valvetrain model of the registry: ``build(vt) -> LinearModel`` assembles its linear system
+    (M, C, K, the input and contact functionals, the outputs); ``full_geometry``: it needs the full
+    valvetrain (not the reduced form of ``valvetrains.<v>.reduced``); ``description`` for help texts.
+    Everything downstream (Stepper, kernels, sweep, sim_node, the monitor) works on the LinearModel,
+    so a new model is one builder and one :func:`register_model` call."""
+
+    name: str
+    build: Callable[[Valvetrain], "LinearModel"]
+    full_geometry: bool
+    description: str
+
+
+REGISTRY: dict[str, ModelSpec] = {}
+
+
+def register_model(spec: ModelSpec) -> ModelSpec:
+    """Add a model to the registry (a name may be registered once)."""
+    if spec.name in REGISTRY:
+        raise ValueError(f"model {spec.name!r} is registered already")
+    REGISTRY[spec.name] = spec
+    return spec
+
+
+def model_names() -> tuple[str, ...]:
+    """Every registered model's name, in registration order."""
+    return tuple(REGISTRY)
+
+
 def build_model(vt: Valvetrain, model: str) -> LinearModel:
-    """Assemble the linear system of ``model`` ("1dof", "2dof", "ohc") for valvetrain ``vt``."""
-    if model not in MODELS:
-        raise SimulationError(f"unknown model {model!r}{did_you_mean(model, MODELS)}",
-                              f"choose one of: {', '.join(MODELS)}")
-    if vt.is_reduced and model != "1dof":
+    """Assemble the linear system of ``model`` (a registered name: "1dof", "2dof", "ohc", ...) for
+    valvetrain ``vt``."""
+    spec = REGISTRY.get(model)
+    if spec is None:
+        names = model_names()
+        raise SimulationError(f"unknown model {model!r}{did_you_mean(model, names)}",
+                              f"choose one of: {', '.join(names)}")
+    if vt.is_reduced and spec.full_geometry:
         raise SimulationError(f"model {model!r} needs the full valvetrain geometry, but valvetrains.{vt.name} "
                               f"is a reduced model", "use --model 1dof or give the full geometry")
+    return spec.build(vt)
+
+
+def _build_1dof(vt: Valvetrain) -> LinearModel:
+    """The reduced single-mass model (paper eqs 1–7: reduced mass and stiffness, Fig. 2b)."""
     i = vt.rocker_ratio
     lash = vt.lash
-    if model == "1dof":
-        r = reduced_1dof_numbers(vt)
-        n = 1
-        M = np.array([[r["m_rv"]]])
-        K = np.array([[r["k_rv"]]])
-        C = np.array([[r["c_v"]]])
-        F = np.zeros((n, N_IN))
-        F[0, 2] = -1.0
-        F[0, 3] = -r["preload"]
-        ca = np.array([[-1.0], [-1.0]])
-        calpha = np.array([i, 0.0])
-        cbeta = np.array([-lash, 0.0])
-        ck = np.array([r["k_r"], r["k_seat"]])
-        cc = np.array([r["c_r"], r["c_seat"]])
-        out = np.zeros((4, 2 * n + N_IN))
-        out[OUT_LIFT, 0] = 1.0
-        out[OUT_VEL, 1] = 1.0
-        for row in (OUT_SPR_RET, OUT_SPR_SEAT):
-            out[row, 0] = r["k_rv"]
-            out[row, 1] = r["c_v"]
-            out[row, 2 * n + 3] = r["preload"]
-        return LinearModel("1dof", ["valve"], M, C, K, F, ca, calpha, cbeta, ck, cc, out, 0, i)
+    r = reduced_1dof_numbers(vt)
+    n = 1
+    M = np.array([[r["m_rv"]]])
+    K = np.array([[r["k_rv"]]])
+    C = np.array([[r["c_v"]]])
+    F = np.zeros((n, N_IN))
+    F[0, 2] = -1.0
+    F[0, 3] = -r["preload"]
+    ca = np.array([[-1.0], [-1.0]])
+    calpha = np.array([i, 0.0])
+    cbeta = np.array([-lash, 0.0])
+    ck = np.array([r["k_r"], r["k_seat"]])
+    cc = np.array([r["c_r"], r["c_seat"]])
+    out = np.zeros((4, 2 * n + N_IN))
+    out[OUT_LIFT, 0] = 1.0
+    out[OUT_VEL, 1] = 1.0
+    for row in (OUT_SPR_RET, OUT_SPR_SEAT):
+        out[row, 0] = r["k_rv"]
+        out[row, 1] = r["c_v"]
+        out[row, 2 * n + 3] = r["preload"]
+    return LinearModel("1dof", ["valve"], M, C, K, F, ca, calpha, cbeta, ck, cc, out, 0, i)
 
+
+def _build_2dof(vt: Valvetrain) -> LinearModel:
+    """Follower side and valve side joined by the rocker/stem stiffness (two masses)."""
+    i = vt.rocker_ratio
+    lv = vt.rocker.valve_arm
+    lash = vt.lash
+    alpha_s = spring_alpha(vt)
+    k_s = vt.spring_rate
+    F0 = vt.preload
+    n = 2
+    m1 = vt.rocker.inertia / lv ** 2 + vt.follower_mass / i ** 2
+    m2 = vt.valve_mass + vt.retainer_mass + vt.spring_mass / 3.0
+    kc, ccam = series_kelvin_voigt((vt.contact_stiffness / i ** 2, vt.contact_damping / i ** 2),
+                                   (vt.camshaft.bending_stiffness / i ** 2, vt.camshaft.bending_damping / i ** 2))
+    k12 = _series(vt.rocker.stiffness, vt.stem_stiffness)
+    c12 = vt.train_damping
+    cv = alpha_s * k_s
+    M = np.diag([m1, m2])
+    K = np.array([[k12, -k12], [-k12, k12 + k_s]])
+    C = np.array([[c12, -c12], [-c12, c12 + cv]])
+    F = np.zeros((n, N_IN))
+    F[1, 2] = -1.0
+    F[1, 3] = -F0
+    ca = np.array([[-1.0, 0.0], [0.0, -1.0]])
+    calpha = np.array([i, 0.0])
+    cbeta = np.array([-lash, 0.0])
+    ck = np.array([kc, vt.seat_stiffness])
+    cc = np.array([ccam, vt.seat_damping])
+    out = np.zeros((4, 2 * n + N_IN))
+    out[OUT_LIFT, 1] = 1.0
+    out[OUT_VEL, 3] = 1.0
+    for row in (OUT_SPR_RET, OUT_SPR_SEAT):
+        out[row, 1] = k_s
+        out[row, 3] = cv
+        out[row, 2 * n + 3] = F0
+    return LinearModel("2dof", ["follower", "valve"], M, C, K, F, ca, calpha, cbeta, ck, cc, out, 1, i)
+
+
+def _build_ohc(vt: Valvetrain) -> LinearModel:
+    """The OHC train: camshaft bending, rocker tip, valve and the spring as a chain of masses (surge)."""
+    i = vt.rocker_ratio
+    lash = vt.lash
     lv = vt.rocker.valve_arm
     alpha_s = spring_alpha(vt)
     k_s = vt.spring_rate
     F0 = vt.preload
-    if model == "2dof":
-        n = 2
-        m1 = vt.rocker.inertia / lv ** 2 + vt.follower_mass / i ** 2
-        m2 = vt.valve_mass + vt.retainer_mass + vt.spring_mass / 3.0
-        kc, ccam = series_kelvin_voigt((vt.contact_stiffness / i ** 2, vt.contact_damping / i ** 2),
-                                       (vt.camshaft.bending_stiffness / i ** 2, vt.camshaft.bending_damping / i ** 2))
-        k12 = _series(vt.rocker.stiffness, vt.stem_stiffness)
-        c12 = vt.train_damping
-        cv = alpha_s * k_s
-        M = np.diag([m1, m2])
-        K = np.array([[k12, -k12], [-k12, k12 + k_s]])
-        C = np.array([[c12, -c12], [-c12, c12 + cv]])
-        F = np.zeros((n, N_IN))
-        F[1, 2] = -1.0
-        F[1, 3] = -F0
-        ca = np.array([[-1.0, 0.0], [0.0, -1.0]])
-        calpha = np.array([i, 0.0])
-        cbeta = np.array([-lash, 0.0])
-        ck = np.array([kc, vt.seat_stiffness])
-        cc = np.array([ccam, vt.seat_damping])
-        out = np.zeros((4, 2 * n + N_IN))
-        out[OUT_LIFT, 1] = 1.0
-        out[OUT_VEL, 3] = 1.0
-        for row in (OUT_SPR_RET, OUT_SPR_SEAT):
-            out[row, 1] = k_s
-            out[row, 3] = cv
-            out[row, 2 * n + 3] = F0
-        return LinearModel("2dof", ["follower", "valve"], M, C, K, F, ca, calpha, cbeta, ck, cc, out, 1, i)
-
-    # ---- ohc ----
     N = vt.spring_elements
     n = 3 + N
     ib, ir, iv = 0, 1, 2
@@ -298,3 +350,9 @@ def build_model(vt: Valvetrain, model: str) -> LinearModel:
     cam = vt.camshaft
     return LinearModel("ohc", names, M, C, K, F, ca, calpha, cbeta, ck, cc, out, iv, 1.0,
                        torsion=(cam.inertia, cam.torsional_damping, cam.torsional_stiffness))
+
+
+register_model(ModelSpec("1dof", _build_1dof, False, "reduced single mass (paper eqs 1-7)"))
+register_model(ModelSpec("2dof", _build_2dof, True, "follower and valve, two masses"))
+register_model(ModelSpec("ohc", _build_ohc, True, "OHC train with the spring as a chain of masses"))
+assert model_names() == MODELS

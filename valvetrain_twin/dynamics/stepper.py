@@ -18,7 +18,7 @@ import numpy as np
 from ..contract import CHANNEL_INDEX, N_CHANNELS
 from ..errors import SimulationError
 from .integrator import LMAX, NPOLY, balance_modes, build_tables, hermite_maps_into, run_block
-from .models import MODELS, build_model
+from .models import build_model, model_names
 
 TWO_PI = 2.0 * math.pi
 _C = CHANNEL_INDEX
@@ -203,7 +203,7 @@ class Stepper:
 
     # ------------------------------------------------------------------ configuration
     def _configure(self, vt, model, spacing_deg):
-        if model not in MODELS:
+        if model not in model_names():
             build_model(vt, model)  # raises with did-you-mean
         sp = float(spacing_deg)
         if not (math.isfinite(sp) and SPACING_RANGE_DEG[0] <= sp <= SPACING_RANGE_DEG[1]):
