@@ -112,3 +112,20 @@ def test_noisy_encoder_floats_where_the_clean_one_does(seed):
     assert math.isfinite(clean) and 2500.0 < clean < 2750.0
     assert abs(filt - clean) < 0.005 * clean, (clean, filt, raw)
     assert raw < clean * 0.99, (clean, filt, raw)
+
+
+def test_after_a_long_gap_the_reading_is_taken_as_it_is():
+    """A starved encoder: 344 ms without a reading in a rippled stream (seen live: the valve floated
+    9 % early 0.35 s after such a gap, from a ~20 rad/s speed bias the filter took from it). After a
+    span longer than τ the tracker takes the reading as it is, and the steps that follow run at the
+    true speed (within 0.1 %)."""
+    t, th, w = _ripple(n=1500)
+    keep = np.ones(len(t), bool)
+    keep[600:944] = False                      # 344 readings missing
+    t, th, w = t[keep], th[keep], w[keep]
+    out = _feed(AngleTracker(0.01), t, th, w)
+    k = int(np.flatnonzero(np.diff(t) > 0.1)[0]) + 1   # the first reading after the gap
+    assert out[k, 0] == th[k] and out[k, 1] == w[k]
+    steps = np.diff(out[k:k + 60, 0]) / np.diff(t[k:k + 60])
+    true = np.diff(th[k:k + 60]) / np.diff(t[k:k + 60])
+    assert np.abs(steps - true).max() < 1e-3 * w.mean()

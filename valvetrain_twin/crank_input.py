@@ -254,7 +254,8 @@ class AngleTracker:
     state makes the loop type 2: a constant speed error leaves no angle lag in the steady state.
 
     A reading without a usable reported speed (none, or a speed spike the guard replaced) cannot be
-    told from ripple, so it passes unfiltered and the tracker restarts at it.
+    told from ripple, so it passes unfiltered and the tracker restarts at it; so does a reading after a
+    span longer than τ (a late or dropped stretch: nothing to smooth over).
 
     tau_s: time constant of the angle correction [s]; 0 turns the filter off (angles as read).
     Angles [rad cam], speeds [rad/s cam], times [s].
@@ -266,17 +267,22 @@ class AngleTracker:
 
     def __post_init__(self) -> None:
         self._state: tuple[float, float, float, float] | None = None   # (t, θ̂, ω̂ at t, bias)
-        self._wm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self._wm: tuple[float, float, float, float] = (math.nan, math.nan, math.nan, math.nan)
 
     def reset(self, t: float, th: float, w: float) -> None:
         """Start at a reading taken as it is (first reading, restart)."""
         self._state = (t, th, w, 0.0) if (self.tau_s > 0.0 and math.isfinite(w) and w > 0.0) else None
-        self._wm = (t, w, math.nan)      # (t, reported speed, acceleration of the last step) for the end correction
+        self._wm = (t, w, math.nan, math.nan)   # (t, reported speed, the last step's acceleration and length)
 
     def update(self, t: float, th_m: float, w_m: float, measured: bool) -> tuple[float, float]:
         """The tracked (cam angle [rad], cam speed [rad/s]) at reading (t, θ_m, ω_m)."""
         s = self._state
-        if s is None or not measured or not (math.isfinite(w_m) and w_m > 0.0) or t <= s[0]:
+        # a span longer than the time constant: nothing to smooth over, and the prediction over it (its
+        # end correction from the ripple's accelerations, the bias update e/Δt) is not to be trusted: a
+        # 344 ms gap of a starved encoder left a bias of ~20 rad/s that floated the valve 9 % early.
+        # The reading is taken as it is and the tracker starts again at it.
+        if s is None or not measured or not (math.isfinite(w_m) and w_m > 0.0) or t <= s[0] \
+                or t - s[0] > self.tau_s:
             self.reset(t, th_m, w_m)
             return th_m, w_m
         t0, th0, w0, b = s
@@ -285,18 +291,18 @@ class AngleTracker:
         beta = a * a / (2.0 - a)
         w1 = w_m + b
         th_p = th0 + 0.5 * (w0 + w1) * dt
-        tm, wm0, acc0 = self._wm
+        tm, wm0, acc0, _ = self._wm
         acc1 = (w_m - wm0) / dt if tm == t0 else math.nan
         if math.isfinite(acc0) and math.isfinite(acc1):
             th_p += dt * dt / 12.0 * (acc0 - acc1)
-        self._wm = (t, w_m, acc1)
+        self._wm = (t, w_m, acc1, dt)
         e = th_m - th_p
         th = th_p + a * e
         b += beta * e / dt
         w1 = max(w_m + b, 0.0)
         if th <= th0:               # never backwards: the measured angle moved forward (the guard says so)
             th, w1, b = th_m, w_m, 0.0
-            self._wm = (t, w_m, math.nan)
+            self._wm = (t, w_m, math.nan, math.nan)
         self._state = (t, th, w1, b)
         self.updates += 1
         self.innovation_max = max(self.innovation_max, abs(e))
