@@ -6,6 +6,7 @@ diagnostics status (OK under ``bench_lift_warn_mm``, WARN above it)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import subprocess
@@ -45,14 +46,16 @@ def bench_blocks(bench_bag):
     return list(load_bag(bench_bag).block_arrays())
 
 
-def _run(ros_env, repo, tmp_path, blocks, warn_mm):
+@contextlib.contextmanager
+def _bench_monitor(ros_env, repo, log_path, warn_mm):
+    """A real monitor_node in bench mode (paper 1dof model, ``bench_lift_warn_mm``) and a harness node
+    collecting its "bench vs model" statuses: yields (node, executor, seen [(level, message, values)])."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from std_msgs.msg import Float64MultiArray
 
-    from valvetrain_twin.ros.common import level_name, make_executor, pack_block, qos_profile, spin_until
+    from valvetrain_twin.ros.common import level_name, make_executor, qos_profile
 
-    log = open(tmp_path / f"monitor_{warn_mm}.log", "w")  # noqa: SIM115
+    log = open(log_path, "w")  # noqa: SIM115
     proc = subprocess.Popen([sys.executable, "-m", "valvetrain_twin.ros.monitor_node", "--ros-args",
                              "-p", f"bench_config_file:={repo / 'config' / 'paper_fig2b.yaml'}",
                              "-p", f"bench_lift_warn_mm:={warn_mm}"], env=ros_env, stdout=log,
@@ -61,7 +64,6 @@ def _run(ros_env, repo, tmp_path, blocks, warn_mm):
     rclpy.init()
     try:
         node = rclpy.create_node("bench_test_harness")
-        pub = node.create_publisher(Float64MultiArray, "valvetrain/samples", qos_profile("samples"))
 
         def on_diag(msg):
             for st in msg.status:
@@ -71,15 +73,7 @@ def _run(ros_env, repo, tmp_path, blocks, warn_mm):
         node.create_subscription(DiagnosticArray, "diagnostics", on_diag, qos_profile("diagnostics"))
         ex = make_executor()
         ex.add_node(node)
-        assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and bool(seen), timeout=30.0, period=0.01), \
-            (tmp_path / f"monitor_{warn_mm}.log").read_text()
-        assert seen[-1][2]["cycles compared"] == "0"
-        for b in blocks:
-            pub.publish(pack_block(b))
-            spin_until(ex, None, timeout=0.003, period=0.001)
-        want = len(blocks) // 12 - 2                       # 12 blocks of 30 cam deg a cycle; first one skipped
-        ok = spin_until(ex, lambda: seen and int(seen[-1][2]["cycles compared"]) >= want, timeout=10.0, period=0.01)
-        assert ok, (seen[-1:], (tmp_path / f"monitor_{warn_mm}.log").read_text())
+        yield node, ex, seen
         ex.shutdown(timeout_sec=1.0)
         node.destroy_node()
     finally:
@@ -92,6 +86,25 @@ def _run(ros_env, repo, tmp_path, blocks, warn_mm):
             except subprocess.TimeoutExpired:
                 proc.kill()
         log.close()
+
+
+def _run(ros_env, repo, tmp_path, blocks, warn_mm):
+    from std_msgs.msg import Float64MultiArray
+
+    from valvetrain_twin.ros.common import pack_block, qos_profile, spin_until
+
+    log_path = tmp_path / f"monitor_{warn_mm}.log"
+    with _bench_monitor(ros_env, repo, log_path, warn_mm) as (node, ex, seen):
+        pub = node.create_publisher(Float64MultiArray, "valvetrain/samples", qos_profile("samples"))
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and bool(seen), timeout=30.0, period=0.01), \
+            log_path.read_text()
+        assert seen[-1][2]["cycles compared"] == "0"
+        for b in blocks:
+            pub.publish(pack_block(b))
+            spin_until(ex, None, timeout=0.003, period=0.001)
+        want = len(blocks) // 12 - 2                       # 12 blocks of 30 cam deg a cycle; first one skipped
+        ok = spin_until(ex, lambda: seen and int(seen[-1][2]["cycles compared"]) >= want, timeout=10.0, period=0.01)
+        assert ok, (seen[-1:], log_path.read_text())
     return seen
 
 
@@ -112,49 +125,18 @@ def test_replay_of_an_imported_bench_bag_into_a_live_bench_monitor(ros_env, repo
     """End to end, the way a bench engineer does it: `valvetrain-twin import` made the bag (fixture),
     `valvetrain-twin replay` publishes it (a real process), a real monitor_node in bench mode compares
     the measured lift with the model per cycle: OK within the noise, cycles counted."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
+    from valvetrain_twin.ros.common import spin_until
 
-    from valvetrain_twin.ros.common import level_name, make_executor, qos_profile, spin_until
-
-    log = open(tmp_path / "monitor_replay.log", "w")  # noqa: SIM115
-    mon = subprocess.Popen([sys.executable, "-m", "valvetrain_twin.ros.monitor_node", "--ros-args",
-                            "-p", f"bench_config_file:={repo / 'config' / 'paper_fig2b.yaml'}",
-                            "-p", "bench_lift_warn_mm:=0.05"], env=ros_env, stdout=log,
-                           stderr=subprocess.STDOUT, cwd=str(repo))
-    seen = []
-    rclpy.init()
-    try:
-        node = rclpy.create_node("bench_replay_harness")
-
-        def on_diag(msg):
-            for st in msg.status:
-                if st.name.endswith("bench vs model"):
-                    seen.append((level_name(st.level), st.message, {kv.key: kv.value for kv in st.values}))
-
-        node.create_subscription(DiagnosticArray, "diagnostics", on_diag, qos_profile("diagnostics"))
-        ex = make_executor()
-        ex.add_node(node)
-        assert spin_until(ex, lambda: bool(seen), timeout=60.0, period=0.02), (tmp_path / "monitor_replay.log").read_text()
+    log_path = tmp_path / "monitor_replay.log"
+    with _bench_monitor(ros_env, repo, log_path, 0.05) as (_node, ex, seen):
+        assert spin_until(ex, lambda: bool(seen), timeout=60.0, period=0.02), log_path.read_text()
         rep = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "replay", str(bench_bag), "--rate", "0.5",
                               "--wait-subscribers", "1", "--topics", "valvetrain/samples"],
                              env=ros_env, capture_output=True, text=True, timeout=120, cwd=str(repo))
         assert rep.returncode == 0, rep.stdout + rep.stderr
         want = len(bench_blocks) // 12 - 2
         ok = spin_until(ex, lambda: seen and int(seen[-1][2]["cycles compared"]) >= want, timeout=20.0, period=0.02)
-        assert ok, (seen[-1:], rep.stdout, (tmp_path / "monitor_replay.log").read_text())
+        assert ok, (seen[-1:], rep.stdout, log_path.read_text())
         level, msg, values = seen[-1]
         assert level == "OK", msg
         assert float(values["last cycle lift max [mm]"]) < 0.02
-        ex.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-    finally:
-        if rclpy.ok():
-            rclpy.shutdown()
-        if mon.poll() is None:
-            mon.send_signal(signal.SIGTERM)
-            try:
-                mon.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                mon.kill()
-        log.close()
