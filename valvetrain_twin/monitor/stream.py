@@ -285,13 +285,17 @@ class StreamMonitor:
             return "ERROR"
         if any(k for k in self.cycles.active.values()):
             return "WARN"
+        _w, _Om, _src, ratio = self._speed_ratio()
+        return "WARN" if math.isfinite(ratio) and ratio < cfg.omega_ratio_min else "OK"
+
+    def _speed_ratio(self) -> tuple[float, float, str, float]:
+        """(cam speed ω of the last cycle, else of the last sample [rad/s], Ω [rad/s], Ω's source, Ω/ω)."""
         cyc = self.cycles.last
         w = cyc.get("omega", math.nan) if cyc else math.nan
         if not math.isfinite(w):
-            w = last.get("omega", math.nan)
-        Om, _ = self.omega_source()
-        ratio = Om / w if (Om > 0 and w > 0) else math.nan
-        return "WARN" if math.isfinite(ratio) and ratio < cfg.omega_ratio_min else "OK"
+            w = self._last.get("omega", math.nan)
+        Om, src = self.omega_source()
+        return w, Om, src, (Om / w if (Om > 0 and w > 0) else math.nan)
 
     def status(self, now: float | None = None) -> Status:
         """Current verdict. ``now``: wall-clock time (defaults to ``clock()``) for the STALE check.
@@ -304,12 +308,7 @@ class StreamMonitor:
         cfg = self.config
         vals: dict[str, str] = {}
         last = self._last
-        cyc = self.cycles.last
-        w = cyc.get("omega", math.nan) if cyc else math.nan
-        if not math.isfinite(w):
-            w = last.get("omega", math.nan)
-        Om, src = self.omega_source()
-        ratio = Om / w if (Om > 0 and w > 0) else math.nan
+        w, Om, src, ratio = self._speed_ratio()
         dd = delta_d(w, Om)
         vals["engine speed [rpm]"] = _fmt(cam_rad_s_to_engine_rpm(w), "{:.1f}")
         vals["cam speed [rad/s]"] = _fmt(w, "{:.2f}")
