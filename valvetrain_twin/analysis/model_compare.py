@@ -50,14 +50,20 @@ def run_model_on_trace(bag, spacing: float, config_path: str, overrides=None, mo
     return (np.vstack(out) if out else np.zeros((0, s.shape[1]))), model, valve
 
 
+def grid_match(samples: np.ndarray, model: np.ndarray, spacing: float):
+    """Rows of two sample arrays on the same cam-angle grid point (k = round(θ / spacing)):
+    (common k, row indices in ``samples``, row indices in ``model``) — ``np.intersect1d``'s."""
+    ks = np.rint(samples[:, CI["cam_angle"]] / spacing).astype(np.int64)
+    km = np.rint(model[:, CI["cam_angle"]] / spacing).astype(np.int64)
+    return np.intersect1d(ks, km, return_indices=True)
+
+
 def compare_with_model(bag, cyc, config_path: str, overrides=None, model: str | None = None) -> dict:
     """Differences model − bag (see module docstring) as a JSON-able dict with a ``text`` line."""
     spacing = cyc.spacing
     m, model, valve = run_model_on_trace(bag, spacing, config_path, overrides, model)
     s = bag.samples
-    ks = np.rint(s[:, CI["cam_angle"]] / spacing).astype(np.int64)
-    km = np.rint(m[:, CI["cam_angle"]] / spacing).astype(np.int64)
-    common, ib, im = np.intersect1d(ks, km, return_indices=True)
+    common, ib, im = grid_match(s, m, spacing)
     res = {"model": model, "valve": valve, "config": str(config_path), "compared_samples": int(common.size)}
     if common.size == 0:
         res["text"] = "no sample of the model coincides with the bag's"

@@ -41,7 +41,7 @@ def paired(bag, config: str, overrides=None, model: str | None = None, skip_cycl
     """(measured rows, model rows, spacing, model name, valve) paired by grid index, the first
     ``skip_cycles`` cycles of the model run left out."""
     from ..analysis.bag_analysis import per_cycle
-    from ..analysis.model_compare import run_model_on_trace
+    from ..analysis.model_compare import grid_match, run_model_on_trace
 
     if bag.samples.shape[0] < 2:
         raise BagError(f"bag {str(bag.path)!r} has no sample blocks to compare")
@@ -49,9 +49,7 @@ def paired(bag, config: str, overrides=None, model: str | None = None, skip_cycl
     sp = cyc.spacing
     m, model, valve = run_model_on_trace(bag, sp, config, overrides, model)
     s = bag.samples
-    ks = np.rint(s[:, CI["cam_angle"]] / sp).astype(np.int64)
-    km = np.rint(m[:, CI["cam_angle"]] / sp).astype(np.int64)
-    _, ib, im = np.intersect1d(ks, km, return_indices=True)
+    _, ib, im = grid_match(s, m, sp)
     if ib.size:
         th0 = s[ib[0], CI["cam_angle"]]
         keep = s[ib, CI["cam_angle"]] >= th0 + skip_cycles * TWO_PI - 1e-9
