@@ -36,11 +36,11 @@ def stiff_1dof():
 
 
 def test_builtins_are_registered_in_order_and_reduced_rules_hold(vt):
-    assert model_names()[:3] == MODELS == ("1dof", "2dof", "ohc")
-    for name in MODELS:
+    assert model_names()[:4] == MODELS == ("1dof", "2dof", "ohc", "pushrod")
+    for name in MODELS[:3]:
         m = build_model(vt, name)
         assert m.name == name and m.M.shape == m.K.shape == m.C.shape == (m.n, m.n)
-    assert [REGISTRY[n].full_geometry for n in MODELS] == [False, True, True]
+    assert [REGISTRY[n].full_geometry for n in MODELS] == [False, True, True, True]
     with pytest.raises(SimulationError, match="unknown model '3dof'"):
         build_model(vt, "3dof")
     with pytest.raises(ValueError, match="registered already"):

@@ -1,6 +1,9 @@
 """``valvetrain-twin simulate``: one engine speed, settled cycle, summary / CSV / plot.
 
-    valvetrain-twin simulate --config FILE --rpm RPM [--model 1dof|2dof|ohc] [--json] [--csv FILE] [--plot FILE]
+    valvetrain-twin simulate --config FILE --rpm RPM [--model 1dof|2dof|ohc|pushrod] [--json] [--csv FILE] [--plot FILE]
+
+The report ends with the design checks (:mod:`valvetrain_twin.dynamics.checks`): each a value, its
+limit and a verdict; ``--json`` has them under ``checks`` (keys with their unit) and ``check_verdicts``.
 """
 
 from __future__ import annotations
@@ -75,6 +78,7 @@ def plot_result(path, res, title: str) -> None:
 def run(args) -> int:
     from ..config import check_engine_rpm
     from ..dynamics import simulate
+    from ..dynamics.checks import design_checks, verdicts
 
     rpm = positive("--rpm", args.rpm)
     positive("--spacing-deg", args.spacing_deg)
@@ -92,9 +96,10 @@ def run(args) -> int:
         write_csv(args.csv, res.samples)
     if args.plot:
         plot_result(args.plot, res, f"{vt.name} valvetrain, {args.model}, {rpm:g} rpm (config {path.name})")
+    checks = design_checks(vt, res.samples, summ)
     if args.json:
         dump_json({"config": str(path), "valve": vt.name, "spacing_deg": args.spacing_deg, "summary": summ,
-                   "derived": d})
+                   "derived": d, "checks": checks, "check_verdicts": verdicts(checks)})
         return 0
     print(f"{vt.name} valvetrain, model {args.model}, {rpm:g} rpm engine ({rpm / 2:g} rpm cam), "
           f"config {path}")
@@ -115,7 +120,14 @@ def run(args) -> int:
           f"seating velocity {summ['seating_velocity_m_s']:.3f} m/s")
     print(f"  peak drive torque {summ['peak_drive_torque_n_m']:.1f} N*m")
     if summ.get("coil_bind"):
-        print("  WARNING: the valve lift exceeds the spring's solid length (coil bind is not modelled)")
+        print("  COIL BIND: the valve reached the spring's solid length (the stop engaged)")
+    print("  design checks:")
+    for key, c in checks.items():
+        if c["verdict"] == "n/a":
+            print(f"    {key:28s} n/a   ({c['reason']})")
+        else:
+            op = "<=" if c["limit_kind"] == "max" else ">="
+            print(f"    {key:28s} {c['verdict']:4s}  {c['value']:.4g} (limit {op} {c['limit']:.4g})")
     if args.csv:
         print(f"  samples: {args.csv} ({len(res.samples)} rows)")
     if args.plot:

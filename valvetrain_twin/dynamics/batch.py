@@ -162,7 +162,7 @@ def summarize(s: np.ndarray, derived: dict, **extra) -> dict:
         "surge_amplitude_n": surge,
         "peak_drive_torque_n_m": float(np.abs(s[:, C["drive_torque"]]).max()),
         "max_seat_force_n": float(s[:, C["seat_force"]].max()),
-        # the models have no coil-bind stop: flag a lift beyond the solid length (results meaningless there)
+        # the valve reached the solid length of a spring: the coil-bind stop engaged (full-geometry models)
         "coil_bind": bool(lift.max() >= derived.get("coil_bind_lift_m", math.inf)),
     }
     return out

@@ -9,6 +9,7 @@
 * δ_d = (ω/Ω)² (eq 9 is printed (Ω/ω)²; with ω the cam speed the factor must grow with speed and is
   < 1e-4 "for low speeds", so the printed form is swapped — docs/deviations_dynamics.md).
 * spring surge f_s = ½ sqrt(k/m_s) (helical spring fixed at both ends; Wahl, "Mechanical Springs").
+* a pushrod's Euler buckling load π²EI/(K·L)² over its static load at full lift (the derived check).
 * quasi-static separation speed: the lowest cam speed at which preload + spring force can no longer
   hold the rigid train on the cam, F0 + k_rv·x(θ) + m_rv·ω²·x''(θ) < 0 for some θ with x > 0
   (x the kinematic valve lift, x'' = d²x/dθ²), i.e. ω² = min over x'' < 0 of (F0 + k_rv x)/(m_rv·(−x'')).
@@ -107,8 +108,20 @@ def _derived(vt: Valvetrain) -> dict:
         d["torsion_omega_drop"] = 1.0 - omega_n(r["m_rv"], 1.0 / (1.0 / r["k_r"] + 1.0 / kt_v), r["k_rv"]) / Om
         d["torsion_hz"] = math.sqrt(vt.camshaft.torsional_stiffness / vt.camshaft.inertia) / (2 * math.pi)
         d["solid_force_n"] = [s.solid_force for s in vt.springs]
-        # valve lift at which the first spring of the set goes solid (coil bind; not a stop in the models)
-        d["coil_bind_lift_m"] = min(s.installed_length - s.solid_length for s in vt.springs)
+        # valve lift at which the first spring of the set goes solid (the coil-bind stop of the models)
+        d["coil_bind_lift_m"] = vt.coil_bind_lift
+        d["n_valves"] = vt.n_valves
+        if vt.pushrod is not None:
+            # the pushrod's derived check: Euler load over the static load at full lift (spring sets of
+            # every valve at peak kinematic lift, times the rocker ratio); simulate's checks use the
+            # simulated peak cam force instead (inertia included)
+            pr = vt.pushrod
+            static = vt.rocker_ratio * r["n_valves"] * (vt.preload + vt.spring_rate * vt.event.peak_valve_lift)
+            d["pushrod_axial_stiffness_n_m"] = pr.stiffness
+            d["pushrod_mass_kg"] = pr.mass
+            d["pushrod_euler_load_n"] = pr.euler_load
+            d["pushrod_static_load_n"] = static
+            d["pushrod_buckling_margin_static"] = pr.euler_load / static
     for key in ("rated_speed_rpm", "idle_speed_rpm", "overspeed_rpm"):
         if key in vt.engine:
             w = engine_rpm_to_cam_rad_s(vt.engine[key])

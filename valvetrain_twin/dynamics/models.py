@@ -19,6 +19,13 @@ Coordinates are positive in the valve-opening direction. Models:
           stem compliance, valve mass, valve spring as a chain of N masses with preload (spring surge),
           seat contact, lash at the cam contact, damping, gas force. Camshaft torsion (I1, k_t1) is a
           cascade driven by the contact torque (see docs/deviations_dynamics.md).
+``pushrod`` the cam-in-block train of a pushrod engine: camshaft bending, tappet (roller or flat), pushrod
+          (E·A/L, mass half at each end), rocker, crosshead (valve bridge) opening two identical valves,
+          the spring chain, seats, lash, gas (docs/pushrod.md).
+
+Every model built from the full geometry has a third contact, the coil-bind stop: δ = x_v − L_cb
+(L_cb the valve lift at which the first spring of the set goes solid), the solid stack's stiffness and
+damping (``coil_bind_stiffness_n_per_mm``). Contact 0 is the cam, 1 the seat, 2 the stop.
 """
 
 from __future__ import annotations
@@ -35,7 +42,7 @@ from .params import Valvetrain
 
 #: the built-in models' names, in help order (the registry below holds them and any registered later:
 #: check a name with :func:`model_names`, which sees both)
-MODELS = ("1dof", "2dof", "ohc")
+MODELS = ("1dof", "2dof", "ohc", "pushrod")
 N_IN = 4        # inputs: x_c, xdot_c, gas, 1
 # output functionals (rows of LinearModel.out): valve lift, valve velocity, spring force retainer end, seat end
 OUT_LIFT, OUT_VEL, OUT_SPR_RET, OUT_SPR_SEAT = range(4)
@@ -161,22 +168,77 @@ def spring_alpha(vt: Valvetrain) -> float:
     return 2.0 * vt.spring_damping_ratio / w1
 
 
+def valve_side_elements(vt: Valvetrain) -> list[tuple[float, float]]:
+    """The Kelvin–Voigt elements (k [N/m], c [N·s/m]) in series between the rocker's valve tip and the
+    valve(s), valve-side units: without a crosshead the rocker tip + stem (b3 across); with one, the
+    rocker tip (b3) and the bridge in series with the two stems in parallel (crosshead damping)."""
+    if vt.crosshead is None:
+        return [(_series(vt.rocker.stiffness, vt.stem_stiffness), vt.train_damping)]
+    x = vt.crosshead
+    return [(vt.rocker.stiffness, vt.train_damping),
+            (_series(x.stiffness, vt.n_valves * vt.stem_stiffness), x.damping)]
+
+
 def reduced_1dof_numbers(vt: Valvetrain) -> dict:
-    """m_rv, k_r, k_rv, preload, c_r, c_v, seat k and c of the 1-DOF model (SI)."""
+    """m_rv, k_r, k_rv, preload, c_r, c_v, seat k and c of the 1-DOF model (SI).
+
+    Paper eqs 3–7: m_rv by kinetic energy at the valve (valve, retainer, a third of the spring
+    (Rayleigh), the rocker I2/l_v², the follower (m_f/i²: tappet + pushrod in a cam-in-block train), the
+    crosshead); k_r the train's compliances in series reduced to the valve (cam contact, shaft bending and
+    the pushrod E·A/L by i², the rocker tip, the crosshead, the stem(s)). With a crosshead the "valve" is
+    the two valves together: masses, spring rate, preload, seat and coil-bind stop count twice.
+    """
     if vt.is_reduced:
         r = vt.reduced
         return dict(m_rv=r.mass, k_r=r.train_stiffness, k_rv=r.spring_rate, preload=r.preload,
-                    c_r=r.train_damping, c_v=r.spring_damping, k_seat=r.seat_stiffness, c_seat=r.seat_damping)
+                    c_r=r.train_damping, c_v=r.spring_damping, k_seat=r.seat_stiffness, c_seat=r.seat_damping,
+                    n_valves=1)
     i = vt.rocker_ratio
     lv = vt.rocker.valve_arm
-    m_rv = vt.valve_mass + vt.retainer_mass + vt.spring_mass / 3.0 + vt.rocker.inertia / lv ** 2 \
-        + vt.follower_mass / i ** 2
-    # the train as in 2dof/ohc: contact and shaft bending (reduced by i²), rocker tip + stem with b3 across
-    k_r, c_r = series_kelvin_voigt((vt.contact_stiffness / i ** 2, vt.contact_damping / i ** 2),
-                                   (vt.camshaft.bending_stiffness / i ** 2, vt.camshaft.bending_damping / i ** 2),
-                                   (_series(vt.rocker.stiffness, vt.stem_stiffness), vt.train_damping))
-    return dict(m_rv=m_rv, k_r=k_r, k_rv=vt.spring_rate, preload=vt.preload, c_r=c_r,
-                c_v=spring_alpha(vt) * vt.spring_rate, k_seat=vt.seat_stiffness, c_seat=vt.seat_damping)
+    nv = vt.n_valves
+    m_rv = nv * (vt.valve_mass + vt.retainer_mass + vt.spring_mass / 3.0) + vt.rocker.inertia / lv ** 2 \
+        + vt.follower_mass / i ** 2 + (vt.crosshead.mass if vt.crosshead is not None else 0.0)
+    # the train as in 2dof/ohc/pushrod: contact, shaft bending and pushrod (reduced by i²), then the
+    # valve side (rocker tip + stem with b3 across, or rocker tip, crosshead and stems)
+    cam_side = [(vt.contact_stiffness / i ** 2, vt.contact_damping / i ** 2),
+                (vt.camshaft.bending_stiffness / i ** 2, vt.camshaft.bending_damping / i ** 2)]
+    if vt.pushrod is not None:
+        cam_side.append((vt.pushrod.stiffness / i ** 2, vt.pushrod.damping / i ** 2))
+    k_r, c_r = series_kelvin_voigt(*cam_side, *valve_side_elements(vt))
+    return dict(m_rv=m_rv, k_r=k_r, k_rv=nv * vt.spring_rate, preload=nv * vt.preload, c_r=c_r,
+                c_v=spring_alpha(vt) * nv * vt.spring_rate, k_seat=nv * vt.seat_stiffness,
+                c_seat=nv * vt.seat_damping, n_valves=nv)
+
+
+def coil_bind_contact(vt: Valvetrain, n: int, iv: int) -> tuple | None:
+    """The coil-bind stop as a unilateral contact on the valve coordinate q[iv] (valve-side lift):
+    δ = x_v − L_cb with L_cb = min over the spring set of (installed − solid length), the valve lift at
+    which the first spring goes solid; stiffness and damping of the solid stack per valve times the
+    valves of the train. Returns (a, α, β, k, c) or None (a reduced valvetrain has no solid length)."""
+    if vt.is_reduced or not vt.springs:
+        return None
+    a = np.zeros(n)
+    a[iv] = 1.0
+    nv = vt.n_valves
+    return a, 0.0, -vt.coil_bind_lift, nv * vt.coil_bind_stiffness, nv * vt.coil_bind_damping
+
+
+def _contacts(rows: list) -> tuple[np.ndarray, ...]:
+    """(ca, calpha, cbeta, ck, cc) of contact rows (a, α, β, k, c); None rows are left out."""
+    rows = [r for r in rows if r is not None]
+    return (np.array([r[0] for r in rows], dtype=float), np.array([r[1] for r in rows], dtype=float),
+            np.array([r[2] for r in rows], dtype=float), np.array([r[3] for r in rows], dtype=float),
+            np.array([r[4] for r in rows], dtype=float))
+
+
+#: index of the coil-bind stop among a model's contacts (0 cam, 1 seat; the kernel's channels read 0 and 1)
+CONTACT_COIL_BIND = 2
+
+
+def _one_valve(vt: Valvetrain, model: str) -> None:
+    if vt.crosshead is not None:
+        raise SimulationError(f"model {model!r} has one valve per train, but valvetrains.{vt.name} opens "
+                              f"{vt.n_valves} valves through a crosshead", "use --model pushrod or 1dof")
 
 
 @dataclass(frozen=True)
@@ -233,13 +295,11 @@ def _build_1dof(vt: Valvetrain) -> LinearModel:
     K = np.array([[r["k_rv"]]])
     C = np.array([[r["c_v"]]])
     F = np.zeros((n, N_IN))
-    F[0, 2] = -1.0
+    F[0, 2] = -float(r["n_valves"])      # the gas acts on every valve head of the train
     F[0, 3] = -r["preload"]
-    ca = np.array([[-1.0], [-1.0]])
-    calpha = np.array([i, 0.0])
-    cbeta = np.array([-lash, 0.0])
-    ck = np.array([r["k_r"], r["k_seat"]])
-    cc = np.array([r["c_r"], r["c_seat"]])
+    ca, calpha, cbeta, ck, cc = _contacts([(np.array([-1.0]), i, -lash, r["k_r"], r["c_r"]),
+                                           (np.array([-1.0]), 0.0, 0.0, r["k_seat"], r["c_seat"]),
+                                           coil_bind_contact(vt, n, 0)])
     out = np.zeros((4, 2 * n + N_IN))
     out[OUT_LIFT, 0] = 1.0
     out[OUT_VEL, 1] = 1.0
@@ -252,6 +312,7 @@ def _build_1dof(vt: Valvetrain) -> LinearModel:
 
 def _build_2dof(vt: Valvetrain) -> LinearModel:
     """Follower side and valve side joined by the rocker/stem stiffness (two masses)."""
+    _one_valve(vt, "2dof")
     i = vt.rocker_ratio
     lv = vt.rocker.valve_arm
     lash = vt.lash
@@ -272,11 +333,9 @@ def _build_2dof(vt: Valvetrain) -> LinearModel:
     F = np.zeros((n, N_IN))
     F[1, 2] = -1.0
     F[1, 3] = -F0
-    ca = np.array([[-1.0, 0.0], [0.0, -1.0]])
-    calpha = np.array([i, 0.0])
-    cbeta = np.array([-lash, 0.0])
-    ck = np.array([kc, vt.seat_stiffness])
-    cc = np.array([ccam, vt.seat_damping])
+    ca, calpha, cbeta, ck, cc = _contacts([(np.array([-1.0, 0.0]), i, -lash, kc, ccam),
+                                           (np.array([0.0, -1.0]), 0.0, 0.0, vt.seat_stiffness, vt.seat_damping),
+                                           coil_bind_contact(vt, n, 1)])
     out = np.zeros((4, 2 * n + N_IN))
     out[OUT_LIFT, 1] = 1.0
     out[OUT_VEL, 3] = 1.0
@@ -289,6 +348,7 @@ def _build_2dof(vt: Valvetrain) -> LinearModel:
 
 def _build_ohc(vt: Valvetrain) -> LinearModel:
     """The OHC train: camshaft bending, rocker tip, valve and the spring as a chain of masses (surge)."""
+    _one_valve(vt, "ohc")
     i = vt.rocker_ratio
     lash = vt.lash
     lv = vt.rocker.valve_arm
@@ -326,14 +386,14 @@ def _build_ohc(vt: Valvetrain) -> LinearModel:
     F = np.zeros((n, N_IN))
     F[iv, 2] = -1.0
     F[iv, 3] = -F0
-    ca = np.zeros((2, n))
-    ca[0, ib] = -1.0
-    ca[0, ir] = -1.0 / i
-    ca[1, iv] = -1.0
-    calpha = np.array([1.0, 0.0])
-    cbeta = np.array([-lash / i, 0.0])
-    ck = np.array([vt.contact_stiffness, vt.seat_stiffness])
-    cc = np.array([vt.contact_damping, vt.seat_damping])
+    a_cam = np.zeros(n)
+    a_cam[ib] = -1.0
+    a_cam[ir] = -1.0 / i
+    a_seat = np.zeros(n)
+    a_seat[iv] = -1.0
+    ca, calpha, cbeta, ck, cc = _contacts([(a_cam, 1.0, -lash / i, vt.contact_stiffness, vt.contact_damping),
+                                           (a_seat, 0.0, 0.0, vt.seat_stiffness, vt.seat_damping),
+                                           coil_bind_contact(vt, n, iv)])
     out = np.zeros((4, 2 * n + N_IN))
     out[OUT_LIFT, iv] = 1.0
     out[OUT_VEL, n + iv] = 1.0
@@ -352,7 +412,103 @@ def _build_ohc(vt: Valvetrain) -> LinearModel:
                        torsion=(cam.inertia, cam.torsional_damping, cam.torsional_stiffness))
 
 
+def _build_pushrod(vt: Valvetrain) -> LinearModel:
+    """The cam-in-block (pushrod) train: camshaft bending, tappet, pushrod, rocker, crosshead, two valves.
+
+    Coordinates (positive opening): y_b cam bending at the lobe and x_t tappet lift (cam side, m); y_r
+    rocker valve-tip travel l_v·φ (valve side); x_x the crosshead; x_v the valves (both: identical and
+    symmetric, they move as one, so their masses, springs, seats and stops count ``n_valves`` times);
+    the spring chain s_1..s_N (surge) of the valve springs. Masses by kinetic energy: tappet + half the
+    pushrod on x_t, I2/l_v² + (half the pushrod)/i² on y_r (the pushrod's ends move x_t and y_r/i; the
+    two-node lumped bar), crosshead, valves + retainers + half a chain node. Elements (Kelvin–Voigt):
+    shaft bending to ground; the cam contact between cam surface and tappet, δ = x_c − y_b − x_t − lash/i;
+    the pushrod k_p = E·A/L on (x_t − y_r/i); rocker tip (b3) on (y_r − x_x); bridge + stems on (x_x − x_v)
+    (no crosshead: rocker tip + stem on (y_r − x_v)); the spring chain; seats; the coil-bind stop.
+    The valve lash (set at the rocker's screw) is lumped at the cam contact (lash/i on the cam side)
+    so that the train between stays bilateral (docs/pushrod.md). Camshaft torsion is the ohc cascade.
+    """
+    if vt.tappet is None or vt.pushrod is None:
+        raise SimulationError(f"model 'pushrod' needs valvetrains.{vt.name}.tappet and .pushrod",
+                              "add the tappet and pushrod sections (docs/pushrod.md) or use another model")
+    i = vt.rocker_ratio
+    lash = vt.lash
+    lv = vt.rocker.valve_arm
+    nv = vt.n_valves
+    pr = vt.pushrod
+    alpha_s = spring_alpha(vt)
+    N = vt.spring_elements
+    has_x = vt.crosshead is not None
+    ib, it, ir = 0, 1, 2
+    ix = 3 if has_x else None
+    iv = 4 if has_x else 3
+    n = iv + 1 + N
+    m_node = vt.spring_mass / (N + 1)
+    kseg = nv * (N + 1) * vt.spring_rate
+    cseg = alpha_s * kseg
+    masses = np.zeros(n)
+    masses[ib] = vt.camshaft.bending_mass
+    masses[it] = vt.tappet.mass + 0.5 * pr.mass
+    masses[ir] = vt.rocker.inertia / lv ** 2 + 0.5 * pr.mass / i ** 2
+    if has_x:
+        masses[ix] = vt.crosshead.mass
+    masses[iv] = nv * (vt.valve_mass + vt.retainer_mass + 0.5 * m_node)
+    masses[iv + 1:] = nv * m_node
+    M = np.diag(masses)
+    K = np.zeros((n, n))
+    C = np.zeros((n, n))
+
+    def element(coef: dict, k: float, c: float):   # k·(Σ coef_j q_j)² / 2: K += k a aᵀ
+        a = np.zeros(n)
+        for j, v in coef.items():
+            a[j] = v
+        K[:, :] += k * np.outer(a, a)
+        C[:, :] += c * np.outer(a, a)
+
+    element({ib: 1.0}, vt.camshaft.bending_stiffness, vt.camshaft.bending_damping)
+    element({it: 1.0, ir: -1.0 / i}, pr.stiffness, pr.damping)
+    valve_side = valve_side_elements(vt)
+    if has_x:
+        element({ir: 1.0, ix: -1.0}, *valve_side[0])
+        element({ix: 1.0, iv: -1.0}, *valve_side[1])
+    else:
+        element({ir: 1.0, iv: -1.0}, *valve_side[0])
+    nodes = [iv] + list(range(iv + 1, n))
+    for a, b in zip(nodes[:-1], nodes[1:]):
+        element({a: 1.0, b: -1.0}, kseg, cseg)
+    element({nodes[-1]: 1.0}, kseg, cseg)
+    F = np.zeros((n, N_IN))
+    F[iv, 2] = -float(nv)
+    F[iv, 3] = -nv * vt.preload
+    a_cam = np.zeros(n)
+    a_cam[ib] = -1.0
+    a_cam[it] = -1.0
+    a_seat = np.zeros(n)
+    a_seat[iv] = -1.0
+    ca, calpha, cbeta, ck, cc = _contacts([(a_cam, 1.0, -lash / i, vt.contact_stiffness, vt.contact_damping),
+                                           (a_seat, 0.0, 0.0, nv * vt.seat_stiffness, nv * vt.seat_damping),
+                                           coil_bind_contact(vt, n, iv)])
+    out = np.zeros((4, 2 * n + N_IN))
+    out[OUT_LIFT, iv] = 1.0
+    out[OUT_VEL, n + iv] = 1.0
+    first, last = iv + 1, n - 1
+    out[OUT_SPR_RET, iv] = kseg
+    out[OUT_SPR_RET, first] = -kseg
+    out[OUT_SPR_RET, n + iv] = cseg
+    out[OUT_SPR_RET, n + first] = -cseg
+    out[OUT_SPR_SEAT, last] = kseg
+    out[OUT_SPR_SEAT, n + last] = cseg
+    out[OUT_SPR_RET, 2 * n + 3] = nv * vt.preload
+    out[OUT_SPR_SEAT, 2 * n + 3] = nv * vt.preload
+    names = ["cam_bending", "tappet", "rocker_tip"] + (["crosshead"] if has_x else []) + ["valve"] \
+        + [f"spring_{j + 1}" for j in range(N)]
+    cam = vt.camshaft
+    return LinearModel("pushrod", names, M, C, K, F, ca, calpha, cbeta, ck, cc, out, iv, 1.0,
+                       torsion=(cam.inertia, cam.torsional_damping, cam.torsional_stiffness))
+
+
 register_model(ModelSpec("1dof", _build_1dof, False, "reduced single mass (paper eqs 1-7)"))
 register_model(ModelSpec("2dof", _build_2dof, True, "follower and valve, two masses"))
 register_model(ModelSpec("ohc", _build_ohc, True, "OHC train with the spring as a chain of masses"))
+register_model(ModelSpec("pushrod", _build_pushrod, True,
+                         "cam-in-block train: tappet, pushrod, rocker, crosshead and two valves, spring chains"))
 assert model_names() == MODELS

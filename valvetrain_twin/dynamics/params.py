@@ -60,6 +60,60 @@ class Rocker:
 
 
 @dataclass(frozen=True)
+class Tappet:
+    """Cam-in-block tappet (lifter): roller or flat-faced."""
+    kind: str                       # "roller" | "flat"
+    mass: float                     # kg
+    width: float                    # m, contact length on the cam (roller width / flat face across the cam)
+    roller_radius: float | None = None   # m (roller only)
+
+
+@dataclass(frozen=True)
+class Pushrod:
+    """Pushrod between tappet and rocker: a steel tube (or rod) with ball ends.
+
+    Axial stiffness k = E·A/L (a uniform bar); Euler buckling load P_cr = π²·E·I/(K·L)² (pinned-pinned
+    column, K = 1 for ball-and-socket ends; Timoshenko & Gere, "Theory of Elastic Stability", 1961, §2.1),
+    A = π(D² − d²)/4, I = π(D⁴ − d⁴)/64.
+    """
+    length: float                   # m
+    outer_diameter: float           # m
+    inner_diameter: float           # m (0 = solid)
+    youngs_modulus: float           # Pa
+    density: float                  # kg/m^3
+    mass: float                     # kg
+    end_fixity: float = 1.0         # Euler effective-length factor K
+    damping: float = 0.0            # N·s/m across the pushrod
+
+    @property
+    def area(self) -> float:
+        return math.pi / 4.0 * (self.outer_diameter ** 2 - self.inner_diameter ** 2)
+
+    @property
+    def second_moment(self) -> float:
+        return math.pi / 64.0 * (self.outer_diameter ** 4 - self.inner_diameter ** 4)
+
+    @property
+    def stiffness(self) -> float:
+        """Axial stiffness E·A/L [N/m]."""
+        return self.youngs_modulus * self.area / self.length
+
+    @property
+    def euler_load(self) -> float:
+        """Euler buckling load π²·E·I/(K·L)² [N]."""
+        return math.pi ** 2 * self.youngs_modulus * self.second_moment / (self.end_fixity * self.length) ** 2
+
+
+@dataclass(frozen=True)
+class Crosshead:
+    """Crosshead (valve bridge) opening ``valves`` (= 2) identical valves, pushed at its centre by the rocker."""
+    mass: float                     # kg
+    stiffness: float                # N/m, rocker pad against the two stem pads
+    damping: float = 0.0            # N·s/m
+    valves: int = 2
+
+
+@dataclass(frozen=True)
 class SpringSpec:
     """One helical valve spring (inner or outer of a nested pair)."""
     rate: float                     # N/m
@@ -184,6 +238,13 @@ class Valvetrain:
     gas: Gas | None = None
     engine: dict = field(default_factory=dict)   # rated/idle/overspeed rpm if known
     source: str = ""
+    tappet: Tappet | None = None    # cam-in-block train (the pushrod model)
+    pushrod: Pushrod | None = None
+    crosshead: Crosshead | None = None
+    coil_bind_stiffness: float = schema.VALVETRAIN.si_default("coil_bind_stiffness_n_per_mm")  # N/m, per valve
+    coil_bind_damping: float = schema.VALVETRAIN.si_default("coil_bind_damping_n_s_per_m")     # N·s/m, per valve
+    checks: dict = field(default_factory=dict)   # valvetrains.<v>.checks as given (YAML units), see dynamics.checks
+    hertz_geometry: dict = field(default_factory=dict)   # contact.hertz in SI (width, cam_radius, follower_radius, E, nu)
 
     @property
     def rocker_ratio(self) -> float:
@@ -196,6 +257,18 @@ class Valvetrain:
     @property
     def is_reduced(self) -> bool:
         return self.reduced is not None
+
+    @property
+    def n_valves(self) -> int:
+        """Valves the train opens: 2 through a crosshead, else 1 (``valve``/``springs``/``seat`` are per valve)."""
+        return self.crosshead.valves if self.crosshead is not None else 1
+
+    @property
+    def coil_bind_lift(self) -> float:
+        """Valve lift [m] at which the first spring of the set reaches its solid length (inf: not known)."""
+        if not self.springs:
+            return math.inf
+        return min(s.installed_length - s.solid_length for s in self.springs)
 
     @property
     def spring_rate(self) -> float:
@@ -322,6 +395,13 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
     V.check_keys(sec, path)
     cam = Camshaft(**schema.CAMSHAFT.load(get_section(sec, "camshaft", path), f"{path}.camshaft"))
     follower = schema.FOLLOWER.load(get_section(sec, "follower", path, required=False), f"{path}.follower")
+    tappet, pushrod, crosshead = _cam_in_block(sec, path)
+    if tappet is not None:
+        if "follower" in sec:
+            raise ConfigError(f"{path}.follower: give the moving mass once: with tappet and pushrod the "
+                              f"follower mass is tappet.mass_kg + pushrod mass", "remove the follower section",
+                              path=f"{path}.follower")
+        follower = {"follower_mass": tappet.mass + (pushrod.mass if pushrod is not None else 0.0)}
     rocker = Rocker(**schema.ROCKER.load(get_section(sec, "rocker", path), f"{path}.rocker"))
     valve_part = schema.VALVE.load(get_section(sec, "valve", path), f"{path}.valve")
     springs_raw = sec["springs"]
@@ -339,7 +419,13 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
                               f"(installed {s.installed_length / MM:.2f} mm − lift {lift / MM:.2f} mm ≤ solid "
                               f"{s.solid_length / MM:.2f} mm)", "lower the preload or lift, or lengthen the spring",
                               path=f"{path}.springs.{i}")
-    top = {k: V.read(sec, k, path) for k in ("spring_damping_ratio", "spring_elements")}
+    top = {V.field(k).attr: V.read(sec, k, path) for k in ("spring_damping_ratio", "spring_elements",
+                                                           "coil_bind_stiffness_n_per_mm", "coil_bind_damping_n_s_per_m")}
+    checks = {}
+    if sec.get("checks") is not None:
+        ck = get_section(sec, "checks", path)
+        schema.CHECKS.check_keys(ck, f"{path}.checks")
+        checks = {k: schema.CHECKS.read(ck, k, f"{path}.checks", si=False) for k in ck}
     ct = get_section(sec, "contact", path)
     pct = f"{path}.contact"
     C = schema.CONTACT
@@ -353,12 +439,17 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
         nu = H.read(hz, "poisson_ratio", ph)
         # cam-side load at the preload: the rocker multiplies the valve-side force by its ratio
         # (moment balance F_cam·l_c = F_valve·l_v, l_c = l_v/i; the models' contact_scale = i)
-        pre = sum(s.preload for s in springs) * event.rocker_ratio
-        kc = hertz_line_stiffness(max(pre, 1.0), H.read(hz, "width_mm", ph), H.read(hz, "cam_radius_mm", ph),
-                                  H.read(hz, "follower_radius_mm", ph), e, e, nu, nu)
+        # (and a crosshead carries the preloads of its valves)
+        pre = sum(s.preload for s in springs) * event.rocker_ratio * (crosshead.valves if crosshead else 1)
+        hgeo = {"width": H.read(hz, "width_mm", ph), "cam_radius": H.read(hz, "cam_radius_mm", ph),
+                "follower_radius": H.read(hz, "follower_radius_mm", ph), "youngs_modulus": e, "poisson_ratio": nu}
+        kc = hertz_line_stiffness(max(pre, 1.0), hgeo["width"], hgeo["cam_radius"], hgeo["follower_radius"],
+                                  e, e, nu, nu)
     else:
+        hgeo = {}
         kc = C.read(ct, "stiffness_n_per_mm", pct)
-    contact = {"contact_stiffness": kc, "contact_damping": C.read(ct, "damping_n_s_per_m", pct)}
+    contact = {"contact_stiffness": kc, "contact_damping": C.read(ct, "damping_n_s_per_m", pct),
+               "hertz_geometry": hgeo}
     train = schema.TRAIN.load(get_section(sec, "train", path, required=False), f"{path}.train")
     seat = schema.SEAT.load(get_section(sec, "seat", path), f"{path}.seat")
     gas = None
@@ -377,5 +468,42 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
             open_delay=evo_delay(event),
         )
     return Valvetrain(name=valve, event=event, camshaft=cam, rocker=rocker, springs=springs, gas=gas,
-                      engine=engine, source=V.read(sec, "source", path),
+                      engine=engine, source=V.read(sec, "source", path), tappet=tappet, pushrod=pushrod,
+                      crosshead=crosshead, checks=checks,
                       **follower, **valve_part, **top, **contact, **train, **seat)
+
+
+def _cam_in_block(sec: Mapping, path: str) -> tuple[Tappet | None, Pushrod | None, Crosshead | None]:
+    """The tappet, pushrod and crosshead sections (all optional; a pushrod needs its tappet)."""
+    tappet = pushrod = crosshead = None
+    if sec.get("tappet") is not None:
+        pt = f"{path}.tappet"
+        t = get_section(sec, "tappet", path)
+        T = schema.TAPPET
+        T.check_keys(t, pt)
+        kind = T.read(t, "type", pt)
+        rr = None
+        if kind == "roller":
+            if "roller_radius_mm" not in t:
+                raise ConfigError(f"{pt}.roller_radius_mm: required value is missing (a roller tappet)",
+                                  path=f"{pt}.roller_radius_mm")
+            rr = T.read(t, "roller_radius_mm", pt)
+        elif "roller_radius_mm" in t:
+            raise ConfigError(f"{pt}.roller_radius_mm: a flat tappet has no roller", "remove the key or set "
+                              "type: roller", path=f"{pt}.roller_radius_mm")
+        tappet = Tappet(kind, T.read(t, "mass_kg", pt), T.read(t, "width_mm", pt), rr)
+    if sec.get("pushrod") is not None:
+        pp = f"{path}.pushrod"
+        if tappet is None:
+            raise ConfigError(f"{pp}: a pushrod needs its tappet (valvetrains.<valve>.tappet)", path=f"{path}.tappet")
+        P = schema.PUSHROD
+        v = P.load(get_section(sec, "pushrod", path), pp, keys=tuple(k for k in P.keys() if k != "mass_kg"))
+        area = math.pi / 4.0 * (v["outer_diameter"] ** 2 - v["inner_diameter"] ** 2)
+        mass = P.read(sec["pushrod"], "mass_kg", pp)
+        if mass is None:
+            mass = v["density"] * area * v["length"]
+        pushrod = Pushrod(mass=mass, **v)
+    if sec.get("crosshead") is not None:
+        pc = f"{path}.crosshead"
+        crosshead = Crosshead(**schema.CROSSHEAD.load(get_section(sec, "crosshead", path), pc))
+    return tappet, pushrod, crosshead

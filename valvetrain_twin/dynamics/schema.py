@@ -143,13 +143,99 @@ GAS = Section("gas", "valvetrains.<valve>.gas", (
           description="valve head diameter (the gas acts on its area)"),
 ), description="Exhaust gas force on the valve head (optional): F = (p_cyl − p_back)·A_head.", optional=True)
 
+#: follower types of a cam-in-block tappet (and of the Hertz design check)
+FOLLOWER_TYPES = ("roller", "flat")
+
+TAPPET = Section("tappet", "valvetrains.<valve>.tappet", (
+    Field("type", kind="choice", choices=FOLLOWER_TYPES, default="roller", attr="kind",
+          description="roller tappet (line contact on the roller) or flat-faced tappet (line contact across the face)"),
+    Field("mass_kg", "kg", lo=MIN_MASS_KG, hi=10.0, attr="mass", description="tappet (with its roller and pin)"),
+    Field("roller_radius_mm", "mm", lo=0.0, lo_open=True, hi=200.0, scale=MM, attr="roller_radius",
+          when="type is roller", description="roller outer radius"),
+    Field("width_mm", "mm", lo=0.0, lo_open=True, hi=200.0, scale=MM, attr="width",
+          description="contact length on the cam: roller width, or the cam width a flat face covers"),
+), description="Cam-in-block tappet (the `pushrod` model; also the follower of the Hertz design check). "
+               "Its mass replaces `follower.mass_kg` for the other models (tappet + pushrod).", optional=True)
+
+PUSHROD = Section("pushrod", "valvetrains.<valve>.pushrod", (
+    Field("length_mm", "mm", lo=0.0, lo_open=True, hi=2000.0, scale=MM, attr="length",
+          description="length between the ball ends (the Euler column length)"),
+    Field("outer_diameter_mm", "mm", lo=0.0, lo_open=True, hi=100.0, scale=MM, attr="outer_diameter",
+          description="tube outer diameter"),
+    Field("inner_diameter_mm", "mm", lo=0.0, hi_key="outer_diameter_mm", hi_open=True, default=0.0, scale=MM,
+          attr="inner_diameter", description="tube bore (0: a solid rod)"),
+    Field("youngs_modulus_gpa", "GPa", lo=1.0, hi=1000.0, default=206.0, scale=GPA, attr="youngs_modulus",
+          description="Young's modulus (steel 206 GPa)"),
+    Field("density_kg_m3", "kg/m^3", lo=100.0, hi=25000.0, default=7850.0, attr="density",
+          description="density (the mass when mass_kg is not given)"),
+    Field("mass_kg", "kg", lo=MIN_MASS_KG, hi=10.0, default=None, attr="mass",
+          description="pushrod mass (ball ends included); not given: density x area x length"),
+    Field("end_fixity", "", lo=0.5, hi=2.0, default=1.0, attr="end_fixity",
+          description="Euler effective-length factor K (ball-and-socket ends: pinned-pinned, K = 1)"),
+    _damp(attr="damping", what="axial damping across the pushrod (Kelvin-Voigt)"),
+), description="Pushrod (the `pushrod` model): axial stiffness E·A/L, mass lumped half at each end, Euler "
+               "buckling load π²EI/(K·L)² as a derived check.", optional=True)
+
+CROSSHEAD = Section("crosshead", "valvetrains.<valve>.crosshead", (
+    Field("mass_kg", "kg", lo=MIN_MASS_KG, hi=10.0, attr="mass", description="crosshead (valve bridge)"),
+    _stiff(attr="stiffness", what="bending of the bridge: rocker pad against the two stem pads"),
+    _damp(attr="damping", what="damping across the bridge and the two stems (Kelvin-Voigt)"),
+    Field("valves", "", lo=2, hi=2, default=2, kind="int", attr="valves",
+          description="valves the bridge opens (two identical valves, symmetric: they move as one)"),
+), description="Crosshead (valve bridge) opening two identical valves (the `pushrod` model); `valve`, "
+               "`springs`, `seat` and `gas` then describe ONE of the two valves.", optional=True)
+
+_COIL_BIND = (
+    _stiff("coil_bind_stiffness_n_per_mm", hi=1e8, attr="coil_bind_stiffness", default=2.0e5,
+           what="stop at the spring's solid length (coils closed): stiffness of the solid stack, per valve"),
+    _damp("coil_bind_damping_n_s_per_m", attr="coil_bind_damping", default=2000.0,
+          what="damping of the coil-bind stop"),
+)
+
+CHECKS = Section("checks", "valvetrains.<valve>.checks", (
+    Field("follower", kind="choice", choices=FOLLOWER_TYPES, default=None,
+          description="follower of the Hertz check (not given: tappet.type, else roller)"),
+    Field("cam_base_radius_mm", "mm", lo=0.0, lo_open=True, hi=1e4, scale=MM, default=None,
+          description="cam base-circle radius (not given: contact.hertz.cam_radius_mm)"),
+    Field("follower_radius_mm", "mm", lo=0.0, lo_open=True, hi=1e4, scale=MM, default=None,
+          description="roller radius (not given: tappet.roller_radius_mm, else contact.hertz.follower_radius_mm)"),
+    Field("contact_width_mm", "mm", lo=0.0, lo_open=True, hi=200.0, scale=MM, default=None,
+          description="contact length (not given: tappet.width_mm, else contact.hertz.width_mm)"),
+    Field("youngs_modulus_gpa", "GPa", lo=1.0, hi=1000.0, default=206.0, scale=GPA,
+          description="Young's modulus of cam and follower"),
+    Field("poisson_ratio", "", lo=0.0, hi=0.5, hi_open=True, default=0.3, description="Poisson's ratio of both"),
+    Field("hertz_stress_limit_mpa", "MPa", lo=0.0, lo_open=True, hi=1e4, default=1800.0, scale=1e6,
+          description="allowed peak Hertz contact pressure"),
+    Field("spring_tensile_strength_mpa", "MPa", lo=0.0, lo_open=True, hi=5000.0, default=1700.0, scale=1e6,
+          description="wire ultimate tensile strength S_ut (Cr-Si valve spring wire ~1700 MPa at 5 mm)"),
+    Field("spring_shear_yield_fraction", "", lo=0.1, hi=1.0, default=0.5,
+          description="torsional yield S_sy / S_ut (the limit of the Wahl-corrected shear stress)"),
+    Field("spring_endurance_amplitude_mpa", "MPa", lo=0.0, lo_open=True, hi=2000.0, default=398.0, scale=1e6,
+          description="Zimmerli endurance point, amplitude S_sa (shot-peened: 398 MPa)"),
+    Field("spring_endurance_mean_mpa", "MPa", lo=0.0, lo_open=True, hi=3000.0, default=534.0, scale=1e6,
+          description="Zimmerli endurance point, mean S_sm (shot-peened: 534 MPa)"),
+    Field("spring_fatigue_safety_min", "", lo=0.5, hi=10.0, default=1.2,
+          description="least Goodman fatigue safety factor"),
+    Field("coil_bind_margin_min_mm", "mm", lo=0.0, hi=50.0, default=1.0, scale=MM,
+          description="least clearance to the solid length at the highest lift"),
+    Field("seating_velocity_limit_m_s", "m/s", lo=0.0, lo_open=True, hi=10.0, default=0.5,
+          description="highest valve seating velocity"),
+    Field("min_contact_force_n", "N", lo=0.0, hi=1e5, default=50.0,
+          description="least cam contact force while the valve is open"),
+    Field("pushrod_buckling_safety_min", "", lo=1.0, hi=100.0, default=3.0,
+          description="least Euler buckling load / peak pushrod load"),
+), description="Limits of the design checks (`valvetrain_twin.dynamics.checks`, `simulate --json` key "
+               "`checks`) and the cam-follower geometry of the Hertz check (optional; every default is assumed).",
+   optional=True)
+
 VALVETRAIN = Section("<valve>", "valvetrains.<valve>", (
-    DESCRIPTION, SOURCE, CAMSHAFT, FOLLOWER, ROCKER, VALVE, SPRING,
+    DESCRIPTION, SOURCE, CAMSHAFT, FOLLOWER, TAPPET, PUSHROD, ROCKER, CROSSHEAD, VALVE, SPRING,
     Field("spring_damping_ratio", "", lo=0.0, hi=1.0, default=0.03, attr="spring_damping_ratio",
           description="damping ratio of the spring's surge mode (steel springs: a few %)"),
     Field("spring_elements", "", lo=1, hi=64, default=8, kind="int", attr="spring_elements",
-          description="masses of the spring chain in the ohc model"),
-    CONTACT, TRAIN, SEAT, GAS,
+          description="masses of the spring chain in the ohc and pushrod models"),
+    *_COIL_BIND,
+    CONTACT, TRAIN, SEAT, GAS, CHECKS,
 ), description="Full geometry (every model runs from it); the reduced form is `valvetrains.<valve>.reduced` below.",
    title="full geometry")
 
