@@ -1,0 +1,244 @@
+"""The cam-in-block (pushrod) model: tappet, pushrod, rocker, crosshead and two valves (issue 16 §1).
+
+References it does not compute the same way: the stiffness matrix as the Hessian of the potential
+energy written here element by element (scipy.linalg.eigh on it), the fixed-fixed spring chain's
+closed form, the paper's 1-DOF model (eqs 1–7) as the limit of a stiff chain, a tight solve_ivp of the
+same equations through a float, and self-convergence with the step."""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from valvetrain_twin.config import load_config
+from valvetrain_twin.contract import CHANNEL_INDEX as C
+from valvetrain_twin.dynamics import Stepper, build_model, derived_quantities, load_valvetrain, simulate
+from valvetrain_twin.dynamics.integrator import float_flags
+from valvetrain_twin.dynamics.models import chain_surge_omega, reduced_1dof_numbers
+from valvetrain_twin.dynamics.reference import reference_solution
+from valvetrain_twin.errors import ConfigError, SimulationError
+from valvetrain_twin.units import engine_rpm_to_cam_rad_s
+
+REPO = Path(__file__).resolve().parent.parent
+CFG = "config/qsk19_pushrod.yaml"
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    data, _ = load_config(REPO / CFG)
+    return data
+
+
+@pytest.fixture(scope="module")
+def vt(cfg):
+    return load_valvetrain(cfg, "exhaust")
+
+
+def _potential_hessian(vt):
+    """K from V(q) = Σ ½ k_e·ε_e(q)², the strains written out here (a central difference of V is exact
+    for a quadratic), coordinates [y_b, x_t, y_r, x_x, x_v, s_1..s_N] as docs/pushrod.md."""
+    i, nv, N = vt.rocker_ratio, vt.n_valves, vt.spring_elements
+    k_b = vt.camshaft.bending_stiffness
+    k_p = vt.pushrod.youngs_modulus * math.pi / 4 * (vt.pushrod.outer_diameter ** 2 - vt.pushrod.inner_diameter ** 2) \
+        / vt.pushrod.length
+    k_rt = vt.rocker.stiffness
+    k_x = 1.0 / (1.0 / vt.crosshead.stiffness + 1.0 / (nv * vt.stem_stiffness))
+    k_seg = nv * (N + 1) * vt.spring_rate
+    n = 5 + N
+
+    def V(q):
+        yb, xt, yr, xx, xv = q[:5]
+        s = np.concatenate([[xv], q[5:], [0.0]])
+        e = 0.5 * k_b * yb ** 2 + 0.5 * k_p * (xt - yr / i) ** 2 + 0.5 * k_rt * (yr - xx) ** 2 \
+            + 0.5 * k_x * (xx - xv) ** 2
+        return e + 0.5 * k_seg * float(np.sum(np.diff(s) ** 2))
+
+    h = 1e-4
+    K = np.zeros((n, n))
+    E = np.eye(n) * h
+    for a in range(n):
+        for b in range(n):
+            K[a, b] = (V(E[a] + E[b]) - V(E[a] - E[b]) - V(-E[a] + E[b]) + V(-E[a] - E[b])) / (4 * h * h)
+    m_node = vt.spring_mass / (N + 1)
+    M = np.diag([vt.camshaft.bending_mass, vt.tappet.mass + vt.pushrod.mass / 2,
+                 vt.rocker.inertia / vt.rocker.valve_arm ** 2 + vt.pushrod.mass / 2 / i ** 2, vt.crosshead.mass,
+                 nv * (vt.valve_mass + vt.retainer_mass + m_node / 2)] + [nv * m_node] * N)
+    return K, M
+
+
+def test_config_loads_with_every_assumed_value_marked(vt):
+    text = (REPO / CFG).read_text()
+    body = text[text.index("valvetrains:"):]
+    for line in body.splitlines():
+        code = line.split("#")[0]
+        if ":" in code and code.split(":", 1)[1].strip() and not code.strip().startswith(("description", "source")):
+            value = code.split(":", 1)[1].strip()
+            if value[0].isdigit() or value[0] in "-.":
+                assert "# assumed" in line or "spring_elements" in line or "valves:" in line, line
+    assert vt.n_valves == 2 and vt.tappet.kind == "roller"
+    assert vt.pushrod.stiffness == pytest.approx(206e9 * math.pi / 4 * (12.7e-3 ** 2 - 8.7e-3 ** 2) / 0.38)
+    assert vt.pushrod.mass == pytest.approx(7850 * math.pi / 4 * (12.7e-3 ** 2 - 8.7e-3 ** 2) * 0.38)
+    assert vt.follower_mass == pytest.approx(vt.tappet.mass + vt.pushrod.mass)
+
+
+def test_eigenfrequencies_against_eigh_of_the_energy_hessian(vt):
+    """Every contact mode's undamped eigenfrequencies (M⁻¹K of the assembled mode) against
+    scipy.linalg.eigh(K, M) of the potential written above plus the closed contacts' k·a·aᵀ."""
+    lm = build_model(vt, "pushrod")
+    K0, M = _potential_hessian(vt)
+    np.testing.assert_allclose(lm.M, M, rtol=1e-12)
+    np.testing.assert_allclose(lm.K, K0, rtol=1e-6, atol=1e-6 * np.abs(K0).max())
+    n = lm.n
+    kc, ks = vt.contact_stiffness, vt.n_valves * vt.seat_stiffness
+    for mode in range(4):                                  # cam / seat closed, the coil-bind stop open
+        K = K0.copy()
+        if mode & 1:       # δ = x_c − y_b − x_t − lash/i
+            K[np.ix_([0, 1], [0, 1])] += kc
+        if mode & 2:       # δ = −x_v
+            K[4, 4] += ks
+        lam_ref = scipy.linalg.eigh(K, M, eigvals_only=True)
+        A, _ = lm.mode_system(mode)
+        lam = np.sort(np.linalg.eigvals(-A[n:, :n]).real)
+        np.testing.assert_allclose(lam, lam_ref, rtol=1e-6)
+    # spring chain of the two valve springs, fixed at the valve and the seat: the chain's closed form
+    Kc, Mc = lm.K[5:, 5:], lm.M[5:, 5:]
+    w1 = math.sqrt(scipy.linalg.eigh(Kc, Mc, eigvals_only=True)[0])
+    assert w1 == pytest.approx(chain_surge_omega(vt.spring_rate, vt.spring_mass, vt.spring_elements), rel=1e-9)
+    assert w1 / (2 * math.pi) == pytest.approx(derived_quantities(vt)["surge_hz"], rel=0.01)   # Wahl ½√(k/m)
+
+
+def test_reduces_to_the_1dof_model_when_the_chain_is_stiff(vt):
+    """Paper eqs 1–7: with the pushrod, rocker, crosshead, stems and shaft made 10⁵ times stiffer and a
+    light spring, the lowest train mode of the pushrod model (cam closed, valves off their seats) is the
+    1-DOF Ω = sqrt((k_r + k_rv)/m_rv) with m_rv by kinetic energy (two valves, bridge, rocker I2/l_v²,
+    tappet + pushrod /i²) and k_r ≈ k_c/i² (what is left in series)."""
+    s = 1e5
+    light = tuple(replace(sp, mass=2e-4) for sp in vt.springs)
+    stiff = vt.replace(pushrod=replace(vt.pushrod, youngs_modulus=vt.pushrod.youngs_modulus * s),
+                       rocker=replace(vt.rocker, stiffness=vt.rocker.stiffness * s),
+                       crosshead=replace(vt.crosshead, stiffness=vt.crosshead.stiffness * s),
+                       stem_stiffness=vt.stem_stiffness * s, springs=light,
+                       camshaft=replace(vt.camshaft, bending_stiffness=vt.camshaft.bending_stiffness * s))
+    r = reduced_1dof_numbers(stiff)
+    i, nv = vt.rocker_ratio, 2
+    m_rv = nv * (vt.valve_mass + vt.retainer_mass + 2e-4 / 3) + vt.crosshead.mass \
+        + vt.rocker.inertia / vt.rocker.valve_arm ** 2 + (vt.tappet.mass + vt.pushrod.mass) / i ** 2
+    assert r["m_rv"] == pytest.approx(m_rv, rel=1e-12)
+    assert r["k_r"] == pytest.approx(vt.contact_stiffness / i ** 2, rel=5e-4)
+    assert r["k_rv"] == nv * vt.spring_rate and r["preload"] == nv * vt.preload
+    Om = math.sqrt((r["k_r"] + r["k_rv"]) / r["m_rv"])
+    assert derived_quantities(stiff)["omega_n_rad_s"] == pytest.approx(Om, rel=1e-12)
+    lm = build_model(stiff, "pushrod")
+    K = lm.K.copy()
+    K += lm.ck[0] * np.outer(lm.ca[0], lm.ca[0])              # cam contact closed, seats open
+    w = np.sqrt(scipy.linalg.eigh(K, lm.M, eigvals_only=True))
+    assert w[0] == pytest.approx(Om, rel=1e-3)
+
+
+def test_separation_and_float_against_tight_solve_ivp(vt):
+    """Through a float at 3000 rpm (above the 2702 rpm quasi-static separation), one lobe from the base
+    circle: valve lift and the contact modes against solve_ivp (DOP853, rtol 1e-10, terminal events at
+    every contact switch) of the same model equations."""
+    rpm = 3000.0
+    w = engine_rpm_to_cam_rad_s(rpm)
+    th0 = vt.event.open_angle - math.radians(2.0)
+    st = Stepper(vt, "pushrod", 0.25, speed_quantum=0)
+    st.reset(th0, w, 0.0)
+    z0, m0 = st.state, st._mode
+    b = st.advance(th0 + math.radians(150.0), w)
+    lift, vel, modes, _, nsw = reference_solution(vt, st.model, w, z0, m0, th0, b[:, C["cam_angle"]], rtol=1e-10,
+                                                  atol=1e-13)
+    kin = b[:, C["kinematic_lift"]]
+    xp = vt.event.cam(b[:, C["cam_angle"]]).velocity
+    # the Stepper's float rule (contact open on the lobe, valve off its seat, not yet landed) on the reference
+    float_ref, _ = float_flags(kin, xp, (modes >> 1 & 1).astype(float), (modes & 1 == 0).astype(float), False)
+    float_ref = float_ref > 0.5
+    assert b[:, C["contact_lost"]].sum() > 5 and float_ref.sum() > 5          # the train leaves the cam
+    assert np.count_nonzero((b[:, C["contact_lost"]] > 0.5) != float_ref) <= 4
+    assert np.abs(b[:, C["valve_lift"]] - lift).max() < 2e-5 * lift.max()
+    assert np.abs(b[:, C["valve_velocity"]] - vel).max() < 3e-3 * np.abs(vel).max()
+    assert nsw > 2 and abs(st.switches - nsw) <= max(2, nsw // 10)
+
+
+def test_nose_separation_speed_of_a_stiff_chain_is_the_quasi_static_one(vt):
+    """A stiff chain (pushrod, rocker, crosshead, stems, shaft 1000x) leaves the cam at the nose between
+    0.97 and 1.02 x the quasi-static separation speed (rigid train: F0 + k_rv x + m_rv ω² x'' = 0, the
+    paper's §3), on the settled cycle. (The stiff chain also chatters on the cam right after the lash
+    take-up impact, far below that speed: only the nose, kinematic lift > half the peak, is compared.)"""
+    s = 1000.0
+    stiff = vt.replace(pushrod=replace(vt.pushrod, youngs_modulus=vt.pushrod.youngs_modulus * s),
+                       rocker=replace(vt.rocker, stiffness=vt.rocker.stiffness * s),
+                       crosshead=replace(vt.crosshead, stiffness=vt.crosshead.stiffness * s),
+                       stem_stiffness=vt.stem_stiffness * s, gas=None,
+                       camshaft=replace(vt.camshaft, bending_stiffness=vt.camshaft.bending_stiffness * s))
+    n_qs = derived_quantities(stiff)["qs_separation_speed_rpm"]
+    assert n_qs == pytest.approx(derived_quantities(vt)["qs_separation_speed_rpm"])   # stiffness-free criterion
+
+    def nose_float(rpm):
+        r = simulate(stiff, "pushrod", rpm, spacing_deg=0.5)
+        kin = r.column("kinematic_lift")
+        return bool((r.column("contact_lost")[kin > 0.5 * kin.max()] > 0.5).any())
+
+    assert not nose_float(0.97 * n_qs)
+    assert nose_float(1.02 * n_qs)
+
+
+def test_convergence_as_step_shrinks(vt):
+    """Self-convergence over the lift event at 2100 rpm: error against the finest step falls >= 6x
+    for a 4x smaller step."""
+    w = engine_rpm_to_cam_rad_s(2100.0)
+    th0 = vt.event.open_angle - math.radians(2.0)
+    res = {}
+    for sp in (0.5, 0.25, 0.125, 0.03125):
+        st = Stepper(vt, "pushrod", sp, max_step_deg=sp, speed_quantum=0)
+        st.reset(th0, w, 0.0)
+        bb = st.advance(th0 + math.radians(150), w)
+        res[sp] = bb[int(round(0.5 / sp)) - 1::int(round(0.5 / sp)), C["valve_lift"]]
+    e = [np.abs(res[sp] - res[0.03125]).max() for sp in (0.5, 0.25, 0.125)]
+    assert e[0] > e[1] > e[2]
+    assert e[0] / e[2] > 6.0 and e[2] < 1e-7
+
+
+def test_crosshead_trains_refuse_the_one_valve_models_and_bad_sections(cfg, vt):
+    for model in ("2dof", "ohc"):
+        with pytest.raises(SimulationError, match="crosshead"):
+            build_model(vt, model)
+    assert build_model(vt, "1dof").F[0, 2] == -2.0              # gas on both valve heads
+    c = copy.deepcopy(cfg)
+    del c["valvetrains"]["exhaust"]["tappet"]["roller_radius_mm"]
+    with pytest.raises(ConfigError, match="tappet.roller_radius_mm"):
+        load_valvetrain(c, "exhaust")
+    c = copy.deepcopy(cfg)
+    c["valvetrains"]["exhaust"]["follower"] = {"mass_kg": 0.5}
+    with pytest.raises(ConfigError, match="once"):
+        load_valvetrain(c, "exhaust")
+    c = copy.deepcopy(cfg)
+    c["valvetrains"]["exhaust"]["pushrod"]["inner_diameter_mm"] = 12.7
+    with pytest.raises(ConfigError, match="inner_diameter_mm"):
+        load_valvetrain(c, "exhaust")
+    dmu, _ = load_config(None)
+    with pytest.raises(SimulationError, match="tappet"):
+        build_model(load_valvetrain(dmu, "exhaust"), "pushrod")
+
+
+def test_pushrod_runs_settled_with_its_derived_buckling_check(vt):
+    r = simulate(vt, "pushrod", 2100.0, spacing_deg=0.5)
+    s = r.summary()
+    assert s["settled"] and not s["float"] and s["peak_lift_mm"] == pytest.approx(15.0, abs=0.3)
+    d = r.derived
+    i = vt.rocker_ratio
+    static = i * 2 * (vt.preload + vt.spring_rate * vt.event.peak_valve_lift)
+    assert d["pushrod_static_load_n"] == pytest.approx(static)
+    I = math.pi / 64 * (12.7e-3 ** 4 - 8.7e-3 ** 4)
+    assert d["pushrod_euler_load_n"] == pytest.approx(math.pi ** 2 * 206e9 * I / 0.38 ** 2)
+    assert d["pushrod_buckling_margin_static"] == pytest.approx(d["pushrod_euler_load_n"] / static)
+    # on the base circle the seats carry both preloads; the spring channels are the crosshead's two valves
+    closed = r.column("kinematic_lift") == 0
+    assert np.median(r.column("seat_force")[closed]) == pytest.approx(2 * vt.preload, rel=0.02)
+    assert np.median(r.column("spring_force_retainer")[closed]) == pytest.approx(2 * vt.preload, rel=0.02)
