@@ -120,6 +120,8 @@ valvetrains:
         mass_kg: 0.114                         # assumed: active coils 7850·π²·d²·D·n_a/4 = 0.114 kg -> surge 252 Hz
     spring_damping_ratio: 0.03                 # assumed: surge-mode damping ratio of a steel spring
     spring_elements: 8                         # masses of the spring chain in the ohc model
+    coil_bind: flag                            # no coil-bind stop: the 10 mm margin is not reached here (float-speed),
+                                               #   and the stop's third contact costs the 1dof kernel ~2x (docs/pushrod.md)
     contact:
       stiffness_n_per_mm: 2.0e+5                # assumed: roller/cam line contact, 15 mm wide, linearised
       damping_n_s_per_m: 3500.0                # assumed: oil-film (EHL squeeze) damping of the lubricated lash take-up
@@ -182,6 +184,7 @@ valvetrains:
         mass_kg: 0.048                         # assumed: active coils 7850·π²·d²·D·n_a/4 -> surge 228 Hz
     spring_damping_ratio: 0.03                 # assumed
     spring_elements: 8
+    coil_bind: flag                            # as the exhaust (margin 7 mm)
     contact:
       hertz:                                   # linearised at the preload (Johnson, Contact Mechanics, 1985)
         width_mm: 15.0                         # assumed: roller width

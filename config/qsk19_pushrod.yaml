@@ -100,6 +100,7 @@ valvetrains:
         mass_kg: 0.093                         # assumed: active coils 7850·π²·d²·D·n_a/4 -> surge 291 Hz
     spring_damping_ratio: 0.03                 # assumed: surge-mode damping ratio of a steel spring
     spring_elements: 8                         # masses of the spring chain
+    coil_bind: stop                            # a unilateral stop at the solid length (contact 2 of the model)
     coil_bind_stiffness_n_per_mm: 2.0e+5        # assumed: the solid stack (coils in line contact), per valve
     coil_bind_damping_n_s_per_m: 2000.0        # assumed
     contact:

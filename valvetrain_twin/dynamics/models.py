@@ -214,8 +214,9 @@ def coil_bind_contact(vt: Valvetrain, n: int, iv: int) -> tuple | None:
     """The coil-bind stop as a unilateral contact on the valve coordinate q[iv] (valve-side lift):
     δ = x_v − L_cb with L_cb = min over the spring set of (installed − solid length), the valve lift at
     which the first spring goes solid; stiffness and damping of the solid stack per valve times the
-    valves of the train. Returns (a, α, β, k, c) or None (a reduced valvetrain has no solid length)."""
-    if vt.is_reduced or not vt.springs:
+    valves of the train. Returns (a, α, β, k, c), or None: a reduced valvetrain has no solid length, and
+    ``coil_bind: flag`` asks for no stop."""
+    if vt.is_reduced or not vt.springs or vt.coil_bind != "stop":
         return None
     a = np.zeros(n)
     a[iv] = 1.0

@@ -241,6 +241,7 @@ class Valvetrain:
     tappet: Tappet | None = None    # cam-in-block train (the pushrod model)
     pushrod: Pushrod | None = None
     crosshead: Crosshead | None = None
+    coil_bind: str = schema.VALVETRAIN.si_default("coil_bind")   # "stop" | "flag"
     coil_bind_stiffness: float = schema.VALVETRAIN.si_default("coil_bind_stiffness_n_per_mm")  # N/m, per valve
     coil_bind_damping: float = schema.VALVETRAIN.si_default("coil_bind_damping_n_s_per_m")     # N·s/m, per valve
     checks: dict = field(default_factory=dict)   # valvetrains.<v>.checks as given (YAML units), see dynamics.checks
@@ -419,7 +420,7 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
                               f"(installed {s.installed_length / MM:.2f} mm − lift {lift / MM:.2f} mm ≤ solid "
                               f"{s.solid_length / MM:.2f} mm)", "lower the preload or lift, or lengthen the spring",
                               path=f"{path}.springs.{i}")
-    top = {V.field(k).attr: V.read(sec, k, path) for k in ("spring_damping_ratio", "spring_elements",
+    top = {V.field(k).attr: V.read(sec, k, path) for k in ("spring_damping_ratio", "spring_elements", "coil_bind",
                                                            "coil_bind_stiffness_n_per_mm", "coil_bind_damping_n_s_per_m")}
     checks = {}
     if sec.get("checks") is not None:

@@ -186,6 +186,10 @@ CROSSHEAD = Section("crosshead", "valvetrains.<valve>.crosshead", (
                "`springs`, `seat` and `gas` then describe ONE of the two valves.", optional=True)
 
 _COIL_BIND = (
+    Field("coil_bind", kind="choice", choices=("stop", "flag"), default="stop", attr="coil_bind",
+          description="stop: a unilateral contact at the spring's solid length in every full-geometry model; "
+                      "flag: no stop, a lift beyond the solid length is only reported (the 1dof model then "
+                      "keeps its 2-contact kernel, ~2x faster)"),
     _stiff("coil_bind_stiffness_n_per_mm", hi=1e8, attr="coil_bind_stiffness", default=2.0e5,
            what="stop at the spring's solid length (coils closed): stiffness of the solid stack, per valve"),
     _damp("coil_bind_damping_n_s_per_m", attr="coil_bind_damping", default=2000.0,
