@@ -19,7 +19,7 @@ from valvetrain_twin.errors import ConfigError
 from valvetrain_twin.schema import REQUIRED, Derived, Field, Section, field_at
 
 REPO = Path(__file__).resolve().parent.parent
-SHIPPED = ("dmu_engine.yaml", "paper_fig2b.yaml")
+SHIPPED = ("dmu_engine.yaml", "paper_fig2b.yaml", "qsk19_pushrod.yaml")
 ROOTS = (dyn_schema.ENGINE, *cam_schema.SECTIONS, *dyn_schema.SECTIONS)
 
 
@@ -170,6 +170,8 @@ def _holder(vt, path):
         return vt.springs[int(parts[3])]
     if sub == "gas":
         return vt.gas
+    if sub in ("tappet", "pushrod", "crosshead"):
+        return getattr(vt, sub)
     return vt
 
 
