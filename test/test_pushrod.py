@@ -242,3 +242,95 @@ def test_pushrod_runs_settled_with_its_derived_buckling_check(vt):
     closed = r.column("kinematic_lift") == 0
     assert np.median(r.column("seat_force")[closed]) == pytest.approx(2 * vt.preload, rel=0.02)
     assert np.median(r.column("spring_force_retainer")[closed]) == pytest.approx(2 * vt.preload, rel=0.02)
+
+
+def test_stepper_against_free_body_equations(vt):
+    """The assembled pushrod model (M, C, K, the inputs: preload, gas on both valve heads; contacts and
+    outputs) against Newton's second law per mass written here from free-body diagrams, without
+    LinearModel, integrated by solve_ivp (DOP853, rtol 1e-10): one lobe at 2100 rpm from rest on
+    the base circle (lash take-up impact, gas force, seating). Rao, Mechanical Vibrations, ch. 5-6."""
+    from scipy.integrate import solve_ivp
+
+    ev, gas = vt.event, vt.gas
+    i, lash, nv, N = ev.rocker_ratio, ev.lash, vt.n_valves, vt.spring_elements
+    pr, x = vt.pushrod, vt.crosshead
+    F0, ks, ms = vt.preload, vt.spring_rate, vt.spring_mass
+    kp = pr.youngs_modulus * pr.area / pr.length
+    kx = 1.0 / (1.0 / x.stiffness + 1.0 / (nv * vt.stem_stiffness))
+    mn = ms / (N + 1)
+    kseg = nv * (N + 1) * ks
+    cseg = 2.0 * vt.spring_damping_ratio / (math.pi * math.sqrt(ks / ms)) * kseg
+    mb, kb, cb = vt.camshaft.bending_mass, vt.camshaft.bending_stiffness, vt.camshaft.bending_damping
+    mt = vt.tappet.mass + pr.mass / 2
+    mr = vt.rocker.inertia / vt.rocker.valve_arm ** 2 + pr.mass / 2 / i ** 2
+    mv = nv * (vt.valve_mass + vt.retainer_mass + mn / 2)
+    L = vt.coil_bind_lift
+    w = engine_rpm_to_cam_rad_s(2100.0)
+    th0 = ev.open_angle - math.radians(2.0)
+    nq = 5 + N
+
+    def unilateral(d, dd, k, c):
+        f = k * d + c * dd
+        return f if (d > 0.0 and f > 0.0) else 0.0
+
+    # the cam and gas over the window, tabulated at 0.002 cam deg (one ev.cam call costs ~0.4 ms):
+    # cubic Hermite in lift and in velocity (their derivatives exact), error < 1e-12 m
+    from scipy.interpolate import CubicHermiteSpline
+
+    grid = th0 + np.radians(np.arange(0.0, 151.0, 0.002))
+    kg = ev.cam(grid)
+    lift_of = CubicHermiteSpline(grid, kg.lift, kg.velocity)
+    vel_of = CubicHermiteSpline(grid, kg.velocity, kg.acceleration)
+    gas_g = gas.force(grid, ev.open_angle)
+
+    def forces(t, y):
+        q, u = y[:nq], y[nq:]
+        th = th0 + w * t
+        xc, vc = float(lift_of(th)), w * float(vel_of(th))
+        g = nv * float(np.interp(th, grid, gas_g))
+        yb, xt, yr, xx, xv = q[:5]
+        vb, vt_, vr, vx, vv = u[:5]
+        fcam = unilateral(xc - yb - xt - lash / i, vc - vb - vt_, vt.contact_stiffness, vt.contact_damping)
+        fp = kp * (xt - yr / i) + pr.damping * (vt_ - vr / i)                  # pushrod compression
+        frx = vt.rocker.stiffness * (yr - xx) + vt.train_damping * (vr - vx)   # rocker tip on the crosshead
+        fxv = kx * (xx - xv) + x.damping * (vx - vv)                           # crosshead on the two stems
+        fseat = unilateral(-xv, -vv, nv * vt.seat_stiffness, nv * vt.seat_damping)
+        fcb = unilateral(xv - L, vv, nv * vt.coil_bind_stiffness, nv * vt.coil_bind_damping)
+        pos = np.concatenate([[xv], q[5:], [0.0]])
+        vel = np.concatenate([[vv], u[5:], [0.0]])
+        fseg = kseg * (pos[:-1] - pos[1:]) + cseg * (vel[:-1] - vel[1:])
+        acc = np.empty(nq)
+        acc[0] = (fcam - kb * yb - cb * vb) / mb
+        acc[1] = (fcam - fp) / mt
+        acc[2] = (fp / i - frx) / mr                 # moment about the shaft: fp·l_v/i on y_r = l_v·φ
+        acc[3] = (frx - fxv) / x.mass
+        acc[4] = (fxv - nv * F0 - fseg[0] - g + fseat - fcb) / mv
+        acc[5:] = (fseg[:-1] - fseg[1:]) / (nv * mn)
+        return dict(acc=acc, x=xv, v=vv, fc=fcam, fs=fseat, sr=nv * F0 + fseg[0], ss=nv * F0 + fseg[-1])
+
+    g0 = float(gas.force(th0, ev.open_angle))       # per valve; the gas already presses before EVO
+    x0 = -(F0 + g0) / (ks + vt.seat_stiffness)
+    q0 = np.zeros(nq)
+    q0[2] = q0[3] = q0[4] = x0                    # no cam force: pushrod, rocker, bridge unstrained
+    q0[1] = x0 / i
+    q0[5:] = x0 * (N + 1 - np.arange(1, N + 1)) / (N + 1)
+    y0 = np.concatenate([q0, np.zeros(nq)])
+    st = Stepper(vt, "pushrod", 0.25, speed_quantum=0)
+    st.reset(th0, w, 0.0)
+    np.testing.assert_allclose(st.state, y0, rtol=0, atol=1e-12)
+    b = st.advance(th0 + math.radians(150.0), w)
+    t = (b[:, C["cam_angle"]] - th0) / w
+    sol = solve_ivp(lambda tt, yy: np.concatenate([yy[nq:], forces(tt, yy)["acc"]]), (0.0, t[-1]), y0,
+                    method="DOP853", rtol=1e-10, atol=1e-13, t_eval=t, max_step=4e-5)
+    assert sol.success
+    ref = [forces(tt, yy) for tt, yy in zip(sol.t, sol.y.T)]
+    get = lambda key: np.array([r[key] for r in ref])  # noqa: E731
+    lift = get("x")
+    assert lift.max() > 14e-3 and (get("fc") == 0).any() and (get("fs") == 0).any()
+    assert np.abs(b[:, C["valve_lift"]] - lift).max() < 5e-6 * lift.max()
+    assert np.abs(b[:, C["valve_velocity"]] - get("v")).max() < 2e-3 * np.abs(get("v")).max()
+    for ch, key in (("contact_force", "fc"), ("seat_force", "fs"), ("spring_force_retainer", "sr"),
+                    ("spring_force_seat", "ss")):
+        ref_k = get(key)
+        err = np.abs(b[:, C[ch]] - ref_k)
+        assert np.count_nonzero(err > 2e-3 * np.abs(ref_k).max()) <= 3, (ch, err.max() / np.abs(ref_k).max())
