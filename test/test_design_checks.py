@@ -101,6 +101,8 @@ def test_flat_follower_on_an_eccentric_cam_by_hand(pushrod):
     h = design_checks(vt, s, summ)["hertz_stress_max_mpa"]
     assert h["follower"] == "flat" and h["cam_radius_of_curvature_mm"] == pytest.approx(36.0, rel=1e-9)
     assert h["value"] == pytest.approx(387.45, rel=1e-5) and h["verdict"] == "OK"
+    # the contact point travels s' = (a/2)·sin θ along the face: 2·max|s'| = a = 8 mm (Norton eq 7.31)
+    assert h["face_width_min_mm"] == pytest.approx(8.0, rel=1e-4)
     c["valvetrains"]["exhaust"]["checks"]["hertz_stress_limit_mpa"] = 380.0
     vt2 = load_valvetrain(c, "exhaust").replace(event=HarmonicEvent(8e-3, 2e-3), gas=None)
     assert design_checks(vt2, s, summ)["hertz_stress_max_mpa"]["verdict"] == "FAIL"

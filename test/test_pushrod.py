@@ -334,3 +334,18 @@ def test_stepper_against_free_body_equations(vt):
         ref_k = get(key)
         err = np.abs(b[:, C[ch]] - ref_k)
         assert np.count_nonzero(err > 2e-3 * np.abs(ref_k).max()) <= 3, (ch, err.max() / np.abs(ref_k).max())
+
+
+def test_the_1dof_reduction_and_the_pushrod_model_agree_at_low_speed(vt):
+    """At 700 rpm (δ_d = 1.6e-4) dynamics hardly matter: the 1dof reduction of the crosshead train
+    (both valves, k_rv = 2k, preload 2F0) and the multibody pushrod model give the same cam and spring
+    forces, which checks the force bookkeeping of the two valves in both."""
+    a = simulate(vt, "1dof", 700.0, spacing_deg=0.5)
+    b = simulate(vt, "pushrod", 700.0, spacing_deg=0.5)
+    sa, sb = a.summary(), b.summary()
+    assert sa["min_contact_force_n"] == pytest.approx(sb["min_contact_force_n"], rel=0.01)
+    assert sa["peak_spring_force_n"] == pytest.approx(sb["peak_spring_force_n"], rel=0.01)
+    # the spring channel is both valves' springs: 2·(F0 + k·x) at the peak (surge aside at this speed)
+    top = int(np.argmax(b.column("kinematic_lift")))
+    assert b.column("spring_force_retainer")[top] == pytest.approx(
+        2 * (vt.preload + vt.spring_rate * b.column("valve_lift")[top]), rel=0.01)

@@ -118,12 +118,16 @@ def _hertz(vt, s: np.ndarray, lim: dict) -> dict:
     th = s[:, C["cam_angle"]]
     f = s[:, C["contact_force"]]
     kin = vt.event.cam(th)
+    extra = {}
     if kind == "roller":
         rho = roller_geometry(th, kin, rb, rr).rho_cam
         curv = 1.0 / rho + 1.0 / rr
     else:
-        rho = flat_geometry(th, kin, rb).rho
+        fg = flat_geometry(th, kin, rb)
+        rho = fg.rho
         curv = 1.0 / rho
+        # the contact point travels s' along the face: it must be 2·max|s'| wide (Norton eq 7.31)
+        extra["face_width_min_mm"] = fg.min_face_width * 1e3
     p = hertz_line_pressure(f, width, curv, lim["youngs_modulus_gpa"], lim["youngs_modulus_gpa"],
                             lim["poisson_ratio"], lim["poisson_ratio"])
     loaded = f > 0.0
@@ -138,7 +142,7 @@ def _hertz(vt, s: np.ndarray, lim: dict) -> dict:
     j = int(np.argmax(pl))
     return _entry(pl[j] / 1e6, lim["hertz_stress_limit_mpa"] / 1e6, "max", follower=kind,
                   at_cam_deg=float(np.degrees(np.mod(th[j], 2 * math.pi))), force_n=float(f[j]),
-                  cam_radius_of_curvature_mm=float(rho[j] * 1e3), contact_width_mm=width * 1e3)
+                  cam_radius_of_curvature_mm=float(rho[j] * 1e3), contact_width_mm=width * 1e3, **extra)
 
 
 def _springs(vt, s: np.ndarray, lim: dict) -> tuple[dict, dict]:
