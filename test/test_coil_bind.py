@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ import pytest
 from dyn_helpers import ZeroEvent
 from valvetrain_twin.config import load_config
 from valvetrain_twin.contract import CHANNEL_INDEX as C
-from valvetrain_twin.dynamics import Stepper, build_model, load_valvetrain
+from valvetrain_twin.dynamics import Stepper, build_model, load_valvetrain, simulate
 from valvetrain_twin.dynamics.models import CONTACT_COIL_BIND, reduced_1dof_numbers
 
 
@@ -103,16 +105,10 @@ def test_valve_thrown_against_the_stop_engages_at_the_solid_length_and_conserves
 def test_coil_bind_engages_in_the_pushrod_model_and_is_reported():
     """The pushrod train with its springs shortened to bind 1 mm below the kinematic peak lift: the valve stops
     at the solid length (+ the stop's compression), the summary flags coil bind."""
-    from pathlib import Path
-
-    from valvetrain_twin.dynamics import simulate
-
     cfg, _ = load_config(Path(__file__).resolve().parent.parent / "config" / "qsk19_pushrod.yaml")
     vt = load_valvetrain(cfg, "exhaust")
     peak = vt.event.peak_valve_lift
     s = vt.springs[0]
-    from dataclasses import replace
-
     short = vt.replace(springs=(replace(s, solid_length=s.installed_length - (peak - 1.0e-3)),))
     assert short.coil_bind_lift == pytest.approx(peak - 1.0e-3)
     r = simulate(short, "pushrod", 1000.0, spacing_deg=0.25)

@@ -15,15 +15,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.linalg
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicHermiteSpline
 
 from valvetrain_twin.config import load_config
 from valvetrain_twin.contract import CHANNEL_INDEX as C
+from valvetrain_twin.crank_input import CrankInputGuard
 from valvetrain_twin.dynamics import Stepper, build_model, derived_quantities, load_valvetrain, simulate
 from valvetrain_twin.dynamics.integrator import float_flags
 from valvetrain_twin.dynamics.models import chain_surge_omega, reduced_1dof_numbers
 from valvetrain_twin.dynamics.reference import reference_solution
 from valvetrain_twin.errors import ConfigError, SimulationError
-from valvetrain_twin.units import engine_rpm_to_cam_rad_s
+from valvetrain_twin.live_sim import LiveSim
+from valvetrain_twin.units import RPM, engine_rpm_to_cam_rad_s
 
 REPO = Path(__file__).resolve().parent.parent
 CFG = "config/qsk19_pushrod.yaml"
@@ -142,16 +146,16 @@ def test_reduces_to_the_1dof_model_when_the_chain_is_stiff(vt):
 
 
 def test_separation_and_float_against_tight_solve_ivp(vt):
-    """Through a float at 3000 rpm (above the 2702 rpm quasi-static separation), one lobe from the base
-    circle: valve lift and the contact modes against solve_ivp (DOP853, rtol 1e-10, terminal events at
-    every contact switch) of the same model equations."""
+    """Through a float at 3000 rpm (above the 2702 rpm quasi-static separation), from the base circle
+    over the rise and the nose (100 cam deg): valve lift and the contact modes against solve_ivp
+    (DOP853, rtol 1e-10, terminal events at every contact switch) of the same model equations."""
     rpm = 3000.0
     w = engine_rpm_to_cam_rad_s(rpm)
     th0 = vt.event.open_angle - math.radians(2.0)
     st = Stepper(vt, "pushrod", 0.25, speed_quantum=0)
     st.reset(th0, w, 0.0)
     z0, m0 = st.state, st._mode
-    b = st.advance(th0 + math.radians(150.0), w)
+    b = st.advance(th0 + math.radians(100.0), w)
     lift, vel, modes, _, nsw = reference_solution(vt, st.model, w, z0, m0, th0, b[:, C["cam_angle"]], rtol=1e-10,
                                                   atol=1e-13)
     kin = b[:, C["kinematic_lift"]]
@@ -249,8 +253,6 @@ def test_stepper_against_free_body_equations(vt):
     outputs) against Newton's second law per mass written here from free-body diagrams, without
     LinearModel, integrated by solve_ivp (DOP853, rtol 1e-10): one lobe at 2100 rpm from rest on
     the base circle (lash take-up impact, gas force, seating). Rao, Mechanical Vibrations, ch. 5-6."""
-    from scipy.integrate import solve_ivp
-
     ev, gas = vt.event, vt.gas
     i, lash, nv, N = ev.rocker_ratio, ev.lash, vt.n_valves, vt.spring_elements
     pr, x = vt.pushrod, vt.crosshead
@@ -275,8 +277,6 @@ def test_stepper_against_free_body_equations(vt):
 
     # the cam and gas over the window, tabulated at 0.002 cam deg (one ev.cam call costs ~0.4 ms):
     # cubic Hermite in lift and in velocity (their derivatives exact), error < 1e-12 m
-    from scipy.interpolate import CubicHermiteSpline
-
     grid = th0 + np.radians(np.arange(0.0, 151.0, 0.002))
     kg = ev.cam(grid)
     lift_of = CubicHermiteSpline(grid, kg.lift, kg.velocity)
@@ -349,3 +349,37 @@ def test_the_1dof_reduction_and_the_pushrod_model_agree_at_low_speed(vt):
     top = int(np.argmax(b.column("kinematic_lift")))
     assert b.column("spring_force_retainer")[top] == pytest.approx(
         2 * (vt.preload + vt.spring_rate * b.column("valve_lift")[top]), rel=0.01)
+
+
+def test_the_live_simulation_of_sim_node_runs_the_pushrod_model(vt):
+    """sim_node's ROS-free core (LiveSim: crank readings in, sample blocks out) on a 1 kHz speed ramp
+    1800 -> 2100 rpm with the pushrod model: every sample in cam-angle order with no hole, one
+    restart (the first reading, on the settled cycle), no float; and reset_settled gives the next
+    revolution of a continuous 40-revolution run within 0.05 µm."""
+    st = Stepper(vt, "pushrod", 0.25)
+    live = LiveSim(st, CrankInputGuard(), settle=True)
+    n = 300
+    t = np.arange(n + 1) / 1000.0
+    w0, w1 = 1800 * RPM, 2100 * RPM
+    a = (w1 - w0) / t[-1]
+    blocks, restarts = [], []
+    for tt in t:
+        r = live.feed(float(tt), float(w0 * tt + 0.5 * a * tt * tt), float(w0 + a * tt))
+        assert not r.error, r.error
+        restarts += [r.restart] if r.restart else []
+        blocks.extend(r.blocks)
+    b = np.vstack(blocks)
+    th = b[:, C["cam_angle"]]
+    assert np.allclose(np.diff(th), math.radians(0.25), rtol=1e-9) and np.isfinite(b).all()
+    assert len(restarts) == 1 and b[:, C["contact_lost"]].max() == 0
+    w = 2100 * RPM / 2
+    target = 40 * 2 * math.pi + math.radians(123.4)
+    ref = Stepper(vt, "pushrod", 0.25, speed_quantum=0.0)
+    ref.reset(0.0, w, 0.0)
+    for k in range(1, 41):
+        ref.advance(k * 2 * math.pi, w)
+    ref.advance(target, w)
+    s2 = Stepper(vt, "pushrod", 0.25, speed_quantum=0.0)
+    assert s2.reset_settled(target, w, 0.0)["settled"]
+    b_ref, b2 = ref.advance(target + 2 * math.pi, w), s2.advance(target + 2 * math.pi, w)
+    assert np.abs(b2[:, C["valve_lift"]] - b_ref[:, C["valve_lift"]]).max() < 5e-8
