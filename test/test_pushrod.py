@@ -18,6 +18,7 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
 
+from dyn_helpers import ZeroEvent
 from valvetrain_twin.config import load_config
 from valvetrain_twin.contract import CHANNEL_INDEX as C
 from valvetrain_twin.crank_input import CrankInputGuard
@@ -383,3 +384,41 @@ def test_the_live_simulation_of_sim_node_runs_the_pushrod_model(vt):
     assert s2.reset_settled(target, w, 0.0)["settled"]
     b_ref, b2 = ref.advance(target + 2 * math.pi, w), s2.advance(target + 2 * math.pi, w)
     assert np.abs(b2[:, C["valve_lift"]] - b_ref[:, C["valve_lift"]]).max() < 5e-8
+
+
+def test_energy_is_conserved_without_damping(vt):
+    """Undamped pushrod train, cam clear (40 mm lash), both valves thrown off their seats at 1 m/s:
+    ½ q̇ᵀMq̇ + ½ qᵀKq + n_v·F0·x_v + ½ n_v·k_seat·min(x_v, 0)² is constant through the flight and the
+    seat impacts (a conservative system: the assembled K and M of every mode consistent)."""
+    und = vt.replace(event=ZeroEvent(lash=40e-3), gas=None, spring_damping_ratio=0.0, coil_bind_damping=0.0,
+                     seat_damping=0.0, contact_damping=0.0, train_damping=0.0,
+                     pushrod=replace(vt.pushrod, damping=0.0), crosshead=replace(vt.crosshead, damping=0.0),
+                     camshaft=replace(vt.camshaft, bending_damping=0.0))
+    st = Stepper(und, "pushrod", 0.01, speed_quantum=0)
+    w = 50.0
+    st.reset(0.0, w, 0.0)
+    lm = st.model
+    n = lm.n
+    assert np.abs(lm.C).max() == 0.0
+    z = st.state.copy()
+    z[n:] = 1.0 * (np.abs(z[:n]) > 0)               # every mass of the valve side moves up at 1 m/s
+    z[n] = 0.0                                       # (the cam bending node stays at rest)
+    st.set_state(z)
+    F0 = und.n_valves * und.preload
+    ks = und.n_valves * und.seat_stiffness
+
+    def energy(zz):
+        q, v = zz[:n], zz[n:]
+        xv = q[lm.valve_dof]
+        return 0.5 * v @ lm.M @ v + 0.5 * q @ lm.K @ q + F0 * xv + 0.5 * ks * min(xv, 0.0) ** 2
+
+    E0 = energy(st.state)
+    E = []
+    lifts = []
+    for k in range(1, 121):
+        b = st.advance(k * math.radians(0.25), w)
+        E.append(energy(st.state))
+        lifts.extend(b[:, C["valve_lift"]])
+    lifts = np.array(lifts)
+    assert lifts.max() > 0.5e-3 and lifts.min() < 0.0      # flew and came back onto the seats
+    assert np.abs(np.array(E) - E0).max() < 1e-6 * E0
