@@ -21,6 +21,7 @@ from valvetrain_twin.dynamics import load_valvetrain, simulate
 from valvetrain_twin.dynamics.checks import (design_checks, euler_buckling_load, goodman_torsion_safety,
                                              hertz_line_pressure, spring_shear_stress, verdict, verdicts,
                                              wahl_factor)
+from valvetrain_twin.errors import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent
 PUSHROD = REPO / "config" / "qsk19_pushrod.yaml"
@@ -106,6 +107,19 @@ def test_flat_follower_on_an_eccentric_cam_by_hand(pushrod):
     c["valvetrains"]["exhaust"]["checks"]["hertz_stress_limit_mpa"] = 380.0
     vt2 = load_valvetrain(c, "exhaust").replace(event=HarmonicEvent(8e-3, 2e-3), gas=None)
     assert design_checks(vt2, s, summ)["hertz_stress_max_mpa"]["verdict"] == "FAIL"
+
+
+def test_bad_limits_are_config_errors(pushrod):
+    cfg, _ = pushrod
+    c = copy.deepcopy(cfg)
+    c["valvetrains"]["exhaust"]["checks"]["spring_endurance_mean_mpa"] = 1200.0     # above 0.67·1700
+    vt = load_valvetrain(c, "exhaust")
+    s = np.zeros((4, N_CHANNELS))
+    with pytest.raises(ConfigError, match="spring_endurance_mean_mpa"):
+        design_checks(vt, s, {"seating_velocity_m_s": 0.1, "min_contact_force_n": 100.0})
+    c["valvetrains"]["exhaust"]["checks"]["hertz_stress_limit_mpa"] = -5.0
+    with pytest.raises(ConfigError, match="hertz_stress_limit_mpa"):
+        load_valvetrain(c, "exhaust")
 
 
 def test_checks_of_a_simulated_cycle_follow_from_its_channels(pushrod):

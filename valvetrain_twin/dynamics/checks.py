@@ -31,6 +31,7 @@ import numpy as np
 
 from ..cam.geometry import flat_geometry, roller_geometry
 from ..contract import CHANNEL_INDEX as C
+from ..errors import ConfigError
 from . import schema
 
 OK, FAIL, NA = "OK", "FAIL", "n/a"
@@ -151,6 +152,11 @@ def _springs(vt, s: np.ndarray, lim: dict) -> tuple[dict, dict]:
     f_ret = s[:, C["spring_force_retainer"]] / nv          # one valve's spring set (dynamic: surge included)
     s_ut = lim["spring_tensile_strength_mpa"]
     s_sy = lim["spring_shear_yield_fraction"] * s_ut
+    if lim["spring_endurance_mean_mpa"] >= 0.67 * s_ut:
+        key = f"valvetrains.{vt.name}.checks.spring_endurance_mean_mpa"
+        raise ConfigError(f"{key} = {lim['spring_endurance_mean_mpa'] / 1e6:g} MPa is not below the torsional "
+                          f"ultimate S_su = 0.67 x spring_tensile_strength_mpa = {0.67 * s_ut / 1e6:g} MPa",
+                          "lower the Zimmerli mean or raise the tensile strength", path=key)
     per, worst, fat = [], None, None
     for j, sp in enumerate(vt.springs):
         if sp.wire_diameter is None or sp.mean_diameter is None:
