@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
-from scipy.interpolate import CubicHermiteSpline
 
 from dyn_helpers import ZeroEvent
 from valvetrain_twin.config import load_config
@@ -252,7 +251,7 @@ def test_pushrod_runs_settled_with_its_derived_buckling_check(vt):
 def test_stepper_against_free_body_equations(vt):
     """The assembled pushrod model (M, C, K, the inputs: preload, gas on both valve heads; contacts and
     outputs) against Newton's second law per mass written here from free-body diagrams, without
-    LinearModel, integrated by solve_ivp (DOP853, rtol 1e-10): one lobe at 2100 rpm from rest on
+    LinearModel, integrated by solve_ivp (DOP853, rtol 1e-8; 1e-10 gives the same 4.6 nm): one lobe at 2100 rpm from rest on
     the base circle (lash take-up impact, gas force, seating). Rao, Mechanical Vibrations, ch. 5-6."""
     ev, gas = vt.event, vt.gas
     i, lash, nv, N = ev.rocker_ratio, ev.lash, vt.n_valves, vt.spring_elements
@@ -277,28 +276,43 @@ def test_stepper_against_free_body_equations(vt):
         return f if (d > 0.0 and f > 0.0) else 0.0
 
     # the cam and gas over the window, tabulated at 0.002 cam deg (one ev.cam call costs ~0.4 ms):
-    # cubic Hermite in lift and in velocity (their derivatives exact), error < 1e-12 m
-    grid = th0 + np.radians(np.arange(0.0, 151.0, 0.002))
+    # cubic Hermite in lift (from x, x') and in velocity (from x', x''), C¹ as the cam itself (a linear
+    # table's kinks make DOP853 take 17x more steps), error < 1e-12 m; the gas force linear
+    dth = math.radians(0.002)
+    grid = th0 + dth * np.arange(int(math.radians(151.0) / dth) + 1)
     kg = ev.cam(grid)
-    lift_of = CubicHermiteSpline(grid, kg.lift, kg.velocity)
-    vel_of = CubicHermiteSpline(grid, kg.velocity, kg.acceleration)
-    gas_g = gas.force(grid, ev.open_angle)
+    X, X1, X2 = kg.lift.tolist(), kg.velocity.tolist(), kg.acceleration.tolist()
+    G = (nv * gas.force(grid, ev.open_angle)).tolist()
 
-    def forces(t, y):
-        q, u = y[:nq], y[nq:]
+    def cam_at(th):
+        r = (th - th0) / dth
+        j = min(int(r), len(X) - 2)
+        s_ = r - j
+        h00, h10, h01, h11 = (2 * s_ - 3) * s_ * s_ + 1, ((s_ - 2) * s_ + 1) * s_, (3 - 2 * s_) * s_ * s_, (s_ - 1) * s_ * s_
+        x_ = h00 * X[j] + dth * h10 * X1[j] + h01 * X[j + 1] + dth * h11 * X1[j + 1]
+        v_ = h00 * X1[j] + dth * h10 * X2[j] + h01 * X1[j + 1] + dth * h11 * X2[j + 1]
+        return x_, w * v_, G[j] + s_ * (G[j + 1] - G[j])
+
+    kc, cc = vt.contact_stiffness, vt.contact_damping
+    krt, b3 = vt.rocker.stiffness, vt.train_damping
+    kse, cse = nv * vt.seat_stiffness, nv * vt.seat_damping
+    kcb, ccb = nv * vt.coil_bind_stiffness, nv * vt.coil_bind_damping
+    pos = np.zeros(N + 2)
+    vel = np.zeros(N + 2)
+
+    def forces(t, y, full=False):
         th = th0 + w * t
-        xc, vc = float(lift_of(th)), w * float(vel_of(th))
-        g = nv * float(np.interp(th, grid, gas_g))
-        yb, xt, yr, xx, xv = q[:5]
-        vb, vt_, vr, vx, vv = u[:5]
-        fcam = unilateral(xc - yb - xt - lash / i, vc - vb - vt_, vt.contact_stiffness, vt.contact_damping)
+        xc, vc, g = cam_at(th)
+        yb, xt, yr, xx, xv = y[:5]
+        vb, vt_, vr, vx, vv = y[nq:nq + 5]
+        fcam = unilateral(xc - yb - xt - lash / i, vc - vb - vt_, kc, cc)
         fp = kp * (xt - yr / i) + pr.damping * (vt_ - vr / i)                  # pushrod compression
-        frx = vt.rocker.stiffness * (yr - xx) + vt.train_damping * (vr - vx)   # rocker tip on the crosshead
+        frx = krt * (yr - xx) + b3 * (vr - vx)                                 # rocker tip on the crosshead
         fxv = kx * (xx - xv) + x.damping * (vx - vv)                           # crosshead on the two stems
-        fseat = unilateral(-xv, -vv, nv * vt.seat_stiffness, nv * vt.seat_damping)
-        fcb = unilateral(xv - L, vv, nv * vt.coil_bind_stiffness, nv * vt.coil_bind_damping)
-        pos = np.concatenate([[xv], q[5:], [0.0]])
-        vel = np.concatenate([[vv], u[5:], [0.0]])
+        fseat = unilateral(-xv, -vv, kse, cse)
+        fcb = unilateral(xv - L, vv, kcb, ccb)
+        pos[0], pos[1:N + 1] = xv, y[5:nq]
+        vel[0], vel[1:N + 1] = vv, y[nq + 5:]
         fseg = kseg * (pos[:-1] - pos[1:]) + cseg * (vel[:-1] - vel[1:])
         acc = np.empty(nq)
         acc[0] = (fcam - kb * yb - cb * vb) / mb
@@ -307,7 +321,9 @@ def test_stepper_against_free_body_equations(vt):
         acc[3] = (frx - fxv) / x.mass
         acc[4] = (fxv - nv * F0 - fseg[0] - g + fseat - fcb) / mv
         acc[5:] = (fseg[:-1] - fseg[1:]) / (nv * mn)
-        return dict(acc=acc, x=xv, v=vv, fc=fcam, fs=fseat, sr=nv * F0 + fseg[0], ss=nv * F0 + fseg[-1])
+        if not full:
+            return acc
+        return dict(x=xv, v=vv, fc=fcam, fs=fseat, sr=nv * F0 + fseg[0], ss=nv * F0 + fseg[-1])
 
     g0 = float(gas.force(th0, ev.open_angle))       # per valve; the gas already presses before EVO
     x0 = -(F0 + g0) / (ks + vt.seat_stiffness)
@@ -321,10 +337,10 @@ def test_stepper_against_free_body_equations(vt):
     np.testing.assert_allclose(st.state, y0, rtol=0, atol=1e-12)
     b = st.advance(th0 + math.radians(150.0), w)
     t = (b[:, C["cam_angle"]] - th0) / w
-    sol = solve_ivp(lambda tt, yy: np.concatenate([yy[nq:], forces(tt, yy)["acc"]]), (0.0, t[-1]), y0,
-                    method="DOP853", rtol=1e-10, atol=1e-13, t_eval=t, max_step=4e-5)
+    sol = solve_ivp(lambda tt, yy: np.concatenate([yy[nq:], forces(tt, yy)]), (0.0, t[-1]), y0,
+                    method="DOP853", rtol=1e-8, atol=1e-12, t_eval=t)
     assert sol.success
-    ref = [forces(tt, yy) for tt, yy in zip(sol.t, sol.y.T)]
+    ref = [forces(tt, yy, full=True) for tt, yy in zip(sol.t, sol.y.T)]
     get = lambda key: np.array([r[key] for r in ref])  # noqa: E731
     lift = get("x")
     assert lift.max() > 14e-3 and (get("fc") == 0).any() and (get("fs") == 0).any()
