@@ -146,18 +146,23 @@ def test_reduces_to_the_1dof_model_when_the_chain_is_stiff(vt):
 
 
 def test_separation_and_float_against_tight_solve_ivp(vt):
-    """Through a float at 3000 rpm (above the 2702 rpm quasi-static separation), from the base circle
-    over the rise and the nose (100 cam deg): valve lift and the contact modes against solve_ivp
-    (DOP853, rtol 1e-10, terminal events at every contact switch) of the same model equations."""
+    """Through a float at 3000 rpm (above the 2702 rpm quasi-static separation): from the Stepper's
+    state 55 cam deg into the event (past the lash take-up, before the nose; the whole lift event
+    against independent equations is test_stepper_against_free_body_equations) over the nose, where
+    the train leaves the cam and lands back, 45 cam deg: valve lift and the contact modes against
+    solve_ivp (DOP853, rtol 1e-10, terminal events at every contact switch) of the same model
+    equations."""
     rpm = 3000.0
     w = engine_rpm_to_cam_rad_s(rpm)
     th0 = vt.event.open_angle - math.radians(2.0)
     st = Stepper(vt, "pushrod", 0.25, speed_quantum=0)
     st.reset(th0, w, 0.0)
-    z0, m0 = st.state, st._mode
-    b = st.advance(th0 + math.radians(100.0), w)
-    lift, vel, modes, _, nsw = reference_solution(vt, st.model, w, z0, m0, th0, b[:, C["cam_angle"]], rtol=1e-10,
-                                                  atol=1e-13)
+    tha = th0 + math.radians(55.0)
+    st.advance(tha, w)
+    z0, m0 = st.state.copy(), st._mode
+    sw0 = st.switches
+    b = st.advance(tha + math.radians(45.0), w)
+    lift, vel, modes, _, nsw = reference_solution(vt, st.model, w, z0, m0, tha, b[:, C["cam_angle"]])
     kin = b[:, C["kinematic_lift"]]
     xp = vt.event.cam(b[:, C["cam_angle"]]).velocity
     # the Stepper's float rule (contact open on the lobe, valve off its seat, not yet landed) on the reference
@@ -167,7 +172,7 @@ def test_separation_and_float_against_tight_solve_ivp(vt):
     assert np.count_nonzero((b[:, C["contact_lost"]] > 0.5) != float_ref) <= 4
     assert np.abs(b[:, C["valve_lift"]] - lift).max() < 2e-5 * lift.max()
     assert np.abs(b[:, C["valve_velocity"]] - vel).max() < 3e-3 * np.abs(vel).max()
-    assert nsw > 2 and abs(st.switches - nsw) <= max(2, nsw // 10)
+    assert nsw > 2 and abs(st.switches - sw0 - nsw) <= max(2, nsw // 10)
 
 
 def test_nose_separation_speed_of_a_stiff_chain_is_the_quasi_static_one(vt):
