@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from dyn_helpers import HarmonicEvent
+from valvetrain_twin.cli import main as cli_main
 from valvetrain_twin.config import load_config
 from valvetrain_twin.contract import CHANNEL_INDEX as C
 from valvetrain_twin.contract import N_CHANNELS
@@ -152,7 +153,7 @@ def test_checks_of_a_simulated_cycle_follow_from_its_channels(pushrod):
     assert all(c["verdict"] == "OK" for c in ch.values())
 
 
-def test_simulate_json_reports_each_check_with_limit_and_verdict():
+def test_simulate_json_reports_each_check_with_limit_and_verdict(capsys):
     r = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "simulate", "--config", str(PUSHROD),
                         "--model", "pushrod", "--rpm", "2100", "--json"], capture_output=True, text=True,
                        cwd=REPO, timeout=300)
@@ -165,7 +166,7 @@ def test_simulate_json_reports_each_check_with_limit_and_verdict():
         assert ch[key]["verdict"] in ("OK", "FAIL")
     assert out["check_verdicts"]["overall"] == "OK"
     assert out["derived"]["pushrod_euler_load_n"] == pytest.approx(14020.2, rel=1e-4)
-    # the text report lists them too
-    t = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "simulate", "--config", str(PUSHROD),
-                        "--model", "pushrod", "--rpm", "2100"], capture_output=True, text=True, cwd=REPO, timeout=300)
-    assert t.returncode == 0 and "pushrod_buckling_safety" in t.stdout and "design checks" in t.stdout
+    # the text report lists them too (in process: the same entry point)
+    assert cli_main(["simulate", "--config", str(PUSHROD), "--model", "pushrod", "--rpm", "2100"]) == 0
+    text = capsys.readouterr().out
+    assert "design checks" in text and "pushrod_buckling_safety" in text and "FAIL" not in text
