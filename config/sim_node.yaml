@@ -21,6 +21,7 @@ sim_node:
     block_min_samples: 1024         # send a block at this many samples ...
     block_max_delay_s: 0.005        # ... or when its first sample waited this long [s]
     block_max_samples: 16384        # largest block; at 9 M samples/s (1 kHz crank) fewer, larger blocks cost less per sample (benchmarks/bench_e2e.py)
+    publish_every_messages: 1       # send the blocks of every N-th crank message (twin_node: 2; its monitor gets every message at once)
     jump_tol_deg: 10.0              # crank-angle step tolerance before skip / jump back [deg crank]
     stall_s: 0.05                   # angle frozen this long = stall [s]
     gap_s: 2.0                      # silence that restarts the dynamics (an engine stop) [s]; a shorter one is integrated through

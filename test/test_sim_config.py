@@ -120,3 +120,29 @@ def test_batcher_drops_and_counts_non_finite_rows_never_sends_them():
     assert b.pending_span(0) == pytest.approx(2e-4)
     b.clear()
     assert b.pending == 0 and b.flush() == []
+
+
+def test_batcher_fresh_rows_reach_in_process_consumers_once_in_order_whatever_the_blocks():
+    """twin_node: the monitor gets every message's rows at once, the DDS blocks go out less often;
+    both see the same rows (finite ones), each exactly once, in order."""
+    b = BlockBatcher(min_samples=50, max_samples=30, max_delay_s=10.0, track_fresh=True)
+    sent, fed = [], []
+    for k in range(7):
+        r = _rows(20, t0=k * 20e-4)
+        r[:, 1] += k * 20e-3
+        if k == 3:
+            r[5, 4] = math.nan                        # dropped for both
+        sent += b.add(r, now=0.0)
+        f = b.take_fresh()
+        assert f is not None and len(f) == (19 if k == 3 else 20)
+        fed.append(f)
+        assert b.take_fresh() is None                 # each row once
+    sent += b.flush()
+    a_sent, a_fed = np.concatenate(sent), np.concatenate(fed)
+    assert len(a_fed) == 139 and np.array_equal(a_sent, a_fed)
+    assert np.all(np.diff(a_fed[:, 1]) > 0)
+    assert all(len(p) <= 30 for p in sent)
+    b.add(_rows(5), now=0.0)
+    b.clear()                                         # a failed step: its rows reach nobody
+    assert b.take_fresh() is None and b.flush() == []
+    assert BlockBatcher(track_fresh=False).take_fresh() is None

@@ -67,6 +67,12 @@ class DemoContext:
     params_file: Path
     crank_params: dict[str, Any] = field(default_factory=dict)
     derived: dict[str, Any] = field(default_factory=dict)
+    #: composed (``--composed``): sim_node and monitor_node run in one ``twin_node`` process; a hook may
+    #: put its node in that process too by adding ``twin_node`` arguments (before ``--ros-args``) and
+    #: parameters here instead of returning a process (the recorder: ``twin_node --record``)
+    composed: bool = False
+    twin_args: list[str] = field(default_factory=list)
+    twin_params: dict[str, Any] = field(default_factory=dict)
 
 
 #: f(ctx) -> list[ProcessSpec]: extra processes (recorder, ...) started with the nodes
@@ -565,20 +571,22 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         if _RUN_CONFIG["overrides"]:
             sim_params["set"] = list(_RUN_CONFIG["overrides"])
     monitor = with_monitor and _module_available("valvetrain_twin.ros.monitor_node")
-    composed = bool(composed and monitor)
+    composed = ctx.composed = bool(composed and monitor)
+    extra_specs = [spec for f in EXTRA_PROCESSES for spec in (f(ctx) or [])]   # may add to ctx.twin_*
     # the monitor reads sim_node's config file (named on valvetrain/derived) for the cam spectrum
     mon_params = ({"allowed_config_roots": [str(Path(_RUN_CONFIG["path"]).parent)]} if _RUN_CONFIG["path"]
                   else {})
     if composed:     # both nodes in one process; -p values reach both (each takes the ones it declares)
-        specs = [node_spec("twin_node", "twin_node", params, {**sim_params, **mon_params})]
+        twin = node_spec("twin_node", "twin_node", params, {**sim_params, **mon_params, **ctx.twin_params})
+        twin.argv[3:3] = ctx.twin_args          # after `-m valvetrain_twin.ros.twin_node`, before --ros-args
+        specs = [twin]
     else:
         specs = [node_spec("sim_node", "sim_node", params, sim_params)]
     if monitor and not composed:
         specs.append(node_spec("monitor_node", "monitor_node", params, mon_params))
     elif with_monitor:
         printer("demo: monitor_node is not available in this build; running crank -> sim only")
-    for f in EXTRA_PROCESSES:
-        specs.extend(f(ctx) or [])
+    specs.extend(extra_specs)
     specs.extend(extra or [])
 
     # this process joins the same isolated domain (read by rclpy.init)

@@ -6,7 +6,8 @@ It lives beside the demo it plugs into (not in ``record/``, which holds storage 
 
 * an extra process: the ``recorder`` node writing every topic to ``<run folder>/bag`` (MCAP, zstd),
   optionally showing the run live in Rerun (``rerun="spawn"`` starts a viewer, ``"serve"`` serves
-  gRPC for a viewer elsewhere);
+  gRPC for a viewer elsewhere); with ``demo --composed`` no process: the recorder runs inside
+  ``twin_node`` (``twin_node --record``: fed the crank batches and blocks in the process);
 * a post-run hook: ``analyze`` of that bag (the live monitor's code run again offline) writing the
   report and ``demo.rrd`` (checked with ``rerun rrd verify``) to ``<run folder>/analysis``,
   comparing the events found offline with those the live monitor published during the run (as the
@@ -42,10 +43,16 @@ def _recorder_process(ctx):
     if not _installed.get("record"):
         return []
     bag = Path(ctx.out_dir) / "bag"
-    argv = [sys.executable, "-m", "valvetrain_twin.ros.recorder_node", "--ros-args",
-            "-p", f"output:={bag}", "-p", f"compression:={_installed['compression']}"]
+    params = {"output": str(bag), "compression": _installed["compression"]}
     if _installed.get("rerun", "off") != "off":
-        argv += ["-p", f"rerun:={_installed['rerun']}"]
+        params["rerun"] = _installed["rerun"]
+    if getattr(ctx, "composed", False):     # the recorder inside twin_node: no process, no DDS hop
+        ctx.twin_args.append("--record")
+        ctx.twin_params.update(params)
+        return []
+    argv = [sys.executable, "-m", "valvetrain_twin.ros.recorder_node", "--ros-args"]
+    for k, v in params.items():
+        argv += ["-p", f"{k}:={v}"]
     return [ProcessSpec("recorder", argv, required=True,
                         waits_for=("valvetrain/samples", *CRANK_TOPICS))]
 

@@ -144,9 +144,13 @@ class BlockBatcher:
     max_samples: int = 16384
     max_delay_s: float = 0.005
     dropped_nonfinite: int = 0
+    #: keep the rows added since the last :meth:`take_fresh` (for in-process consumers that get every
+    #: crank message's samples at once while the blocks go out less often)
+    track_fresh: bool = False
     _parts: list = field(default_factory=list)
     _n: int = 0
     _since: float = 0.0
+    _fresh: list = field(default_factory=list)
 
     def add(self, block: np.ndarray, now: float) -> list[np.ndarray]:
         """Add rows; returns the blocks due now (possibly none). Non-finite rows are dropped."""
@@ -159,6 +163,8 @@ class BlockBatcher:
         if not self._parts:
             self._since = now
         self._parts.append(block)
+        if self.track_fresh:
+            self._fresh.append(block)
         self._n += len(block)
         if self._n >= self.min_samples or now - self._since >= self.max_delay_s:
             return self.flush()
@@ -179,6 +185,14 @@ class BlockBatcher:
             return 0.0
         return float(self._parts[-1][-1, column] - self._parts[0][0, column])
 
+    def take_fresh(self) -> np.ndarray | None:
+        """The rows added since the last call, in order (None when none), whether flushed or not."""
+        if not self._fresh:
+            return None
+        rows = self._fresh[0] if len(self._fresh) == 1 else np.concatenate(self._fresh)
+        self._fresh = []
+        return rows
+
     def flush(self) -> list[np.ndarray]:
         """Every pending row, in parts of at most ``max_samples`` rows."""
         if not self._parts:
@@ -189,7 +203,7 @@ class BlockBatcher:
 
     def clear(self) -> None:
         """Drop the pending rows (after a failed step: they are not followed by what they led to)."""
-        self._parts, self._n = [], 0
+        self._parts, self._n, self._fresh = [], 0, []
 
 
 __all__ = ["SimConfig", "Proposal", "BlockBatcher", "RECONF", "check_model", "check_spacing"]

@@ -467,6 +467,7 @@ def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: 
             hook = getattr(node, "on_shutdown", None)
             if hook is not None:
                 hook()
+        code = max([code] + [int(getattr(n, "exit_code", 0) or 0) for n in nodes])  # a failed close counts
     except KeyboardInterrupt:
         code = 0
     finally:

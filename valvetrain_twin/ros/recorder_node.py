@@ -85,7 +85,10 @@ WRITER_TICK_S = 0.05
 class Recorder(Node):
     """The recorder node (see module docstring). ``done`` turns True after ``duration_s`` or a write error."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, in_process: tuple[str, ...] = (), **kwargs):
+        """``in_process``: contract topics not subscribed over DDS; their bytes come by :meth:`feed_raw`
+        from a node in the same process (``twin_node --record``: the crank batches sim_node took and the
+        blocks it published)."""
         super().__init__("recorder", **kwargs)
         ro = dict(read_only=True)
         g = lambda *a, **k: declare(self, *a, **{**ro, **k})  # noqa: E731
@@ -121,6 +124,7 @@ class Recorder(Node):
         self.done = False
         self.exit_code = 0
         self._subs = []
+        self._direct: dict = {}       # contract topic name -> callback(bytes), fed in process
         self._types: dict[str, str] = {}
         # executor thread -> writer thread: (key, t_ns, bytes, topic declaration or None)
         self._q: collections.deque = collections.deque()
@@ -145,6 +149,10 @@ class Recorder(Node):
             d = int(depth) or RECORD_DEPTH[t.qos]
             self.depths[key] = d
             self.received[key] = self.dropped[key] = self.lost[key] = 0
+            if t.name in in_process:
+                self.depths[key] = 0
+                self._direct[t.name] = self._make_cb(t)
+                continue
             sub = self.create_subscription(cls, name, self._make_cb(t), qos_profile(t.qos, depth=d), raw=True,
                                            event_callbacks=self._events(key))
             self._subs.append(sub)
@@ -164,8 +172,9 @@ class Recorder(Node):
         self._thread = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self._thread.start()
         self.create_timer(min(0.25, flush_s / 2), self._tick)
-        self.get_logger().info(f"recording {len(self._subs)} topics to {self.writer.path} "
-                               f"({storage}, compression {compression})")
+        self.get_logger().info(f"recording {len(self._subs) + len(self._direct)} topics to {self.writer.path} "
+                               f"({storage}, compression {compression})"
+                               + (f"; {', '.join(self._direct)} in process" if self._direct else ""))
         print(f"[recorder] bag: {self.writer.path}", flush=True)
 
     def _events(self, key):
@@ -211,6 +220,10 @@ class Recorder(Node):
                 self._wake.set()
 
         return cb
+
+    def feed_raw(self, name: str, data: bytes) -> None:
+        """One message of in-process topic ``name`` (its CDR bytes), recorded as if received."""
+        self._direct[name](data)
 
     def _declaration(self, key, t):
         """(type, offered QoS) of a topic at its first message (graph query on the executor thread)."""

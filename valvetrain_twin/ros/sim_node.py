@@ -10,7 +10,9 @@ with :class:`valvetrain_twin.crank_input.CrankInputGuard`, advances the dynamics
   spacing ``spacing_deg``, channels and layout of :mod:`valvetrain_twin.contract`. A block is sent
   once it holds ``block_min_samples`` samples or its first sample waited ``block_max_delay_s``
   (wall), never more than ``block_max_samples`` rows; a block never spans a model change or a
-  resynchronisation (the dynamics restarted at a new angle).
+  resynchronisation (the dynamics restarted at a new angle). A crank batch's samples go out at the
+  end of its message, or of every ``publish_every_messages``-th message (twin_node: 2, the in-process
+  monitor still gets each message's samples at once).
 * ``valvetrain/joint_states`` (``sensor_msgs/JointState``) — the last sample of the newest block, at
   most ``joint_states_rate_hz`` (50 Hz):
   ``camshaft`` (θ [rad], ω [rad/s], drive torque [N·m]), ``valve`` (lift [m], velocity [m/s],
@@ -58,6 +60,7 @@ import time
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
@@ -96,7 +99,7 @@ class SimNode(Node):
     _vt = property(lambda self: self.conf.valvetrain)
     _vt_over = property(lambda self: self.conf.typed)
 
-    def __init__(self, **kwargs):
+    def __init__(self, publish_every_default: int = 1, raw_crank: bool = False, **kwargs):
         super().__init__("sim_node", **kwargs)
         cfg = {
             "config_file": declare(self, "config_file", "", "dynamics YAML ('' = shipped config/dmu_engine.yaml)"),
@@ -118,6 +121,11 @@ class SimNode(Node):
                                  "doubles = 1.8 MB)", lo=1, hi=1000000, read_only=True)
         self.block_delay = declare(self, "block_max_delay_s", 0.005, "send a block once its first sample "
                                    "waited this long [s wall]", lo=0.0, hi=10.0, read_only=True)
+        self.publish_every = declare(self, "publish_every_messages", int(publish_every_default),
+                                     "send the blocks of every N-th crank message; the in-process consumers "
+                                     "(twin_node's monitor) get each message's samples at once, so alarms are "
+                                     "not delayed (default 1 standalone, 2 in twin_node)", lo=1, hi=100,
+                                     read_only=True)
         self.guard = CrankInputGuard(
             jump_tol_rad=declare(self, "jump_tol_deg", 10.0, "crank-angle step tolerance before skip / jump back "
                                  "[deg crank]", lo=0.01, hi=360.0, read_only=True) * DEG,
@@ -152,7 +160,8 @@ class SimNode(Node):
         self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"],
                                speed_quantum=speed_quantum)
         self._pending_vt = None
-        #: in-process consumers of every published block (twin_node: the monitor), called as sink(block)
+        #: in-process consumers of every sample (twin_node: the monitor), called as sink(rows) once per
+        #: crank message (:meth:`add_block_sink`)
         self.block_sinks: list = []
         max_rpm = declare(self, "max_engine_rpm", 0.0, "crank readings faster than this are dropped as implausible "
                           "[rpm]; 0 = 2 x the engine's overspeed (engine.overspeed_rpm), as the CLI's limit",
@@ -177,13 +186,23 @@ class SimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
-        self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
-                                                  qos_profile("sensor"))
+        #: in-process consumers of the bytes (CDR) of a topic: "valvetrain/samples" as published,
+        #: "crank_readings" as received (twin_node --record: the recorder in the same process)
+        self.raw_sinks: dict[str, list] = {"valvetrain/samples": [], "crank_readings": []}
+        if raw_crank:   # take the bytes, hand them on, deserialise here (one take for both)
+            self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch_raw,
+                                                      qos_profile("sensor"), raw=True)
+        else:
+            self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
+                                                      qos_profile("sensor"))
         self._restarted = False
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
 
-        self.batch = BlockBatcher(self.block_min, self.block_max, self.block_delay)
+        # every N-th message: the batcher's own wall-clock limit must not cut a block between them
+        self.batch = BlockBatcher(self.block_min, self.block_max,
+                                  self.block_delay if self.publish_every == 1 else max(0.05, self.block_delay))
+        self._msgs_pending = 0
         self._msg = Float64MultiArray()
         self.samples_published = 0
         self.blocks_published = 0
@@ -326,6 +345,16 @@ class SimNode(Node):
         self._feed(stamp_to_sec(msg.header.stamp), phi, w)
         self._after_input(batch=False)
 
+    def _on_crank_batch_raw(self, data: bytes) -> None:
+        for sink in self.raw_sinks["crank_readings"]:
+            sink(data)
+        try:
+            msg = deserialize_message(data, Float64MultiArray)
+        except Exception as exc:  # noqa: BLE001 - malformed CDR: counted like a malformed message
+            self._log_once("malformed", f"crank_readings message ignored: cannot deserialise ({exc})")
+            return
+        self._on_crank_batch(msg)
+
     def _on_crank_batch(self, msg: Float64MultiArray) -> None:
         """Several readings (``crank_readings``), fed in order; the samples are sent at the end of the message."""
         try:
@@ -358,8 +387,12 @@ class SimNode(Node):
         """Once per message: the pending samples go out once they span ``block_max_delay_s`` of sample
         time (a batch, or a slow encoder's reading, at once: waiting for the next message would only add
         its period to the latency); diagnostics at once when the input's level changed."""
-        if self.batch.pending and (batch or self.batch.pending_span(_I["time"]) >= self.block_delay):
-            self._flush()
+        self._feed_sinks()
+        if self.batch.pending:
+            self._msgs_pending += 1
+            if self._msgs_pending >= self.publish_every and (
+                    batch or self.batch.pending_span(_I["time"]) >= self.block_delay):
+                self._flush()
         if self._restarted or self.guard.level(time.monotonic()) != self._last_level:
             self._restarted = False
             self._publish_diagnostics()
@@ -379,19 +412,42 @@ class SimNode(Node):
     def _flush(self) -> None:
         self._send(self.batch.flush())
 
+    def add_block_sink(self, sink) -> None:
+        """Call ``sink(rows)`` with every crank message's samples (n × C, :data:`CHANNELS`), in order."""
+        self.batch.track_fresh = True
+        self.block_sinks.append(sink)
+
+    def _feed_sinks(self) -> None:
+        """The samples added since the last call to the in-process consumers, in order (each once)."""
+        if not self.block_sinks:
+            return
+        rows = self.batch.take_fresh()
+        if rows is None:
+            return
+        for sink in self.block_sinks:
+            try:
+                sink(rows)
+            except Exception as exc:  # noqa: BLE001 - a consumer's fault never stops the dynamics
+                self._log_once("sink", f"in-process block consumer failed: {type(exc).__name__}: {exc}")
+
     def _send(self, parts: list) -> None:
-        """Publish blocks (and hand them to the in-process sinks); the newest sample to joint_states."""
+        """Publish blocks (the in-process sinks get their rows first); the newest sample to joint_states."""
         if not parts:
             return
+        self._msgs_pending = 0
+        self._feed_sinks()
+        raw = self.raw_sinks["valvetrain/samples"]
         for part in parts:
-            self.pub_samples.publish(pack_block(part, CHANNELS, self._msg))
+            msg = pack_block(part, CHANNELS, self._msg)
+            if raw:                      # serialised once: the same bytes to DDS and to the sinks
+                data = serialize_message(msg)
+                self.pub_samples.publish(data)
+                for sink in raw:
+                    sink(data)
+            else:
+                self.pub_samples.publish(msg)
             self.samples_published += len(part)
             self.blocks_published += 1
-            for sink in self.block_sinks:
-                try:
-                    sink(part)
-                except Exception as exc:  # noqa: BLE001 - a consumer's fault never stops the dynamics
-                    self._log_once("sink", f"in-process block consumer failed: {type(exc).__name__}: {exc}")
         now = time.monotonic()
         if self.publish_js and now >= self._js_next:
             self._js_next = max(self._js_next + self._js_period, now)

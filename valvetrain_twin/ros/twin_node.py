@@ -2,13 +2,21 @@
 
 The two nodes are the same classes as the stand-alone ``sim_node`` and ``monitor_node`` (names,
 parameters, topics, diagnostics and events unchanged, still real DDS to the recorder and to every
-outside tool), spun by one executor. The one difference: the monitor gets sim_node's sample blocks
-by a direct call as they are published, instead of subscribing ``valvetrain/samples``, so that the
-200-a-second stream is not received, deserialised and woken for a second time (docs/benchmarks.md
-§7: per message, a wake-up costs more than the physics). A params file with ``sim_node:`` and
+outside tool), spun by one executor. The differences: the monitor gets sim_node's samples by a
+direct call after every crank message, instead of subscribing ``valvetrain/samples``, so that the
+stream is not received, deserialised and woken for a second time (docs/benchmarks.md §7: per
+message, a wake-up costs more than the physics); and as the monitor no longer waits for the DDS
+blocks, sim_node sends them every second crank message (``publish_every_messages``: 2 here, 1
+standalone), which halves the blocks every subscriber (the recorder, outside tools) takes. A params file with ``sim_node:`` and
 ``monitor_node:`` sections (config/twin.yaml) configures both.
 
     twin_node --ros-args --params-file config/twin.yaml
+    twin_node --record --ros-args --params-file config/twin.yaml -p output:=bags/run1
+
+``--record``: the recorder too (the ``recorder`` node, its parameters as ``recorder_node``'s), fed
+sim_node's crank batches and blocks as bytes in the process (one take of each crank message, each
+block serialised once, no DDS hop and no process of its own); the other topics it subscribes as
+always. Only ``crank_readings`` comes in process: a ``crank_angle`` input is recorded over DDS.
 """
 
 from __future__ import annotations
@@ -18,18 +26,34 @@ import sys
 from .common import run_nodes
 
 
-def _nodes() -> list:
+def _nodes(record: bool = False) -> list:
     from .monitor_node import MonitorNode
     from .sim_node import SimNode
 
     mon = MonitorNode(samples_in_process=True)   # first: up before sim_node subscribes the crank
-    sim = SimNode()
-    sim.block_sinks.append(mon.feed_block)
-    return [sim, mon]
+    sim = SimNode(publish_every_default=2, raw_crank=record)   # blocks every 2nd message; the monitor each one
+    sim.add_block_sink(mon.feed_block)
+    if not record:
+        return [sim, mon]
+    from .recorder_node import Recorder
+
+    direct = ("crank_readings", "valvetrain/samples")
+    rec = Recorder(in_process=direct)
+    for topic in direct:
+        sim.raw_sinks[topic].append(lambda data, _t=topic: rec.feed_raw(_t, data))
+    return [sim, mon, rec]       # shut down in this order: the recorder keeps sim_node's last block
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_nodes(_nodes, args=args, name="twin_node")
+    argv = list(sys.argv if args is None else args)
+    head = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    record = "--record" in head
+    if record:
+        argv.remove("--record")
+        # the bag writer thread shares the GIL with the executor thread: hand it over within 0.5 ms
+        # (default 5 ms) so that a writer busy with a chunk never holds the dynamics back for long
+        sys.setswitchinterval(5e-4)
+    return run_nodes(lambda: _nodes(record), args=argv, name="twin_node")
 
 
 if __name__ == "__main__":
