@@ -95,8 +95,13 @@ RAW_PUB = textwrap.dedent('''
 ''')
 
 
-def spawn(module, env, params):
-    cmd = [sys.executable, "-m", f"valvetrain_twin.ros.{module}", "--ros-args"]
+#: the spring preload of the demo's exhaust train lowered 550 -> 150 N: dynamic separation at 1975 rpm (ohc,
+#: `valvetrain-twin float-speed --model ohc --set ...`), so the valve floats in every cycle at 2100 rpm
+ALARM_SET = "valvetrains.exhaust.springs.0.preload_n=150"
+
+
+def spawn(module, env, params, head=()):
+    cmd = [sys.executable, "-m", f"valvetrain_twin.ros.{module}", *head, "--ros-args"]
     for k, v in params.items():
         cmd += ["-p", f"{k}:={ros_value(v)}"]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -134,6 +139,10 @@ class Bench:
         self.node.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_block, qos_profile("samples"))
         self.node.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
         self.node.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"))
+        from std_msgs.msg import String
+
+        self.alarms: list[tuple[float, float]] = []   # float events: recv wall, time_end_s (sample time)
+        self.node.create_subscription(String, "valvetrain/events", self._on_event, qos_profile("events"))
         self.ex = make_executor()
         self.ex.add_node(self.node)
 
@@ -148,7 +157,18 @@ class Bench:
                 self.gaps += 1
                 self.lost_inside += max(0, int(round(step)) - 1)
         self._last_th = float(th[-1])
-        self.blocks.append((now, float(th[0]), float(th[-1]), float(a[-1, TT]), n))
+        self.blocks.append((now, float(th[0]), float(th[-1]), float(a[-1, TT]), n, float(a[0, TT])))
+
+    def _on_event(self, m):
+        import json
+
+        now = time.time()
+        try:
+            d = json.loads(m.data)
+        except ValueError:
+            return
+        if d.get("kind") == "float" and isinstance(d.get("time_end_s"), (int, float)):
+            self.alarms.append((now, float(d["time_end_s"])))
 
     def _on_crank(self, m):
         self.crank.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.position[0]))
@@ -170,13 +190,15 @@ class Bench:
 
     def phase(self, spacing_deg):
         self.blocks, self.crank, self.gaps, self.lost_inside, self._last_th = [], [], 0, 0, None
+        self.alarms = []
         self.spacing = spacing_deg * DEG
 
     def result(self):
         b = self.blocks
         if not b:
             return {"blocks": 0}
-        lat = np.array([r - t for r, _, _, t, _ in b]) * 1e3
+        lat = np.array([x[0] - x[3] for x in b]) * 1e3
+        lat_first = np.array([x[0] - x[5] for x in b]) * 1e3   # the block's first sample: every wait included
         n = sum(x[4] for x in b)
         span = b[-1][3] - b[0][3] if len(b) > 1 else float("nan")
         tail = 0
@@ -186,7 +208,58 @@ class Bench:
         return {"blocks": len(b), "samples": n, "samples_per_s": n / span if span > 0 else float("nan"),
                 "mean_block": n / len(b), "lost_inside": self.lost_inside, "gaps": self.gaps,
                 "not_produced_at_end": tail, "lat_p50_ms": float(np.percentile(lat, 50)),
-                "lat_p99_ms": float(np.percentile(lat, 99)), "lat_max_ms": float(lat.max())}
+                "lat_p99_ms": float(np.percentile(lat, 99)), "lat_max_ms": float(lat.max()),
+                "lat_first_p50_ms": float(np.percentile(lat_first, 50)),
+                "lat_first_p99_ms": float(np.percentile(lat_first, 99)),
+                "alarms": len(self.alarms),
+                "alarm_p50_ms": float(np.percentile([r - t for r, t in self.alarms], 50)) * 1e3 if self.alarms else None,
+                "alarm_p99_ms": float(np.percentile([r - t for r, t in self.alarms], 99)) * 1e3 if self.alarms else None,
+                "alarm_max_ms": max(r - t for r, t in self.alarms) * 1e3 if self.alarms else None}
+
+
+class CpuQuota:
+    """A cgroup (v1 ``cpu`` controller or v2 ``cpu.max``) holding processes to a fraction of one core."""
+
+    PERIOD_US = 10_000
+
+    def __init__(self, path: Path, v2: bool):
+        self.path, self.v2 = path, v2
+
+    @classmethod
+    def start(cls, fraction: float, pids) -> "CpuQuota | None":
+        quota = max(1000, int(fraction * cls.PERIOD_US))
+        v1 = Path("/sys/fs/cgroup/cpu")
+        try:
+            if v1.is_dir() and (v1 / "cpu.cfs_quota_us").exists():
+                q = cls(v1 / f"bench_e2e_{os.getpid()}", False)
+                q.path.mkdir(exist_ok=True)
+                (q.path / "cpu.cfs_period_us").write_text(str(cls.PERIOD_US))
+                (q.path / "cpu.cfs_quota_us").write_text(str(quota))
+            else:
+                q = cls(Path("/sys/fs/cgroup") / f"bench_e2e_{os.getpid()}", True)
+                q.path.mkdir(exist_ok=True)
+                (q.path / "cpu.max").write_text(f"{quota} {cls.PERIOD_US}")
+            for pid in pids:
+                (q.path / "cgroup.procs").write_text(str(pid))
+        except OSError as exc:
+            print(f"cpu quota: not applied ({exc}); the run goes on without it")
+            return None
+        return q
+
+    def stat(self) -> dict:
+        out = {}
+        for line in (self.path / "cpu.stat").read_text().splitlines():
+            k, _, v = line.partition(" ")
+            out[k] = int(v)
+        if "throttled_time" in out:           # v1: ns
+            out["throttled_usec"] = out["throttled_time"] // 1000
+        return out
+
+    def remove(self) -> None:
+        try:
+            self.path.rmdir()
+        except OSError:
+            pass
 
 
 def cpu_sample(procs):
@@ -390,6 +463,19 @@ def main(argv=None):
                          "1 = crank_angle, one JointState a reading)")
     ap.add_argument("--record", action="store_true",
                     help="also run recorder_node (a bag of every contract topic, in a temporary folder)")
+    ap.add_argument("--record-in-process", action="store_true",
+                    help="with --composed --record: the recorder inside twin_node (twin_node --record: fed the "
+                         "crank batches and blocks as bytes, no DDS hop), as `demo --composed` records")
+    ap.add_argument("--publish-every", type=int, default=0, metavar="N",
+                    help="sim_node's publish_every_messages (default: the node's own, 1 standalone, 2 in twin_node)")
+    ap.add_argument("--alarm", action="store_true",
+                    help=f"weaken the valve spring (sim_node set: {ALARM_SET}) so that the valve floats "
+                         "in every cycle at the rated speed, and time each float alarm: its last sample's "
+                         "crank stamp -> the event received (valvetrain/events)")
+    ap.add_argument("--cpu-quota", type=float, default=0.0, metavar="F",
+                    help="after the warm-up, hold the twin's processes together to F of one core (a Linux "
+                         "cgroup CPU quota, 10 ms period; needs root): F = 0.25 asks whether the twin fits in "
+                         "one core of a machine 4x slower in Python (issue 17)")
     ap.add_argument("--burners", type=int, default=0, metavar="N",
                     help="N CPU burners beside the twin for the whole run (a busy bench PC; benchmarks/_load.py)")
     args = ap.parse_args(argv)
@@ -413,29 +499,41 @@ def main(argv=None):
 def _run(args, crank_topic, env):
     bench = Bench()
     procs = {}
+    quota = None
     total = args.duration + (14 * (args.search + 3) if args.search else 0) + 30
     try:
         sim_params = {"spacing_deg": args.spacing, "model": args.model}
         if args.block_max:
             sim_params["block_max_samples"] = args.block_max
+        if args.alarm:
+            sim_params["set"] = [ALARM_SET]
+        if args.publish_every:
+            sim_params["publish_every_messages"] = args.publish_every
         composed = args.composed and not args.no_monitor
-        if composed:
+        in_process = bool(composed and args.record and args.record_in_process)
+        tmp = None
+        if args.record:
+            import tempfile
+
+            tmp = tempfile.mkdtemp(prefix="bench_e2e_")
+        if in_process:                     # the recorder inside twin_node (twin_node --record)
+            procs["twin_node"] = spawn("twin_node", env, {**sim_params, "output": str(Path(tmp) / "bag")},
+                                       head=["--record"])
+        elif composed:
             procs["twin_node"] = spawn("twin_node", env, sim_params)
         else:
             procs["sim_node"] = spawn("sim_node", env, sim_params)
         if not args.no_monitor and not composed:
             procs["monitor_node"] = spawn("monitor_node", env, {})
         need = 2                          # crank subscribers: sim_node and this process (+ the recorder)
-        if args.record:
-            import tempfile
-
-            tmp = tempfile.mkdtemp(prefix="bench_e2e_")
+        dds_recorder = bool(args.record and not in_process)
+        if dds_recorder:
             procs["recorder_node"] = spawn("recorder_node", env, {"output": str(Path(tmp) / "bag")})
             need += 1
         bench.spin(90, until=lambda: bench.node.count_subscribers(crank_topic) >= need
                    and bench.node.count_publishers("valvetrain/samples") >= 1
                    and bench.node.count_subscribers("valvetrain/samples") >= 1 + (not args.no_monitor and not composed)
-                   + args.record)
+                   + dds_recorder)
         procs["crank_publisher"] = spawn("crank_publisher", env, {
             "profile": "constant", "rpm": args.rpm, "duration": total, "wait_for_subscribers": need,
             "readings_per_message": args.batch})
@@ -443,10 +541,21 @@ def _run(args, crank_topic, env):
         bench.spin(30, until=lambda: len(bench.blocks) > 10)
         time.sleep(0)  # warm: drop the start-up
         bench.spin(2.0)
+        quota = CpuQuota.start(args.cpu_quota, [p.pid for p in procs.values()]) if args.cpu_quota else None
+        if quota is not None:
+            bench.spin(2.0)           # settle into the quota before measuring
         bench.phase(args.spacing)
         c0, w0 = cpu_sample(procs), time.monotonic()
+        t0 = quota.stat() if quota is not None else {}
         bench.spin(args.duration)
         c1, w1 = cpu_sample(procs), time.monotonic()
+        if quota is not None:
+            t1 = quota.stat()
+            n = t1.get("nr_periods", 0) - t0.get("nr_periods", 0)
+            thr = t1.get("nr_throttled", 0) - t0.get("nr_throttled", 0)
+            thr_s = (t1.get("throttled_usec", 0) - t0.get("throttled_usec", 0)) / 1e6
+            print(f"cpu quota: the twin's processes held to {args.cpu_quota:g} of one core ({quota.path}); "
+                  f"throttled in {thr} of {n} periods of 10 ms ({thr_s:.2f} s throttled in all)")
         main_res = bench.result()
         cpu = {k: 100.0 * (c1[k] - c0[k]) / (w1 - w0) for k in procs}
         import psutil
@@ -464,10 +573,13 @@ def _run(args, crank_topic, env):
               f"{main_res.get('not_produced_at_end')} still in flight at the window's end (sim_node's open block, not lost)")
         print(f"latency crank stamp -> block received: p50 {main_res.get('lat_p50_ms', 0):.2f} ms, "
               f"p99 {main_res.get('lat_p99_ms', 0):.2f} ms, max {main_res.get('lat_max_ms', 0):.1f} ms (target p99 <= 10)")
-        if args.batch > 1:
-            print(f"  + the batch: a batch's first reading waits {args.batch - 1} ms for its last "
-                  f"(the latency above counts from the last); from the first, p99 "
-                  f"{main_res.get('lat_p99_ms', 0) + args.batch - 1:.2f} ms at most")
+        if args.alarm:
+            print(f"alarm latency float's last sample -> event received: {main_res.get('alarms')} float events"
+                  + (f", p50 {main_res['alarm_p50_ms']:.2f} ms, p99 {main_res['alarm_p99_ms']:.2f} ms, "
+                     f"max {main_res['alarm_max_ms']:.1f} ms" if main_res.get("alarms") else " (none received)"))
+        print(f"  from the block's first sample (the crank's batch of {args.batch} and the block's "
+              f"messages waited for): p50 {main_res.get('lat_first_p50_ms', 0):.2f} ms, "
+              f"p99 {main_res.get('lat_first_p99_ms', 0):.2f} ms")
         print("CPU per node [% of one core]: " + ", ".join(f"{k} {v:.0f}" for k, v in cpu.items())
               + f" (bench subscriber process, whole life: {me.user + me.system:.1f} s CPU)")
         print(f"CPU of the twin's processes together: {sum(cpu.values()):.0f} % of one core (target <= 100, "
@@ -491,6 +603,8 @@ def _run(args, crank_topic, env):
         twin_cpu = sum(cpu.values())
     finally:
         stop(*procs.values())
+        if quota is not None:
+            quota.remove()
     if args.raw > 0:
         print(f"\n== raw rclpy, same run, same QoS and executor ({args.raw:g} s each) ==")
         raws = {}
