@@ -1,0 +1,388 @@
+"""Every lobe of a camshaft on one torsional chain, coupled both ways (docs/camshaft.md).
+
+Lobe j (a valvetrain of the model registry, advanced by the exact exponential integrator of
+:class:`valvetrain_twin.dynamics.Stepper`) sees the cam angle
+
+    θ_j(t) = θ_d(t) − δ_j − φ_j(t)            [rad]
+
+(θ_d the drive angle = crank / 2, δ_j the lobe's phase = its cylinder's crank offset / 2, φ_j the shaft
+twist at the lobe), so its cam input is x_c = x(θ_j) [m] and ẋ_c = x'(θ_j)·(ω − φ̇_j) [m/s]. Its load
+torque on the shaft is T_j = F_c·x'(θ_j) [N·m] (F_c the cam-side contact force [N]; power F_c·ẋ_c =
+T_j·ψ̇_j). The twist follows from the chain (:mod:`.chain`) loaded by every T_j.
+
+Coupling scheme (staggered, per coupling interval of ``coupling_samples`` output samples, h = spacing/ω):
+
+1. predictor: the chain is advanced (exactly, first-order hold) from its state at t_n under the lobe
+   torques extrapolated linearly from the last two samples, T(t_n + i h) ≈ T_n + i (T_n − T_{n−1});
+2. the twist φ_j and its rate at every integrator node inside the interval are the cubic Hermite
+   interpolants of the predicted chain states; each lobe is advanced over the interval with its cam
+   input evaluated at θ_j (cubic Hermite of the cam table in angle, at the lobe's node spacing);
+3. corrector: the chain is advanced again from t_n under the lobe torques the lobes produced (first-order
+   hold between samples), which is the state carried on.
+
+The lobes see a twist from extrapolated torques; the error of that is O(h²) in the torque, and the chain
+answer to it is small when h ≪ the chain's periods (measured in test/test_camshaft.py and
+docs/camshaft.md against a monolithic solve_ivp of the coupled equations).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..contract import CHANNEL_INDEX as C
+from ..contract import N_CHANNELS
+from ..dynamics.stepper import Stepper
+from ..errors import InputError, SimulationError
+from . import kernels
+from .chain import TorsionChain
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass
+class Lobe:
+    """One lobe on the camshaft: its valvetrain (``vt``), model, phase ``offset`` [cam rad] behind
+    cylinder 1's cam angle, axial ``position`` [m] and own ``inertia`` [kg·m²] (lobe + follower-side parts
+    that turn with the shaft)."""
+    name: str
+    vt: object
+    model: str = "1dof"
+    offset: float = 0.0
+    cylinder: int = 1
+    valve: str = ""
+    position: float = 0.0
+    inertia: float = 0.0
+
+
+class _Feed:
+    """The cam input table a :class:`_LobeStepper` reads: the twisted one set for the next call, or the
+    untwisted cam at the lobe's phase (``default``) for a reset."""
+
+    def __init__(self, default):
+        self.default = default
+        self.k0 = None
+        self.tab = None
+
+    def at_nodes(self, k0: int, k1: int):
+        t = self.tab
+        if t is not None and self.k0 == k0 and t.shape[1] == k1 - k0 + 1:
+            return t[0], t[1], t[2], t[3]
+        t = self.default(k0, k1)
+        return t[0], t[1], t[2], t[3]
+
+
+class _LobeStepper(Stepper):
+    """A Stepper whose cam input comes from a :class:`_Feed` (the twisted cam angle of its lobe) and whose
+    own one-way torsion cascade (ohc) is off: the camshaft chain replaces it."""
+
+    def __init__(self, vt, model, spacing_deg, max_step_deg, feed):
+        self._feed = feed
+        super().__init__(vt, model, spacing_deg, max_step_deg=max_step_deg, speed_quantum=0.0)
+
+    def _configure(self, vt, model, spacing_deg):
+        super()._configure(vt, model, spacing_deg)
+        self.tables = self._feed
+        self._table_all = None
+        self._has_tor = False
+
+
+@dataclass
+class CamBlock:
+    """Samples of one :meth:`Camshaft.advance`: ``theta`` drive angle [rad] (n,), ``lobes`` (L, n,
+    N_CHANNELS) per-lobe channels (cam_angle = the lobe's own untwisted angle θ_d − δ_j, drive_torque =
+    the lobe torque T_j), ``twist`` (L, n) [rad], ``twist_rate`` (L, n) [rad/s], ``drive_torque`` (n,)
+    [N·m] delivered by the drive to the whole shaft."""
+    theta: np.ndarray
+    lobes: np.ndarray
+    twist: np.ndarray
+    twist_rate: np.ndarray
+    drive_torque: np.ndarray
+
+
+class Camshaft:
+    """The coupled camshaft: lobes + torsional chain (or a rigid shaft when ``chain`` is None).
+
+    ``feedback`` False: the twist is computed but the lobes see the drive angle (one-way cascade, the
+    single-lobe twin's behaviour), for comparison. ``coupling_samples``: output samples per coupling
+    interval (1 = couple at every sample).
+    """
+
+    def __init__(self, lobes: list[Lobe], chain: TorsionChain | None, spacing_deg: float = 0.25,
+                 max_step_deg: float = 0.25, coupling_samples: int = 1, feedback: bool = True):
+        if not lobes:
+            raise InputError("camshaft: no lobes given")
+        if chain is not None and chain.n != len(lobes):
+            raise SimulationError(f"camshaft: chain has {chain.n} nodes for {len(lobes)} lobes")
+        self.lobes = list(lobes)
+        self.chain = chain
+        self.feedback = bool(feedback) and chain is not None
+        self.coupling_samples = int(coupling_samples)
+        if self.coupling_samples < 1:
+            raise InputError(f"coupling_samples = {coupling_samples}: must be >= 1")
+        L = len(lobes)
+        self.n_lobes = L
+        self.offsets = np.array([lb.offset for lb in lobes], dtype=float)
+        # per distinct valvetrain: periodic cam table at the node spacing (x, x', x'', gas)
+        self.steppers: list[_LobeStepper] = []
+        vts, vidx = [], []
+        for lb in lobes:
+            for i, v in enumerate(vts):
+                if v is lb.vt:
+                    vidx.append(i)
+                    break
+            else:
+                vts.append(lb.vt)
+                vidx.append(len(vts) - 1)
+        self.vidx = np.array(vidx)
+        for j, lb in enumerate(lobes):
+            feed = _Feed(lambda k0, k1, j=j: self._untwisted(j, k0, k1))
+            self.steppers.append(_LobeStepper(lb.vt, lb.model, spacing_deg, max_step_deg, feed))
+        st0 = self.steppers[0]
+        self.dtheta = st0.dtheta
+        self.n_sub = st0.n_sub
+        self.spacing = math.radians(st0.spacing_deg)
+        ngrid = TWO_PI / self.dtheta
+        self.ngrid = int(round(ngrid))
+        if abs(ngrid - self.ngrid) > 1e-6 * ngrid:
+            raise InputError(f"camshaft: the node spacing {math.degrees(self.dtheta):g} cam deg does not divide 360 deg",
+                             "choose a spacing that divides 360 (e.g. 0.1, 0.25, 0.5)")
+        th = np.arange(self.ngrid) * self.dtheta
+        tabs = []
+        for v in vts:
+            k = v.event.cam(th)
+            g = v.gas.force(th, v.event.open_angle) if v.gas is not None else np.zeros_like(th)
+            tabs.append(np.stack([k.lift, k.velocity, k.acceleration, g]))
+        self.tabs = np.ascontiguousarray(np.array(tabs))           # (V, 4, ngrid)
+        self.ratio = np.array([v.event.rocker_ratio for v in vts])[self.vidx]
+        self.lash = np.array([v.event.lash for v in vts])[self.vidx]
+        self._y = None
+        if chain is not None:
+            dr = chain.drive_rows
+            self._kd = np.array([chain.k[i] for i, _ in dr], dtype=float)
+            self._cd = np.array([chain.c[i] for i, _ in dr], dtype=float)
+            self._jd = np.array([j for _, j in dr], dtype=np.int64)
+
+    # ------------------------------------------------------------------ cam lookup
+    def _cam(self, theta: np.ndarray, sel=None):
+        """(x, x') [m, m/rad] of the lobes ``sel`` (all) at cam angles ``theta`` (L, n): cubic Hermite in
+        angle of the node tables (exact at the nodes)."""
+        v = self.vidx if sel is None else self.vidx[sel]
+        s = theta / self.dtheta
+        i = np.floor(s)
+        f = s - i
+        i = i.astype(np.int64) % self.ngrid
+        i1 = i + 1
+        i1[i1 == self.ngrid] = 0
+        vv = v[:, None] if theta.ndim == 2 else v
+        T = self.tabs
+        x0, x1 = T[vv, 0, i], T[vv, 0, i1]
+        p0, p1 = T[vv, 1, i], T[vv, 1, i1]
+        a0, a1 = T[vv, 2, i], T[vv, 2, i1]
+        f2 = f * f
+        g = 1.0 - f
+        g2 = g * g
+        h00 = (1.0 + 2.0 * f) * g2
+        h10 = f * g2 * self.dtheta
+        h01 = f2 * (3.0 - 2.0 * f)
+        h11 = f2 * (f - 1.0) * self.dtheta
+        return h00 * x0 + h10 * p0 + h01 * x1 + h11 * p1, h00 * p0 + h10 * a0 + h01 * p1 + h11 * a1
+
+    def _gas(self, theta: np.ndarray, sel=None):
+        v = self.vidx if sel is None else self.vidx[sel]
+        s = theta / self.dtheta
+        i = np.floor(s)
+        f = s - i
+        i = i.astype(np.int64) % self.ngrid
+        i1 = i + 1
+        i1[i1 == self.ngrid] = 0
+        vv = v[:, None] if theta.ndim == 2 else v
+        T = self.tabs
+        return (1.0 - f) * T[vv, 3, i] + f * T[vv, 3, i1]
+
+    def _table(self, nodes: np.ndarray, phi: np.ndarray, phid: np.ndarray, omega: float) -> np.ndarray:
+        """(L, 4, n) cam input rows [x, x'(1 − φ̇/ω), gas, kinematic lift] at drive-angle nodes."""
+        th_local = nodes[None, :] - self.offsets[:, None]
+        x, xp = self._cam(th_local - phi)
+        g = self._gas(th_local)
+        kin = np.maximum(self.ratio[:, None] * x - self.lash[:, None], 0.0)
+        out = np.empty((self.n_lobes, 4, nodes.size))
+        out[:, 0] = x
+        out[:, 1] = xp * (1.0 - phid / omega)
+        out[:, 2] = g
+        out[:, 3] = kin
+        return out
+
+    def _untwisted(self, j: int, k0: int, k1: int) -> np.ndarray:
+        nodes = np.arange(k0, k1 + 1) * self.dtheta
+        phi = np.zeros((1, nodes.size)) + (self._phi_reset[j] if self._y is not None and self.feedback else 0.0)
+        th_local = nodes[None, :] - self.offsets[j]
+        x, xp = self._cam(th_local - phi, sel=[j])
+        g = self._gas(th_local, sel=[j])
+        kin = np.maximum(self.ratio[j] * x - self.lash[j], 0.0)
+        return np.concatenate([x, xp, g, kin], axis=0)
+
+    # ------------------------------------------------------------------ state
+    def _lobe_torques_static(self, omega: float) -> np.ndarray:
+        T = np.zeros(self.n_lobes)
+        for j, st in enumerate(self.steppers):
+            m = st.model
+            u = st._u_at(st._node, omega)
+            _, f = m.contact_values(st._z, u)
+            if st._mode & 1 and f[0] > 0:
+                nodes = np.array([st._node * self.dtheta])
+                _, xp = self._cam(nodes[None, :] - self.offsets[j] - self._phi_reset[j], sel=[j])
+                T[j] = m.contact_scale * f[0] * float(xp[0, 0])
+        return T
+
+    def reset(self, theta: float, omega: float) -> None:
+        """Start at rest (quasi-static, twist under the static lobe torques) at the sample node at or before
+        drive angle ``theta`` [rad], drive speed ``omega`` [rad/s]."""
+        k = int(math.floor(theta / self.spacing + 1e-9)) * self.n_sub
+        th = k * self.dtheta
+        self._omega = float(omega)
+        L = self.n_lobes
+        self._phi_reset = np.zeros(L)
+        self._y = np.zeros(2 * L) if self.chain is not None else None
+        for _ in range(4 if self.chain is not None else 1):   # static twist under static torques (fixed point)
+            for st in self.steppers:
+                st._feed.tab = None
+                st.reset(th, omega, 0.0)
+            T = self._lobe_torques_static(omega)
+            if self.chain is None:
+                break
+            phi = self.chain.static_twist(T)
+            self._y[:L] = phi
+            if self.feedback:
+                self._phi_reset = phi.copy()
+        self._T = T.copy()
+        self._Tprev = T.copy()
+        self._node = k
+        self._theta = th
+
+    @property
+    def state(self) -> dict:
+        return {"node": self._node, "chain": None if self._y is None else self._y.copy(),
+                "lobes": [st.state for st in self.steppers]}
+
+    # ------------------------------------------------------------------ stepping
+    def advance(self, theta: float, omega: float) -> CamBlock:
+        """Advance to drive angle ``theta`` [rad] at constant drive speed ``omega`` [rad/s]; the samples
+        crossed (at every spacing of drive angle)."""
+        if self._y is None and self.chain is not None:
+            raise SimulationError("camshaft: advance before reset")
+        om = float(omega)
+        if not (math.isfinite(om) and om > 0):
+            raise SimulationError(f"camshaft: drive speed {omega!r} rad/s must be > 0")
+        k_end = int(math.floor(theta / self.spacing + 1e-9)) * self.n_sub
+        L = self.n_lobes
+        blocks, thetas, tw, twd, tq = [], [], [], [], []
+        h = self.spacing / om
+        chain = self.chain
+        if chain is not None:
+            Phi, G0, G1 = chain.step_matrices(h)
+        ns = self.n_sub
+        tabs, vidx, offs, ratio, lash = self.tabs, self.vidx, self.offsets, self.ratio, self.lash
+        cf = C["contact_force"]
+        while self._node < k_end:
+            m = min(self.coupling_samples, (k_end - self._node) // ns)
+            k0 = self._node
+            k1 = k0 + m * ns
+            nn = m * ns + 1
+            y0 = self._y
+            phi = np.zeros((L, nn))
+            phid = np.zeros((L, nn))
+            if chain is not None and self.feedback:
+                # 1.-2. predictor and the twist at the integrator nodes
+                kernels.predict(Phi, G0, G1, y0, self._T, self._Tprev, m, ns, h, np.empty((m + 1, 2 * L)), phi, phid)
+            tab = np.empty((L, 4, nn))
+            kernels.twisted_table(tabs, vidx, offs, ratio, lash, k0, self.dtheta, self.ngrid, phi, phid, om, tab)
+            th_end = k1 * self.dtheta
+            rows = np.empty((L, m, N_CHANNELS))
+            for j, st in enumerate(self.steppers):
+                fd = st._feed
+                fd.k0 = k0
+                fd.tab = tab[j]
+                b = st.advance(th_end, om)
+                fd.tab = None
+                if b.shape[0] != m:
+                    raise SimulationError(f"camshaft: lobe {self.lobes[j].name} returned {b.shape[0]} samples, "
+                                          f"expected {m}")
+                rows[j] = b
+            # lobe torques at the samples: F_c · x'(θ_j) (the lever without the speed factor)
+            samp = ns * np.arange(1, m + 1)
+            Ts = np.ascontiguousarray(rows[:, :, cf] * (tab[:, 1, samp] / (1.0 - phid[:, samp] / om)))   # (L, m)
+            # 3. corrector: the chain under the lobes' torques
+            Yc = np.zeros((m, 2 * L))
+            dq = np.empty(m)
+            if chain is not None:
+                kernels.correct(Phi, G0, G1, y0, self._T, Ts, self._kd, self._cd, self._jd, Yc, dq)
+                self._y = Yc[-1].copy()
+            else:
+                dq[:] = Ts.sum(axis=0)
+            self._Tprev = self._T if m == 1 else Ts[:, -2].copy()
+            self._T = Ts[:, -1].copy()
+            rows[:, :, C["drive_torque"]] = Ts
+            rows[:, :, C["cam_angle"]] -= offs[:, None]
+            blocks.append(rows)
+            thetas.append((k0 + samp) * self.dtheta)
+            tw.append(Yc[:, :L].T)
+            twd.append(Yc[:, L:].T)
+            tq.append(dq)
+            self._node = k1
+        if not blocks:
+            e = np.zeros((L, 0))
+            return CamBlock(np.zeros(0), np.zeros((L, 0, N_CHANNELS)), e, e, np.zeros(0))
+        return CamBlock(np.concatenate(thetas), np.concatenate(blocks, axis=1), np.concatenate(tw, axis=1),
+                        np.concatenate(twd, axis=1), np.concatenate(tq))
+
+
+def concat_blocks(blocks: list[CamBlock]) -> CamBlock:
+    return CamBlock(np.concatenate([b.theta for b in blocks]), np.concatenate([b.lobes for b in blocks], axis=1),
+                    np.concatenate([b.twist for b in blocks], axis=1),
+                    np.concatenate([b.twist_rate for b in blocks], axis=1),
+                    np.concatenate([b.drive_torque for b in blocks]))
+
+
+@dataclass
+class CamshaftResult:
+    rpm: float
+    block: CamBlock
+    lobes: list
+    cycles_run: int
+    settled: bool
+    settle_change_m: float
+    eigenfrequencies_hz: list = field(default_factory=list)
+
+
+def simulate_camshaft(cam: Camshaft, rpm: float, cycles: int = 1, max_settle_cycles: int = 40,
+                      settle_tol: float = 1e-4) -> CamshaftResult:
+    """Run the camshaft at constant engine speed ``rpm`` from rest at drive angle 0 until every lobe's
+    valve lift repeats from one cam revolution to the next within ``settle_tol`` × its peak kinematic lift
+    (the criterion of :func:`valvetrain_twin.dynamics.simulate`), then return ``cycles`` revolutions."""
+    from ..units import engine_rpm_to_cam_rad_s
+
+    w = engine_rpm_to_cam_rad_s(rpm)
+    cam.reset(0.0, w)
+    peak = np.array([max(float(lb.vt.event.peak_valve_lift), 1e-6) for lb in cam.lobes])
+    prev = None
+    change = math.inf
+    settled = False
+    k = 0
+    li = C["valve_lift"]
+    while k < max_settle_cycles:
+        b = cam.advance(TWO_PI * (k + 1), w)
+        k += 1
+        lift = b.lobes[:, :, li]
+        if prev is not None and prev.shape == lift.shape:
+            rel = (np.abs(lift - prev).max(axis=1) / peak).max()
+            change = float(rel)
+            if rel < settle_tol:
+                settled = True
+                break
+        prev = lift
+    out = concat_blocks([cam.advance(TWO_PI * (k + j + 1), w) for j in range(cycles)])
+    eig = cam.chain.eigenfrequencies_hz().tolist() if cam.chain is not None else []
+    return CamshaftResult(float(rpm), out, cam.lobes, k + cycles, settled, change, eig)

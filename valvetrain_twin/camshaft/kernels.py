@@ -1,0 +1,120 @@
+"""numba kernels of the coupled camshaft (:mod:`.coupled`): the twisted cam input of every lobe and the
+chain's predictor / corrector steps. Same arithmetic as the numpy forms they replace (the tests compare
+the coupled result with a monolithic solve_ivp and with the single-lobe Stepper)."""
+
+from __future__ import annotations
+
+import math
+
+from ..dynamics.warmup import ensure_cache_dir
+
+ensure_cache_dir()
+
+from numba import njit  # noqa: E402
+
+
+@njit(cache=True, error_model="numpy")
+def twisted_table(tabs, vidx, offsets, ratio, lash, k0, dtheta, ngrid, phi, phid, omega, out):
+    """out[j] = [x(θ), x'(θ)·(1 − φ̇/ω), gas(θ_l), kinematic lift] at the nodes k0 + i, θ_l = node·dθ − δ_j,
+    θ = θ_l − φ_j (cubic Hermite in angle of the node table ``tabs[v] = [x, x', x'', gas]``, gas linear)."""
+    L = out.shape[0]
+    n = out.shape[2]
+    for j in range(L):
+        v = vidx[j]
+        for i in range(n):
+            thl = (k0 + i) * dtheta - offsets[j]
+            for w in range(2):
+                th = thl - phi[j, i] if w == 0 else thl
+                s = th / dtheta
+                fi = math.floor(s)
+                f = s - fi
+                a = int(fi) % ngrid
+                b = a + 1
+                if b == ngrid:
+                    b = 0
+                if w == 0:
+                    g = 1.0 - f
+                    g2 = g * g
+                    f2 = f * f
+                    h00 = (1.0 + 2.0 * f) * g2
+                    h10 = f * g2 * dtheta
+                    h01 = f2 * (3.0 - 2.0 * f)
+                    h11 = f2 * (f - 1.0) * dtheta
+                    x = h00 * tabs[v, 0, a] + h10 * tabs[v, 1, a] + h01 * tabs[v, 0, b] + h11 * tabs[v, 1, b]
+                    xp = h00 * tabs[v, 1, a] + h10 * tabs[v, 2, a] + h01 * tabs[v, 1, b] + h11 * tabs[v, 2, b]
+                    out[j, 0, i] = x
+                    out[j, 1, i] = xp * (1.0 - phid[j, i] / omega)
+                    kin = ratio[j] * x - lash[j]
+                    out[j, 3, i] = kin if kin > 0.0 else 0.0
+                else:
+                    out[j, 2, i] = (1.0 - f) * tabs[v, 3, a] + f * tabs[v, 3, b]
+
+
+@njit(cache=True, error_model="numpy")
+def _step(Phi, G0, G1, y, Ta, Tb, out):
+    m = y.shape[0]
+    L = Ta.shape[0]
+    for r in range(m):
+        s = 0.0
+        for c in range(m):
+            s += Phi[r, c] * y[c]
+        for c in range(L):
+            s += G0[r, c] * Ta[c] + G1[r, c] * Tb[c]
+        out[r] = s
+
+
+@njit(cache=True, error_model="numpy")
+def predict(Phi, G0, G1, y0, T, Tprev, m, ns, h, Y, phi, phid):
+    """Predictor: chain states Y[0..m] under T_n + i(T_n − T_{n−1}); twist φ and rate φ̇ at the ns·m + 1
+    integrator nodes (cubic Hermite of the states between samples)."""
+    L = T.shape[0]
+    Ta = T.copy()
+    Tb = T.copy()
+    for r in range(y0.shape[0]):
+        Y[0, r] = y0[r]
+    for i in range(m):
+        for c in range(L):
+            Tb[c] = T[c] + (i + 1) * (T[c] - Tprev[c])
+        _step(Phi, G0, G1, Y[i], Ta, Tb, Y[i + 1])
+        for c in range(L):
+            Ta[c] = Tb[c]
+    for q in range(m * ns + 1):
+        seg = q // ns
+        if seg >= m:
+            seg = m - 1
+        tau = (q - seg * ns) / ns
+        t2 = tau * tau
+        h00 = (1 + 2 * tau) * (1 - tau) ** 2
+        h10 = tau * (1 - tau) ** 2 * h
+        h01 = t2 * (3 - 2 * tau)
+        h11 = t2 * (tau - 1) * h
+        d00 = 6 * (t2 - tau) / h
+        d10 = 1 - 4 * tau + 3 * t2
+        d11 = 3 * t2 - 2 * tau
+        for j in range(L):
+            pa, va, pb, vb = Y[seg, j], Y[seg, L + j], Y[seg + 1, j], Y[seg + 1, L + j]
+            phi[j, q] = h00 * pa + h10 * va + h01 * pb + h11 * vb
+            phid[j, q] = d00 * pa + d10 * va - d00 * pb + d11 * vb
+
+
+@njit(cache=True, error_model="numpy")
+def correct(Phi, G0, G1, y0, T, Ts, kd, cd, jd, Yc, dq):
+    """Corrector: chain from y0 under the lobes' sample torques Ts (L, m) (first-order hold from T);
+    Yc[i] the states, dq[i] the drive torque Σ k_d φ_j + c_d φ̇_j over the sections at the drive."""
+    L = T.shape[0]
+    m = Ts.shape[1]
+    Ta = T.copy()
+    Tb = T.copy()
+    y = y0.copy()
+    for i in range(m):
+        for c in range(L):
+            Tb[c] = Ts[c, i]
+        _step(Phi, G0, G1, y, Ta, Tb, Yc[i])
+        for r in range(y.shape[0]):
+            y[r] = Yc[i, r]
+        s = 0.0
+        for q in range(jd.shape[0]):
+            s += kd[q] * y[jd[q]] + cd[q] * y[L + jd[q]]
+        dq[i] = s
+        for c in range(L):
+            Ta[c] = Tb[c]
