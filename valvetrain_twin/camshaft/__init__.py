@@ -9,5 +9,7 @@ from __future__ import annotations
 
 from .chain import TorsionChain, build_chain
 from .coupled import CamBlock, Camshaft, CamshaftResult, Lobe, simulate_camshaft
+from .layout import DEFAULT_CAMSHAFT_CONFIG, build_camshaft, firing_offsets_crank_deg, load_camshaft_config
 
-__all__ = ["CamBlock", "Camshaft", "CamshaftResult", "Lobe", "TorsionChain", "build_chain", "simulate_camshaft"]
+__all__ = ["DEFAULT_CAMSHAFT_CONFIG", "CamBlock", "Camshaft", "CamshaftResult", "Lobe", "TorsionChain", "build_camshaft",
+           "build_chain", "firing_offsets_crank_deg", "load_camshaft_config", "simulate_camshaft"]
