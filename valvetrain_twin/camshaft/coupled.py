@@ -353,7 +353,7 @@ class CamshaftResult:
     lobes: list
     cycles_run: int
     settled: bool
-    settle_change_m: float
+    settle_change_m: float     # relative: largest lift change / peak kinematic lift of the last settling revolution
     eigenfrequencies_hz: list = field(default_factory=list)
 
 

@@ -1,6 +1,7 @@
 """``valvetrain-twin simulate``: one engine speed, settled cycle, summary / CSV / plot.
 
     valvetrain-twin simulate --config FILE --rpm RPM [--model 1dof|2dof|ohc] [--json] [--csv FILE] [--plot FILE]
+    valvetrain-twin simulate --camshaft [--config CAMSHAFT_FILE] --rpm RPM [--model M] [--json]   (docs/camshaft.md)
 """
 
 from __future__ import annotations
@@ -24,6 +25,14 @@ def register(sub) -> argparse.ArgumentParser:
                                    "bounce, spring surge and drive torque of the settled cycle.")
     p.add_argument("--rpm", type=float, required=True, help="engine (crank) speed [rpm]; cam speed = rpm/2")
     add_model_args(p)
+    p.set_defaults(model=None)       # None: 1dof, or with --camshaft each lobe's model from the config
+    p.add_argument("--camshaft", action="store_true",
+                   help="run the whole camshaft of a camshaft config (default config/camshaft/dmu_qsk19.yaml): every "
+                        "lobe on the torsional chain of the shaft, coupled both ways (docs/camshaft.md)")
+    p.add_argument("--coupling-samples", type=int, default=1, metavar="N",
+                   help="with --camshaft: output samples per shaft/lobe coupling interval (default 1)")
+    p.add_argument("--rigid-shaft", action="store_true",
+                   help="with --camshaft: a rigid shaft (no twist), the single-valve twin's assumption")
     p.add_argument("--cycles", type=int, default=1, help="cam revolutions to output after settling (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--csv", metavar="FILE", help="write the samples (SI, columns of the topic contract)")
@@ -76,6 +85,12 @@ def run(args) -> int:
     from ..config import check_engine_rpm
     from ..dynamics import simulate
 
+    if args.camshaft:
+        return run_camshaft(args)
+    for opt, val in (("--coupling-samples", args.coupling_samples != 1), ("--rigid-shaft", args.rigid_shaft)):
+        if val:
+            raise InputError(f"{opt} needs --camshaft")
+    args.model = args.model or "1dof"
     rpm = positive("--rpm", args.rpm)
     positive("--spacing-deg", args.spacing_deg)
     if args.cycles < 1 or args.cycles > 1000:
@@ -120,4 +135,45 @@ def run(args) -> int:
         print(f"  samples: {args.csv} ({len(res.samples)} rows)")
     if args.plot:
         print(f"  plot: {args.plot}")
+    return 0
+
+
+def run_camshaft(args) -> int:
+    """``simulate --camshaft``: the whole camshaft of the config at one speed, per-lobe report."""
+    from ..camshaft import build_camshaft, load_camshaft_config, simulate_camshaft
+    from ..camshaft.report import camshaft_summary
+    from ..config import check_engine_rpm
+
+    rpm = positive("--rpm", args.rpm)
+    positive("--spacing-deg", args.spacing_deg)
+    if args.cycles < 1 or args.cycles > 100:
+        raise InputError(f"--cycles {args.cycles}: must be 1..100 with --camshaft")
+    if not 1 <= args.coupling_samples <= 64:
+        raise InputError(f"--coupling-samples {args.coupling_samples}: must be 1..64")
+    for opt, val in (("--valve", args.valve), ("--csv", args.csv), ("--plot", args.plot)):
+        if val:
+            raise InputError(f"{opt} is not available with --camshaft", "the lobes are named in the camshaft config")
+    doc, path = load_camshaft_config(args.config, args.overrides)
+    eng = doc.get("engine") if isinstance(doc.get("engine"), dict) else {}
+    check_engine_rpm(rpm, "--rpm", eng.get("overspeed_rpm"))
+    cam = build_camshaft(doc, spacing_deg=args.spacing_deg, coupling_samples=args.coupling_samples,
+                         rigid=args.rigid_shaft, model=args.model)
+    res = simulate_camshaft(cam, rpm, cycles=args.cycles)
+    summ = camshaft_summary(res, args.coupling_samples, args.spacing_deg)
+    if args.json:
+        dump_json({"config": str(path), **summ})
+        return 0
+    sh, rn = summ["shaft"], summ["run"]
+    eig = ", ".join(f"{f:.0f}" for f in sh["eigenfrequencies_hz"][:3])
+    print(f"camshaft of {path}: {rn['lobes']} lobes, {rpm:g} rpm engine ({rpm / 2:g} rpm cam), "
+          f"{'rigid shaft' if sh['rigid'] else 'torsion modes ' + eig + ' Hz'}")
+    print(f"  settled: {'yes' if rn['settled'] else 'NO'} after {rn['cycles_run']} cycles; drive torque "
+          f"{sh['min_drive_torque_n_m']:.1f} .. {sh['peak_drive_torque_n_m']:.1f} N*m (mean {sh['mean_drive_torque_n_m']:.2f}); "
+          f"largest twist {sh['max_abs_twist_deg']:.4f} deg at {sh['max_abs_twist_lobe']}")
+    print(f"  {'lobe':<12} {'cyl':>3} {'phase':>6} {'model':>5} {'lift mm':>8} {'float':>5} {'minFc N':>8} "
+          f"{'Tpk N*m':>8} {'twist deg (min..max)':>22}")
+    for r in summ["lobes"]:
+        print(f"  {r['lobe']:<12} {r['cylinder']:>3} {r['phase_cam_deg']:>6.1f} {r['model']:>5} {r['peak_lift_mm']:>8.3f} "
+              f"{'YES' if r['float'] else 'no':>5} {r['min_contact_force_n']:>8.1f} {r['peak_lobe_torque_n_m']:>8.1f} "
+              f"{r['min_twist_deg']:>10.4f} .. {r['max_twist_deg']:.4f}")
     return 0
