@@ -3,7 +3,7 @@
 Layer order (docs/architecture.md once written; issue 12 "Layers that do not hold")::
 
     shared     errors, units  <-  config, contract  <-  schema          (used by every layer)
-    core       cam -> dynamics -> monitor -> analysis      studies (cam, dynamics)
+    core       cam -> dynamics -> monitor -> analysis      studies (cam, dynamics)   camshaft (cam, dynamics)
     storage    record (bags; rerun_log, the Rerun view, still lives here and reads cam/monitor)
     bench      bench data: import / compare / calibrate (reads files, writes bags, runs model + analysis)
     edge cores crank_profile, crank_input, live_sim, startup, vt_params, sim_config (ROS-free parts of nodes)
@@ -30,7 +30,7 @@ from benchmarks.code_metrics import measure, module_name, scan_imports
 PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
 
 SHARED = {"errors", "config", "units", "contract", "schema"}
-CORE = {"cam", "dynamics", "monitor", "analysis", "studies"}
+CORE = {"cam", "dynamics", "monitor", "analysis", "studies", "camshaft"}
 EDGE_CORES = {"crank_profile", "crank_input", "live_sim", "startup", "vt_params", "sim_config"}
 BELOW_ROS = SHARED | CORE | EDGE_CORES | {"record", "bench"}
 
@@ -50,6 +50,8 @@ ALLOWED: dict[str, set[str]] = {
     # analysis may read bags through record (record must not import analysis)
     "analysis": SHARED | {"cam", "dynamics", "monitor", "record"},
     "studies": SHARED | {"cam", "dynamics"},
+    # the whole camshaft: every lobe's valvetrain (dynamics) on the torsional chain of the shaft
+    "camshaft": SHARED | {"cam", "dynamics"},
     # storage: bag.py; rerun_log.py (presentation, to move beside the analysis) draws the cam lift and the
     # monitor's events: drop cam and monitor here when it has moved
     "record": SHARED | {"cam", "monitor"},
