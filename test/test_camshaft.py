@@ -264,3 +264,25 @@ def test_simulate_camshaft_json(capsys):
     assert lobes["c6_intake"]["max_twist_deg"] > 5 * lobes["c1_exhaust"]["max_twist_deg"] > 0
     assert d["shaft"]["eigenfrequencies_hz"][0] > 100.0 and not d["shaft"]["rigid"]
     assert d["shaft"]["peak_drive_torque_n_m"] > max(r["peak_lobe_torque_n_m"] for r in d["lobes"]) * 0.5
+
+
+def test_fused_kernel_equals_the_python_loop():
+    """Camshaft(fast=True) runs the coupled loop in one numba kernel; the Python loop (fast=False) is the
+    readable form of the same steps. Mixed models (1dof, 2dof, ohc), 2-sample coupling."""
+    doc, _ = load_camshaft_config(None, ["+camshaft.lobes.c2_exhaust.model=ohc", "+camshaft.lobes.c5_intake.model=2dof"])
+    out = []
+    for fast in (False, True):
+        cam = build_camshaft(doc, 0.25, coupling_samples=2)
+        cam.fast = fast
+        cam.reset(0.0, W2100)
+        b = cam.advance(math.radians(90.0), W2100)
+        b2 = cam.advance(math.radians(181.0), W2100)       # an odd number of samples: a 1-sample interval
+        out.append((b, b2, [st.switches for st in cam.steppers], cam._y.copy()))
+    (a1, a2, sa, ya), (f1, f2, sf, yf) = out
+    for a, f in ((a1, f1), (a2, f2)):
+        assert a.lobes.shape == f.lobes.shape and a.lobes.shape[1] > 0
+        assert np.allclose(a.lobes, f.lobes, rtol=1e-12, atol=1e-12)
+        assert np.allclose(a.twist, f.twist, rtol=1e-12, atol=1e-18)
+        assert np.allclose(a.drive_torque, f.drive_torque, rtol=1e-12, atol=1e-12)
+        assert np.array_equal(a.theta, f.theta)
+    assert sa == sf and np.allclose(ya, yf, rtol=1e-12, atol=1e-18)

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..contract import CHANNEL_INDEX as C
 from ..contract import N_CHANNELS
+from ..dynamics.integrator import LMAX
 from ..dynamics.stepper import Stepper
 from ..errors import InputError, SimulationError
 from . import kernels
@@ -111,7 +112,8 @@ class Camshaft:
     """
 
     def __init__(self, lobes: list[Lobe], chain: TorsionChain | None, spacing_deg: float = 0.25,
-                 max_step_deg: float = 0.25, coupling_samples: int = 1, feedback: bool = True):
+                 max_step_deg: float = 0.25, coupling_samples: int = 1, feedback: bool = True, fast: bool = True):
+        self.fast = bool(fast)
         if not lobes:
             raise InputError("camshaft: no lobes given")
         if chain is not None and chain.n != len(lobes):
@@ -277,6 +279,8 @@ class Camshaft:
         if not (math.isfinite(om) and om > 0):
             raise SimulationError(f"camshaft: drive speed {omega!r} rad/s must be > 0")
         k_end = int(math.floor(theta / self.spacing + 1e-9)) * self.n_sub
+        if self.fast:
+            return self._advance_fast(k_end, om)
         L = self.n_lobes
         blocks, thetas, tw, twd, tq = [], [], [], [], []
         h = self.spacing / om
@@ -337,6 +341,87 @@ class Camshaft:
             return CamBlock(np.zeros(0), np.zeros((L, 0, N_CHANNELS)), e, e, np.zeros(0))
         return CamBlock(np.concatenate(thetas), np.concatenate(blocks, axis=1), np.concatenate(tw, axis=1),
                         np.concatenate(twd, axis=1), np.concatenate(tq))
+
+
+    def _fast_lists(self, om: float):
+        """numba typed lists of every lobe's propagator tables at speed ω (kept while ω is unchanged) and
+        of its speed-independent arrays."""
+        from numba.typed import List
+
+        tabs = [st._tables_for(om)[0] for st in self.steppers]
+        key = tuple(id(t) for t in tabs)
+        if getattr(self, "_fl_key", None) != key:
+            lists = [List() for _ in range(4)]
+            for t in tabs:
+                for lst, a in zip(lists, (t.Phi, t.H, t.E0, t.PE)):
+                    lst.append(a)
+            self._fl = lists
+            self._fl_key = key
+        if getattr(self, "_fl_const", None) is None:
+            const = [List() for _ in range(4)]
+            for st in self.steppers:
+                for lst, a in zip(const, (st._MR, st._CV, st._ca, st._outf)):
+                    lst.append(a)
+            self._fl_const = const
+            self._cscale = np.array([st.model.contact_scale for st in self.steppers], dtype=float)
+            if self.chain is None:
+                self._kd = self._cd = np.zeros(0)
+                self._jd = np.zeros(0, dtype=np.int64)
+        return self._fl, self._fl_const
+
+    def _advance_fast(self, k_end: int, om: float) -> CamBlock:
+        from numba.typed import List
+
+        from ..dynamics.stepper import _OUT_COLS
+
+        L = self.n_lobes
+        ns = self.n_sub
+        nsamp = max(0, (k_end - self._node) // ns)
+        lobes_out = np.zeros((L, nsamp, N_CHANNELS))
+        tw, twd = np.zeros((L, nsamp)), np.zeros((L, nsamp))
+        dq, th = np.zeros(nsamp), np.zeros(nsamp)
+        if nsamp == 0:
+            return CamBlock(th, lobes_out, tw, twd, dq)
+        (PHI, HH, E0S, PES), (MRS, CVS, CAS, OUTFS) = self._fast_lists(om)
+        Z = List()
+        TY = List()
+        for st in self.steppers:
+            Z.append(st._z)
+            TY.append(st._ty)
+        modes = np.array([st._mode for st in self.steppers], dtype=np.int64)
+        landed = np.array([1 if st._landed else 0 for st in self.steppers], dtype=np.int64)
+        sw = np.zeros(L, dtype=np.int64)
+        h = self.spacing / om
+        if self.chain is not None:
+            Phi, G0, G1 = self.chain.step_matrices(h)
+            y = self._y
+        else:
+            Phi = G0 = G1 = np.zeros((2 * L, 2 * L))
+            G0 = G1 = np.zeros((2 * L, L))
+            y = np.zeros(2 * L)
+        t0 = self.steppers[0]._t_prev
+        err = kernels.run_coupled(
+            Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, np.zeros(10), modes, landed, self._cscale, sw, LMAX,
+            self.tabs, self.vidx, self.offsets, self.ratio, self.lash, self.dtheta, self.ngrid, Phi, G0, G1, y,
+            self._T, self._Tprev, self._kd, self._cd, self._jd, self.chain is not None, self.feedback,
+            self._node, nsamp, self.coupling_samples, ns, om, t0, _OUT_COLS, C["contact_force"], C["drive_torque"],
+            C["cam_angle"], lobes_out, tw, twd, dq, th)
+        if err:
+            raise SimulationError(f"camshaft: lobe {self.lobes[err - 1].name}: non-finite state",
+                                  "check the parameters (stiffness, masses)")
+        k1 = self._node + nsamp * ns
+        t1 = t0 + (k1 - self._node) * self.dtheta / om
+        for j, st in enumerate(self.steppers):
+            st._z = Z[j]
+            st._mode = int(modes[j])
+            st._landed = bool(landed[j])
+            st.switches += int(sw[j])
+            st._node = k1
+            st._theta_prev = k1 * self.dtheta
+            st._t_prev = t1
+            st._omega = om
+        self._node = k1
+        return CamBlock(th, lobes_out, tw, twd, dq)
 
 
 def concat_blocks(blocks: list[CamBlock]) -> CamBlock:

@@ -6,11 +6,15 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..dynamics.warmup import ensure_cache_dir
 
 ensure_cache_dir()
 
 from numba import njit  # noqa: E402
+
+from ..dynamics.integrator import run_block  # noqa: E402
 
 
 @njit(cache=True, error_model="numpy")
@@ -118,3 +122,76 @@ def correct(Phi, G0, G1, y0, T, Ts, kd, cd, jd, Yc, dq):
         dq[i] = s
         for c in range(L):
             Ta[c] = Tb[c]
+
+
+@njit(cache=True, error_model="numpy")
+def run_coupled(Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, tor, modes, landed, cscale, switches, lmax,
+                tabs, vidx, offs, ratio, lash, dth, ngrid, Phi, G0, G1, y, T, Tprev, kd, cd, jd, chain, feedback,
+                kstart, nsamp, cs, ns, om, t0, cols, c_fc, c_tq, c_th, lobes_out, tw_out, twd_out, dq_out, th_out):
+    """The coupled loop of :meth:`.coupled.Camshaft.advance` in one kernel (the same steps: predictor,
+    twisted cam table, each lobe's :func:`~valvetrain_twin.dynamics.integrator.run_block`, corrector) for
+    ``nsamp`` output samples from integrator node ``kstart``. Lobe states, modes, landed flags, the chain
+    state y and the torques T, Tprev are updated in place. Returns 0, or 1 + lobe index of a lobe whose
+    state went non-finite."""
+    L = T.shape[0]
+    nmax = cs * ns + 1
+    phi = np.zeros((L, nmax))
+    phid = np.zeros((L, nmax))
+    Yp = np.empty((cs + 1, 2 * L))
+    tab = np.empty((L, 4, nmax))
+    Ts = np.empty((L, cs))
+    Yc = np.empty((cs, 2 * L))
+    dq = np.empty(cs)
+    h = dth / om
+    hs = ns * h
+    done = 0
+    k0 = kstart
+    while done < nsamp:
+        m = cs if nsamp - done >= cs else nsamp - done
+        nn = m * ns + 1
+        if chain and feedback:
+            predict(Phi, G0, G1, y, T, Tprev, m, ns, hs, Yp, phi, phid)
+        else:
+            for j in range(L):
+                for q in range(nn):
+                    phi[j, q] = 0.0
+                    phid[j, q] = 0.0
+        twisted_table(tabs, vidx, offs, ratio, lash, k0, dth, ngrid, phi[:, :nn], phid[:, :nn], om, tab[:, :, :nn])
+        tp = t0 + (k0 - kstart) * h
+        for j in range(L):
+            md, rows, nsw, ld, tl, tlok = run_block(
+                Z[j], TY[j], PHI[j], HH[j], E0S[j], PES[j], MRS[j], CVS[j], CAS[j], OUTFS[j], tor, tab[j, :, :nn],
+                cols, lobes_out[j, done:done + m], modes[j], 0, nn, m * ns, ns, 0, k0, lmax, h, om, om, dth,
+                tp, k0 * dth, 1.0 / om, cscale[j], False, landed[j] != 0, 0.0, False, True)
+            if rows != m:
+                return 1 + j
+            modes[j] = md
+            landed[j] = 1 if ld else 0
+            switches[j] += nsw
+            for i in range(m):
+                q = ns * (i + 1)
+                Ts[j, i] = lobes_out[j, done + i, c_fc] * (tab[j, 1, q] / (1.0 - phid[j, q] / om))
+        if chain:
+            correct(Phi, G0, G1, y, T, Ts[:, :m], kd, cd, jd, Yc[:m], dq[:m])
+            for r in range(2 * L):
+                y[r] = Yc[m - 1, r]
+        else:
+            for i in range(m):
+                s = 0.0
+                for j in range(L):
+                    s += Ts[j, i]
+                dq[i] = s
+        for j in range(L):
+            Tprev[j] = T[j] if m == 1 else Ts[j, m - 2]
+            T[j] = Ts[j, m - 1]
+        for i in range(m):
+            th_out[done + i] = (k0 + ns * (i + 1)) * dth
+            dq_out[done + i] = dq[i]
+            for j in range(L):
+                lobes_out[j, done + i, c_tq] = Ts[j, i]
+                lobes_out[j, done + i, c_th] -= offs[j]
+                tw_out[j, done + i] = Yc[i, j] if chain else 0.0
+                twd_out[j, done + i] = Yc[i, L + j] if chain else 0.0
+        done += m
+        k0 += m * ns
+    return 0
