@@ -286,3 +286,22 @@ def test_fused_kernel_equals_the_python_loop():
         assert np.allclose(a.drive_torque, f.drive_torque, rtol=1e-12, atol=1e-12)
         assert np.array_equal(a.theta, f.theta)
     assert sa == sf and np.allclose(ya, yf, rtol=1e-12, atol=1e-18)
+
+
+def test_coupled_ohc_lobes_match_the_monolithic_reference(vts):
+    """The same check with the ohc train (cam bending, rocker, valve, 8 spring masses) on both lobes, over
+    the exhaust opening flank (0-130 cam deg from rest), 0.25° (measured over 200°: 27 nm, 0.1 %)."""
+    lobes, ch = _two_lobes(vts, 0.1 * G_STEEL, model="ohc")
+    end = math.radians(130.0)
+    cam = Camshaft(lobes, ch, 0.25)
+    cam.reset(0.0, W2100)
+    z0, y0 = [st.state for st in cam.steppers], cam._y.copy()
+    b = cam.advance(end, W2100)
+    lift, twist, _ = coupled_reference(cam, W2100, z0, y0, 0.0, b.theta[1::2])
+    ow = Camshaft(lobes, ch, 0.25, feedback=False)
+    ow.reset(0.0, W2100)
+    effect = np.abs(ow.advance(end, W2100).lobes[:, 1::2, C["valve_lift"]] - lift).max()
+    err = np.abs(b.lobes[:, 1::2, C["valve_lift"]] - lift).max()
+    assert effect > 5e-6
+    assert err < 0.1e-6 and err < 0.02 * effect
+    assert np.abs(b.twist[:, 1::2] - twist).max() < 3e-3 * np.abs(twist).max()

@@ -149,7 +149,8 @@ class Camshaft:
         ngrid = TWO_PI / self.dtheta
         self.ngrid = int(round(ngrid))
         if abs(ngrid - self.ngrid) > 1e-6 * ngrid:
-            raise InputError(f"camshaft: the node spacing {math.degrees(self.dtheta):g} cam deg does not divide 360 deg",
+            raise InputError(f"camshaft: spacing {st0.spacing_deg:g} cam deg (integrator nodes every "
+                             f"{math.degrees(self.dtheta):g} deg) does not divide 360 deg",
                              "choose a spacing that divides 360 (e.g. 0.1, 0.25, 0.5)")
         th = np.arange(self.ngrid) * self.dtheta
         tabs = []
