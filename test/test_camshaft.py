@@ -305,3 +305,26 @@ def test_coupled_ohc_lobes_match_the_monolithic_reference(vts):
     assert effect > 5e-6
     assert err < 0.1e-6 and err < 0.02 * effect
     assert np.abs(b.twist[:, 1::2] - twist).max() < 3e-3 * np.abs(twist).max()
+
+
+def test_energy_balance_of_the_shaft_over_a_settled_revolution():
+    """Shipped 12-lobe layout, 2100 rpm, settled: the drive's power T_drive·ω equals the power the lobes
+    take, Σ T_j·ψ̇_j = Σ T_j (ω − φ̇_j), plus the chain's damping φ̇ᵀCφ̇ (means over the revolution;
+    measured residual 5e-6 of the power at 0.5°, 0.8 % of the damping term)."""
+    doc, _ = load_camshaft_config(None)
+    cam = build_camshaft(doc, 0.5)
+    r = simulate_camshaft(cam, 2100, max_settle_cycles=60, settle_tol=1e-7)
+    assert r.settled
+    b = r.block
+    T = b.lobes[:, :, C["drive_torque"]]
+    p_in = b.drive_torque.mean() * W2100
+    p_lobes = (T * (W2100 - b.twist_rate)).sum(axis=0).mean()
+    p_diss = np.einsum("in,ij,jn->n", b.twist_rate, cam.chain.C, b.twist_rate).mean()
+    assert p_in > 100.0 and p_diss > 0.0
+    assert abs(p_in - p_lobes - p_diss) < 0.05 * p_diss
+    # over a period the chain's inertia and damping terms average out: K·mean(φ) = mean(T) > 0 (each lobe
+    # takes the power its valvetrain dissipates), so every lobe lags the drive on average
+    mean_T = T.mean(axis=1)
+    assert np.all(mean_T > 0)
+    assert np.allclose(b.twist.mean(axis=1), cam.chain.static_twist(mean_T), rtol=1e-6)   # measured 1e-10
+    assert np.all(b.twist.mean(axis=1) > 0)
