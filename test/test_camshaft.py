@@ -328,3 +328,26 @@ def test_energy_balance_of_the_shaft_over_a_settled_revolution():
     assert np.all(mean_T > 0)
     assert np.allclose(b.twist.mean(axis=1), cam.chain.static_twist(mean_T), rtol=1e-6)   # measured 1e-10
     assert np.all(b.twist.mean(axis=1) > 0)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_drive_acceleration_loads_the_chain_by_its_inertia(vts, fast):
+    """advance(..., alpha): J·θ̈_d on the chain. From 0 to 30 cam deg both lobes of the 2-lobe case sit on
+    their base circles (no lobe torque: x' = 0), so the twist is the chain's own answer to J·α from its
+    rest state: solve_ivp of J φ̈ + C φ̇ + K φ = J·α."""
+    lobes, ch = _two_lobes(vts, G_STEEL)
+    alpha = 900.0            # rad/s²: the order of the crank ripple's cam acceleration at 2100 rpm
+    cam = Camshaft(lobes, ch, 0.25)
+    cam.fast = fast
+    cam.reset(0.0, W2100)
+    y0 = cam._y.copy()
+    assert np.abs(y0).max() == 0.0 and np.all(cam._T == 0.0)
+    b = cam.advance(math.radians(30.0), W2100, alpha=alpha)
+    assert np.all(b.lobes[:, :, C["drive_torque"]] == 0.0)
+    t = (b.theta - 0.0) / W2100
+    ref = solve_ivp(lambda tt, y: ch.A @ y + ch.B @ (ch.J * alpha), (0, t[-1]), y0, t_eval=t, method="DOP853",
+                    rtol=1e-12, atol=1e-16).y[:2]
+    assert np.abs(ref).max() > 1e-5       # J·α twists the shaft measurably (1.8e-5 rad)
+    assert np.abs(b.twist - ref).max() < 1e-9 * np.abs(ref).max()     # measured 3e-17 rad
+    # and the drive delivers the torque that accelerates the shaft: mean over the run ≈ ΣJ·α (measured 0.5 %)
+    assert b.drive_torque.mean() == pytest.approx(ch.J.sum() * alpha, rel=0.03)

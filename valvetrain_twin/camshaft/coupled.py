@@ -271,18 +271,23 @@ class Camshaft:
                 "lobes": [st.state for st in self.steppers]}
 
     # ------------------------------------------------------------------ stepping
-    def advance(self, theta: float, omega: float) -> CamBlock:
-        """Advance to drive angle ``theta`` [rad] at constant drive speed ``omega`` [rad/s]; the samples
-        crossed (at every spacing of drive angle)."""
+    def advance(self, theta: float, omega: float, alpha: float = 0.0) -> CamBlock:
+        """Advance to drive angle ``theta`` [rad] at drive speed ``omega`` [rad/s]; the samples crossed (at
+        every spacing of drive angle). ``alpha`` [rad/s²]: the drive's angular acceleration θ̈_d over the
+        call; the chain feels its inertia torque J·θ̈_d (a crank speed ripple), the lobes run at the
+        constant ``omega`` within the call (the Stepper's convention)."""
         if self._y is None and self.chain is not None:
             raise SimulationError("camshaft: advance before reset")
         om = float(omega)
         if not (math.isfinite(om) and om > 0):
             raise SimulationError(f"camshaft: drive speed {omega!r} rad/s must be > 0")
         k_end = int(math.floor(theta / self.spacing + 1e-9)) * self.n_sub
+        if not math.isfinite(alpha):
+            raise SimulationError(f"camshaft: drive acceleration {alpha!r} rad/s² is not finite")
+        L = self.n_lobes
+        self._e = self.chain.J * float(alpha) if self.chain is not None else np.zeros(L)
         if self.fast:
             return self._advance_fast(k_end, om)
-        L = self.n_lobes
         blocks, thetas, tw, twd, tq = [], [], [], [], []
         h = self.spacing / om
         chain = self.chain
@@ -301,7 +306,8 @@ class Camshaft:
             phid = np.zeros((L, nn))
             if chain is not None and self.feedback:
                 # 1.-2. predictor and the twist at the integrator nodes
-                kernels.predict(Phi, G0, G1, y0, self._T, self._Tprev, m, ns, h, np.empty((m + 1, 2 * L)), phi, phid)
+                kernels.predict(Phi, G0, G1, y0, self._T, self._Tprev, self._e, m, ns, h, np.empty((m + 1, 2 * L)), phi,
+                                phid)
             tab = np.empty((L, 4, nn))
             kernels.twisted_table(tabs, vidx, offs, ratio, lash, k0, self.dtheta, self.ngrid, phi, phid, om, tab)
             th_end = k1 * self.dtheta
@@ -323,7 +329,7 @@ class Camshaft:
             Yc = np.zeros((m, 2 * L))
             dq = np.empty(m)
             if chain is not None:
-                kernels.correct(Phi, G0, G1, y0, self._T, Ts, self._kd, self._cd, self._jd, Yc, dq)
+                kernels.correct(Phi, G0, G1, y0, self._T, Ts, self._e, self._kd, self._cd, self._jd, Yc, dq)
                 self._y = Yc[-1].copy()
             else:
                 dq[:] = Ts.sum(axis=0)
@@ -404,7 +410,7 @@ class Camshaft:
         err = kernels.run_coupled(
             Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, np.zeros(10), modes, landed, self._cscale, sw, LMAX,
             self.tabs, self.vidx, self.offsets, self.ratio, self.lash, self.dtheta, self.ngrid, Phi, G0, G1, y,
-            self._T, self._Tprev, self._kd, self._cd, self._jd, self.chain is not None, self.feedback,
+            self._T, self._Tprev, self._e, self._kd, self._cd, self._jd, self.chain is not None, self.feedback,
             self._node, nsamp, self.coupling_samples, ns, om, t0, _OUT_COLS, C["contact_force"], C["drive_torque"],
             C["cam_angle"], lobes_out, tw, twd, dq, th)
         if err:

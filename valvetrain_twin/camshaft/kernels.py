@@ -55,7 +55,9 @@ def twisted_table(tabs, vidx, offsets, ratio, lash, k0, dtheta, ngrid, phi, phid
 
 
 @njit(cache=True, error_model="numpy")
-def _step(Phi, G0, G1, y, Ta, Tb, out):
+def _step(Phi, G0, G1, y, Ta, Tb, e, out):
+    """One exact first-order-hold step of the chain under the lobe torques Ta → Tb plus the constant
+    torque e = J·θ̈_d (drive acceleration)."""
     m = y.shape[0]
     L = Ta.shape[0]
     for r in range(m):
@@ -63,12 +65,12 @@ def _step(Phi, G0, G1, y, Ta, Tb, out):
         for c in range(m):
             s += Phi[r, c] * y[c]
         for c in range(L):
-            s += G0[r, c] * Ta[c] + G1[r, c] * Tb[c]
+            s += G0[r, c] * (Ta[c] + e[c]) + G1[r, c] * (Tb[c] + e[c])
         out[r] = s
 
 
 @njit(cache=True, error_model="numpy")
-def predict(Phi, G0, G1, y0, T, Tprev, m, ns, h, Y, phi, phid):
+def predict(Phi, G0, G1, y0, T, Tprev, e, m, ns, h, Y, phi, phid):
     """Predictor: chain states Y[0..m] under T_n + i(T_n − T_{n−1}); twist φ and rate φ̇ at the ns·m + 1
     integrator nodes (cubic Hermite of the states between samples)."""
     L = T.shape[0]
@@ -79,7 +81,7 @@ def predict(Phi, G0, G1, y0, T, Tprev, m, ns, h, Y, phi, phid):
     for i in range(m):
         for c in range(L):
             Tb[c] = T[c] + (i + 1) * (T[c] - Tprev[c])
-        _step(Phi, G0, G1, Y[i], Ta, Tb, Y[i + 1])
+        _step(Phi, G0, G1, Y[i], Ta, Tb, e, Y[i + 1])
         for c in range(L):
             Ta[c] = Tb[c]
     for q in range(m * ns + 1):
@@ -102,7 +104,7 @@ def predict(Phi, G0, G1, y0, T, Tprev, m, ns, h, Y, phi, phid):
 
 
 @njit(cache=True, error_model="numpy")
-def correct(Phi, G0, G1, y0, T, Ts, kd, cd, jd, Yc, dq):
+def correct(Phi, G0, G1, y0, T, Ts, e, kd, cd, jd, Yc, dq):
     """Corrector: chain from y0 under the lobes' sample torques Ts (L, m) (first-order hold from T);
     Yc[i] the states, dq[i] the drive torque Σ k_d φ_j + c_d φ̇_j over the sections at the drive."""
     L = T.shape[0]
@@ -113,7 +115,7 @@ def correct(Phi, G0, G1, y0, T, Ts, kd, cd, jd, Yc, dq):
     for i in range(m):
         for c in range(L):
             Tb[c] = Ts[c, i]
-        _step(Phi, G0, G1, y, Ta, Tb, Yc[i])
+        _step(Phi, G0, G1, y, Ta, Tb, e, Yc[i])
         for r in range(y.shape[0]):
             y[r] = Yc[i, r]
         s = 0.0
@@ -126,7 +128,7 @@ def correct(Phi, G0, G1, y0, T, Ts, kd, cd, jd, Yc, dq):
 
 @njit(cache=True, error_model="numpy")
 def run_coupled(Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, tor, modes, landed, cscale, switches, lmax,
-                tabs, vidx, offs, ratio, lash, dth, ngrid, Phi, G0, G1, y, T, Tprev, kd, cd, jd, chain, feedback,
+                tabs, vidx, offs, ratio, lash, dth, ngrid, Phi, G0, G1, y, T, Tprev, e, kd, cd, jd, chain, feedback,
                 kstart, nsamp, cs, ns, om, t0, cols, c_fc, c_tq, c_th, lobes_out, tw_out, twd_out, dq_out, th_out):
     """The coupled loop of :meth:`.coupled.Camshaft.advance` in one kernel (the same steps: predictor,
     twisted cam table, each lobe's :func:`~valvetrain_twin.dynamics.integrator.run_block`, corrector) for
@@ -150,7 +152,7 @@ def run_coupled(Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, tor, modes, land
         m = cs if nsamp - done >= cs else nsamp - done
         nn = m * ns + 1
         if chain and feedback:
-            predict(Phi, G0, G1, y, T, Tprev, m, ns, hs, Yp, phi, phid)
+            predict(Phi, G0, G1, y, T, Tprev, e, m, ns, hs, Yp, phi, phid)
         else:
             for j in range(L):
                 for q in range(nn):
@@ -172,7 +174,7 @@ def run_coupled(Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, tor, modes, land
                 q = ns * (i + 1)
                 Ts[j, i] = lobes_out[j, done + i, c_fc] * (tab[j, 1, q] / (1.0 - phid[j, q] / om))
         if chain:
-            correct(Phi, G0, G1, y, T, Ts[:, :m], kd, cd, jd, Yc[:m], dq[:m])
+            correct(Phi, G0, G1, y, T, Ts[:, :m], e, kd, cd, jd, Yc[:m], dq[:m])
             for r in range(2 * L):
                 y[r] = Yc[m - 1, r]
         else:
