@@ -3,6 +3,7 @@ shipped layout (config/camshaft/dmu_qsk19.yaml) at constant speed, against the n
 model, the coupling interval, and the single-valve Stepper in the same run.
 
     .venv/bin/python benchmarks/bench_camshaft.py [--rpm 2100] [--spacing-deg 0.25] [--repeats 7]
+    .venv/bin/python benchmarks/bench_camshaft.py --convergence [--model 1dof|2dof|ohc]   # docs/camshaft.md table
 
 Printed per case: median [min-max] seconds per cam revolution, µs per lobe and output sample, and the
 real-time factor (engine time covered / wall time; > 1 = faster than the engine). Steady state: the
@@ -38,7 +39,13 @@ def main() -> None:
     ap.add_argument("--spacing-deg", type=float, default=0.25)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--python", action="store_true", help="also time the Python loop")
+    ap.add_argument("--convergence", action="store_true",
+                    help="instead: the coupling error against the monolithic solve_ivp (2 lobes, shaft G/10)")
+    ap.add_argument("--model", default="1dof")
     a = ap.parse_args()
+    if a.convergence:
+        convergence(a.model)
+        return
     w = a.rpm * math.pi / 60.0
     revs_per_s = w / (2 * math.pi)
     nsamp = int(round(360.0 / a.spacing_deg))
@@ -82,6 +89,48 @@ def main() -> None:
             st.advance(th + i * step, w)
         dt = time.perf_counter() - t
         print(f"{'  same, one call per 1 kHz message':<44} {dt * 1e3:7.1f} ms per engine second (x{1 / dt:.1f})")
+
+
+def convergence(model: str) -> None:
+    """The error table of docs/camshaft.md: 2 lobes (DMU exhaust at 0°, intake at 60° phase) on a shaft of
+    G/10 (twist ~0.09°), 2100 rpm, 200 cam deg from rest; errors at the 1° points against
+    camshaft.reference.coupled_reference (DOP853, rtol 1e-10)."""
+    import numpy as np
+
+    from valvetrain_twin.camshaft import Camshaft, Lobe, build_chain
+    from valvetrain_twin.camshaft.reference import coupled_reference
+    from valvetrain_twin.config import load_config
+    from valvetrain_twin.contract import CHANNEL_INDEX as C
+    from valvetrain_twin.dynamics import load_valvetrain
+
+    cfg, _ = load_config(None)
+    ex, inn = load_valvetrain(cfg, "exhaust"), load_valvetrain(cfg, "intake")
+    lobes = [Lobe("ex", ex, model, 0.0, position=0.3, inertia=4e-4),
+             Lobe("in", inn, model, math.radians(60), position=0.4, inertia=4e-4)]
+    ch = build_chain(np.array([0.3, 0.4]), 0.0, np.full(2, 4e-4), 8e9, 7850.0, 0.06, damping_ratio=0.05)
+    w = 2100 * math.pi / 60
+    end = math.radians(200.0)
+    cases = [(1.0, 1), (0.5, 1), (0.25, 1), (0.125, 1), (0.0625, 1), (0.25, 2), (0.25, 4), (0.25, 8)]
+    runs = {}
+    for sp, cs in cases:
+        cam = Camshaft(lobes, ch, sp, max_step_deg=min(sp, 0.25), coupling_samples=cs)
+        cam.reset(0.0, w)
+        if sp == 1.0:
+            z0, y0 = [st.state for st in cam.steppers], cam._y.copy()
+        b = cam.advance(end, w)
+        step = int(round(1.0 / sp))
+        runs[(sp, cs)] = (b.lobes[:, step - 1::step, C["valve_lift"]], b.twist[:, step - 1::step])
+    theta = math.radians(1.0) * np.arange(1, runs[(1.0, 1)][0].shape[1] + 1)
+    t = time.perf_counter()
+    lift, twist, sol = coupled_reference(cam, w, z0, y0, 0.0, theta)
+    print(f"reference: {time.perf_counter() - t:.1f} s, {sol.nfev} evaluations; max twist {np.abs(twist).max():.3e} rad")
+    ow = Camshaft(lobes, ch, 1.0, max_step_deg=0.25, feedback=False)
+    ow.reset(0.0, w)
+    print(f"feedback effect on the lift (one-way cascade - reference): "
+          f"{np.abs(ow.advance(end, w).lobes[:, :, C['valve_lift']] - lift).max() * 1e6:.1f} um")
+    for (sp, cs), (lf, tw) in runs.items():
+        print(f"{model} spacing {sp:6.4f} deg, coupling every {cs} samples: lift error {np.abs(lf - lift).max() * 1e9:7.1f} nm, "
+              f"twist error {np.abs(tw - twist).max():.2e} rad")
 
 
 def _chain_of(full, n):
