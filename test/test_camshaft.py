@@ -156,8 +156,8 @@ def test_ohc_lobes_replace_their_one_way_cascade_by_the_chain(vts):
 
 @pytest.fixture(scope="module")
 def coupled_case(vts):
-    """Two 1dof lobes on a shaft of a tenth of steel's G (twist ~0.1°: feedback of ~50 µm on the lift), from
-    rest, over the first 200 cam degrees; the monolithic reference on the 0.5° grid."""
+    """Two 1dof lobes on a shaft of a tenth of steel's G (twist up to 0.05°: the feedback moves the lift by
+    26 µm), from rest, over the first 200 cam degrees; the monolithic reference on the 0.5° grid."""
     lobes, ch = _two_lobes(vts, 0.1 * G_STEEL)
     end = math.radians(200.0)
     runs = {}
@@ -182,10 +182,10 @@ def test_coupled_lobes_match_the_monolithic_reference(coupled_case):
     effect = np.abs(oneway - lift).max()          # what the feedback changes in the lift
     assert effect > 2e-5
     l25, t25 = runs[(0.25, 1)]
-    assert np.abs(l25 - lift).max() < 0.1e-6                  # measured 29 nm
+    assert np.abs(l25 - lift).max() < 0.1e-6                  # measured 17 nm
     assert np.abs(l25 - lift).max() < 0.005 * effect
-    assert np.abs(t25 - twist).max() < 2e-3 * np.abs(twist).max()   # measured 4.7e-4
-    # coupling every 4 samples (1°) stays close (measured 0.10 µm)
+    assert np.abs(t25 - twist).max() < 2e-3 * np.abs(twist).max()   # measured 4.4e-4
+    # coupling every 4 samples (1°) stays close (measured 55 nm)
     l4, _ = runs[(0.25, 4)]
     assert np.abs(l4 - lift).max() < 0.3e-6
 
@@ -195,7 +195,7 @@ def test_coupled_error_converges_with_the_step(coupled_case):
     e = [np.abs(runs[(sp, 1)][1] - twist).max() for sp in (0.5, 0.25, 0.125)]
     el = [np.abs(runs[(sp, 1)][0] - lift).max() for sp in (0.5, 0.25, 0.125)]
     assert e[0] > e[1] > e[2] and el[0] > el[1] > el[2]
-    # measured: twist 1.07e-6, 4.0e-7, 1.37e-7 rad (order 1.4-1.5 here, 2 at finer steps); lift 67, 15, 4.5 nm
+    # measured: twist 1.07e-6, 4.0e-7, 1.37e-7 rad (order 1.4-1.5 here, 2 at finer steps); lift 67, 17, 4.8 nm
     assert e[0] / e[2] > 5.0
     assert el[0] / el[2] > 8.0
 
