@@ -16,7 +16,9 @@ per design, not the cluster's start. The modes alternate per repeat; the medians
 
 - Dask's overhead per design: 1 - rate(1 worker) / rate(loop) (target <= 5 %; the client writes
   the store while the worker computes the next batch, so it can be negative);
-- the scaling efficiency from 1 to 2 workers: rate(2) / (2 rate(1)) (target >= 85 %);
+- the scaling efficiency from 1 to 2 workers: rate(2) / (2 rate(1)) (target >= 85 %), beside the
+  machine's own: ``2 plain processes`` (a ProcessPoolExecutor, each evaluating half the designs, no
+  Dask, no store) against the loop, measured in the same run;
 - per mode, the share of the wall time the workers spent inside evaluate() (the store's ``eval_s``
   summed over the designs, over workers x wall): what Dask's scheduling, transfers and the store
   writes leave of the workers' time, measured within one run and so less moved by other jobs.
@@ -70,6 +72,15 @@ def warm(model: str) -> float:
     return time.perf_counter() - t
 
 
+def _eval_part(model: str, n: int, batch: int, step: float, part: int, parts: int) -> float:
+    """Evaluate every ``parts``-th design of the study from ``part`` (a plain worker process, no Dask)."""
+    st = make_study(n, model, batch, step)
+    paths = {f.name: f.path for f in st.factors}
+    for d in generate(st)[part::parts]:
+        evaluate(st.job(), d, paths)
+    return time.perf_counter()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--designs", type=int, default=200)
@@ -91,6 +102,9 @@ def main() -> int:
     # imports and the first store of the process (xarray's and zarr's), outside the clock
     run_study(make_study(2, "1dof", 2, 600.0), tmp / "warm.zarr", serial=True)
     try:
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(2)
         for k in (() if args.cost_only else (1, 2)):
             cl = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None,
                               silence_logs=logging.ERROR)
@@ -102,9 +116,11 @@ def main() -> int:
             warm(model)
             for _, c in clusters.values():
                 c.run(warm, model)
+            list(pool.map(warm, [model, model]))
             designs = generate(st)
             paths = {f.name: f.path for f in st.factors}
-            times: dict[str, list[float]] = {"loop": [], "serial": [], "dask 1 worker": [], "dask 2 workers": []}
+            times: dict[str, list[float]] = {"loop": [], "serial": [], "dask 1 worker": [], "dask 2 workers": [],
+                                             "2 plain processes": []}
             busy: dict[str, list[float]] = {m: [] for m in times}
             for r in range(args.repeats):
                 for mode in times:
@@ -115,10 +131,13 @@ def main() -> int:
                             evaluate(st.job(), d, paths)
                     elif mode == "serial":
                         run_study(st, out, serial=True)
+                    elif mode == "2 plain processes":   # the machine's own 1 -> 2 ceiling: no Dask, no store
+                        list(pool.map(_eval_part, *zip(*[(model, args.designs, args.batch_size, args.step_rpm, i, 2)
+                                                         for i in range(2)])))
                     else:
                         run_study(st, out, client=clusters[1 if "1" in mode else 2][1])
                     times[mode].append(time.perf_counter() - t0)
-                    if mode != "loop":  # the workers' own time in evaluate() (eval_s of the store)
+                    if mode not in ("loop", "2 plain processes"):  # the workers' own time in evaluate() (eval_s)
                         from valvetrain_twin.studies import open_store
 
                         busy[mode].append(float(open_store(out)["eval_s"].sum()))
@@ -126,7 +145,9 @@ def main() -> int:
             med = {m: statistics.median(v) for m, v in times.items()}
             rate = {m: args.designs / t for m, t in med.items()}
             over = 1.0 - rate["dask 1 worker"] / rate["loop"]
+            over_store = 1.0 - rate["dask 1 worker"] / rate["serial"]
             eff = rate["dask 2 workers"] / (2.0 * rate["dask 1 worker"])
+            ceil = rate["2 plain processes"] / (2.0 * rate["loop"])
             for m in times:
                 util = ""
                 if busy[m]:
@@ -135,7 +156,10 @@ def main() -> int:
                 print(f"{model:5s} {m:15s} {med[m]:7.2f} s  {rate[m]:7.2f} designs/s  "
                       f"({1e3 * med[m] / args.designs / n_speeds:.2f} ms per design-speed{util})")
             print(f"{model:5s} Dask overhead per design (1 worker vs the loop): {100 * over:+.1f} % (target <= 5 %); "
+                  f"vs the serial study with its store writes: {100 * over_store:+.1f} %; "
                   f"scaling 1 -> 2 workers: {100 * eff:.0f} % (target >= 85 %)")
+            print(f"{model:5s} the machine's own scaling, 2 plain processes vs the loop (same run): {100 * ceil:.0f} %; "
+                  f"Dask's 2 workers reach {100 * rate['dask 2 workers'] / rate['2 plain processes']:.0f} % of them")
             rows.append((model, rate, over, eff))
         # how the cost grows: the in-process loop at two speed steps gives a + b x speeds per design
         for model in args.models:
@@ -155,6 +179,8 @@ def main() -> int:
                   f"{1e3 * a:.0f} ms + {1e3 * b:.2f} ms x speeds")
         print(f"# load average after: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
     finally:
+        if "pool" in locals():
+            pool.shutdown()
         for cl, c in clusters.values():
             c.close()
             cl.close()

@@ -140,9 +140,29 @@ def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict
     data["reason"] = ("design", np.array([r["reason"][:500] for _, r in results], dtype=object))
     data["eval_s"] = ("design", np.array([r.get("eval_s", math.nan) for _, r in results], dtype=float))
     data["worker"] = ("design", np.array([str(r.get("worker", "")) for _, r in results], dtype=object))
-    _to_zarr(xr.Dataset(data), out, region={"design": slice(a, b)})
-    # the flag last: a batch cut short before it is run again on --resume
-    _to_zarr(xr.Dataset({"done": ("design", np.ones(m, dtype=bool))}), out, region={"design": slice(a, b)})
+    vals = {k: (v.astype(str) if v.dtype == object else v) for k, (_, v) in data.items()}
+    try:    # straight into the arrays xarray created, all in one round trip of zarr's event loop: the
+        # client writes every batch, and xarray's to_zarr(region=...) took ~15 ms of CPU a design (a
+        # tenth of a 1dof design's evaluation, the 2-worker scaling's loss on 2 cores); see _write_arrays
+        from zarr.core.sync import sync
+
+        sync(_write_arrays(str(out), slice(a, b), vals))
+        sync(_write_arrays(str(out), slice(a, b), {"done": np.ones(m, dtype=bool)}))  # the flag last
+    except (ImportError, TypeError, ValueError, KeyError, AttributeError):   # another zarr: via xarray
+        _to_zarr(xr.Dataset(data), out, region={"design": slice(a, b)})
+        # the flag last: a batch cut short before it is run again on --resume
+        _to_zarr(xr.Dataset({"done": ("design", np.ones(m, dtype=bool))}), out, region={"design": slice(a, b)})
+
+
+async def _write_arrays(out: str, sel: slice, vals: dict) -> None:
+    """Write ``vals`` (array name -> values) at ``sel`` of the store's arrays, concurrently (zarr 3)."""
+    import asyncio
+
+    import zarr.api.asynchronous as za
+
+    g = await za.open_group(out, mode="r+")
+    arrays = await asyncio.gather(*[g.getitem(k) for k in vals])
+    await asyncio.gather(*[arr.setitem(sel, v) for arr, v in zip(arrays, vals.values())])
 
 
 def fill(ds, results: list[tuple[int, dict]]):
