@@ -31,6 +31,7 @@ setup(
         ("share/" + package_name + "/config/bench", sorted(glob("config/bench/*.yaml"))),
         ("share/" + package_name + "/config/studies", sorted(glob("config/studies/*.yaml"))),
         ("share/" + package_name + "/config/camshaft", sorted(glob("config/camshaft/*.yaml"))),
+        ("share/" + package_name + "/config/foxglove", sorted(glob("config/foxglove/*.json"))),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
     ],
     python_requires=">=3.10",

@@ -18,7 +18,7 @@ from .errors import TwinError
 
 #: sub-command modules, in help order
 COMMANDS = ("profile", "figures", "simulate", "sweep", "float_speed", "demo", "record",
-            "analyze", "replay", "bench_import", "compare", "calibrate", "explore", "optimize")
+            "analyze", "replay", "export", "bench_import", "compare", "calibrate", "explore", "optimize")
 #: sub-command name of a module whose name cannot be it (``import`` is a Python keyword); the others:
 #: the module name with ``-`` for ``_`` (float_speed -> float-speed)
 COMMAND_NAMES = {"bench_import": "import"}
