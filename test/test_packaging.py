@@ -106,6 +106,7 @@ def test_colcon_build_installs_what_ros2_run_needs(colcon_install):
     assert (share / "config" / "fastdds_profile.xml").is_file(), "the nodes' Fast DDS profile is not installed"
     studies = sorted(p.name for p in (REPO / "config" / "studies").glob("*.yaml"))
     assert studies and sorted(p.name for p in (share / "config" / "studies").glob("*.yaml")) == studies
+    assert (share / "config" / "foxglove" / "valvetrain_twin.json").is_file(), "the Foxglove layout is not installed"
     for exe in EXECUTABLES:
         path = prefix / "lib" / "valvetrain_twin" / exe
         assert path.is_file(), f"{path} missing: `ros2 run valvetrain_twin {exe}` would fail"
