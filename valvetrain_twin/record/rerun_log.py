@@ -263,7 +263,10 @@ class TwinRerun:
     def _log_static_series(self):
         rr = self.rr
         for ent, (_title, chans) in PANELS.items():
-            kw = {"colors": FLAG_COLORS[ent]} if ent in FLAG_COLORS else {}
+            # flags: a step held until the next change, and no averaging of the 0 and the 1 either side of a
+            # change into one pixel (the default aggregation drew ramps at 0.5; MinMax reorders a fall into a rise)
+            kw = ({"colors": FLAG_COLORS[ent], "interpolation_mode": "StepAfter", "aggregation_policy": "Off"}
+                  if ent in FLAG_COLORS else {})
             self.rec.log(ent, rr.SeriesLines(names=[c[1] for c in chans], widths=[1.5] * len(chans), **kw), static=True)
         self.rec.log("signals/lift_events", rr.SeriesPoints(names="monitor events", markers="cross", marker_sizes=6.0,
                                                             colors=[230, 40, 40]), static=True)
