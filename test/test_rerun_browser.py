@@ -221,7 +221,7 @@ def served(tmp_path):
 def test_web_viewer_draws_the_series(served, tmp_path):
     """What the viewer draws of the demo: coloured lines in every band of the plot column, many cells and
     hues of the window. Measured on 2 loaded cores (Chromium 150, SwiftShader): ~25 000 chromatic pixels
-    in ~35 of 64 cells, 8 hues; the same viewer before the recording is in: 0."""
+    in ~35 of 64 cells, 8 hues; the viewer's loading screen: 0."""
     url, _n = served
     browser = Chromium(tmp_path / "chromium_profile")
     try:
