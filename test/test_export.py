@@ -271,3 +271,29 @@ def test_foxglove_layout_names_what_the_export_holds(synth, tmp_path):
     events = [c["topicPath"] for k, c in cfg.items() if k.startswith("RawMessages")]
     assert diag == ["/diagnostics"] and events == ["/valvetrain/events"]
     assert set(diag + events) <= demo_topics, demo_topics
+
+
+def test_rclpy_reads_the_exported_messages(synth, tmp_path):
+    """The exported CDR decodes with ROS 2's own deserialiser (what rosbag2 / PlotJuggler's ROS 2 plugin
+    use), not only with mcap_ros2: the bytes built from the template are the real JointState layout."""
+    pytest.importorskip("rclpy", reason="rclpy not importable (install the [ros] extra)")
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    bag, rows, _ = synth
+    export_bag(bag, tmp_path / "out", every=11, compression="none")
+    from mcap.reader import make_reader
+
+    want = rows[np.arange(rows.shape[0]) % 11 == 0]
+    got = {JOINTS_TOPIC: [], CHANNELS_TOPIC: []}
+    with open(next((tmp_path / "out").glob("*.mcap")), "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages(topics=list(got)):
+            got[channel.topic].append(deserialize_message(message.data, JointState))
+    assert len(got[JOINTS_TOPIC]) == len(got[CHANNELS_TOPIC]) == want.shape[0]
+    for r, m, m2 in zip(want, got[JOINTS_TOPIC], got[CHANNELS_TOPIC]):
+        assert list(m.name) == ["camshaft", "valve"] and list(m2.name) == list(EXTRA_CHANNELS)
+        assert list(m.position) == [r[CI["cam_angle"]], r[CI["valve_lift"]]]
+        assert list(m.effort) == [r[CI["drive_torque"]], r[CI["contact_force"]]]
+        assert list(m2.position) == [r[CI[c]] for c in EXTRA_CHANNELS]
+        sec, ns = stamp_parts(np.array([r[CI["time"]]]))
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == (int(sec[0]), int(ns[0]))
