@@ -297,3 +297,23 @@ def test_rclpy_reads_the_exported_messages(synth, tmp_path):
         assert list(m2.position) == [r[CI[c]] for c in EXTRA_CHANNELS]
         sec, ns = stamp_parts(np.array([r[CI["time"]]]))
         assert (m.header.stamp.sec, m.header.stamp.nanosec) == (int(sec[0]), int(ns[0]))
+
+
+def test_samples_without_a_stampable_time_are_named_not_fatal(tmp_path):
+    """A NaN or negative sample time cannot be a ROS stamp: those samples are left out with a warning
+    that counts them; the CSV keeps every row as it is."""
+    from benchmarks._synthetic_bags import block_msg, sample_blocks
+
+    blocks = list(sample_blocks(rpm_start=1200, duration=0.1, block_samples=50, t0=0.0))
+    blocks[1][3, CI["time"]] = np.nan
+    blocks[1][4, CI["time"]] = -1.0
+    msgs = [("valvetrain/samples", 1000 + i, block_msg(b)) for i, b in enumerate(blocks)]
+    write_synthetic_bag(tmp_path / "bag", msgs)
+    rows = np.vstack(blocks)
+    res = export_bag(tmp_path / "bag", tmp_path / "out")
+    assert res.samples_written == rows.shape[0] - 2
+    assert any("2 sample(s) with a time outside" in w for w in res.warnings), res.warnings
+    keep = np.isfinite(rows[:, CI["time"]]) & (rows[:, CI["time"]] >= 0)
+    check_exported(read_mcap(tmp_path / "out"), rows[keep])
+    res = export_bag(tmp_path / "bag", tmp_path / "out.csv", fmt="csv")
+    assert res.samples_written == rows.shape[0]

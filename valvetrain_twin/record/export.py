@@ -254,6 +254,13 @@ def _write_mcap(reader: BagReader, out: Path, every: int, compression: str, res:
                 res.passthrough[_absolute(topic)] = res.passthrough.get(_absolute(topic), 0) + 1
                 continue
             rows = item
+            ok = np.isfinite(rows[:, ci["time"]]) & (rows[:, ci["time"]] >= 0) & (rows[:, ci["time"]] < 2**31)
+            if not ok.all():   # a ROS stamp holds 0 <= t < 2^31 s; a NaN time cannot be stamped
+                res.warnings.append(f"{int((~ok).sum())} sample(s) with a time outside 0 ... 2^31 s or NaN "
+                                    f"(first {rows[~ok][0, ci['time']]!r}): not exported as messages")
+                rows = rows[ok]
+                if not rows.shape[0]:
+                    continue
             sec, ns = stamp_parts(rows[:, ci["time"]])
             t_ns = sec * 1_000_000_000 + ns
             a = joints.encode(sec, ns, [rows[:, ci[j[1]]] for j in JOINTS], [rows[:, ci[j[2]]] for j in JOINTS],
