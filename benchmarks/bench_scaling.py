@@ -46,8 +46,8 @@ def run_case(vt, model: str, spacing: float, rpm: float, seconds: float, n_train
     """CPU per engine second [s/s] of the dynamics and the monitor for ``n_trains`` valvetrains."""
     sig = cp.CrankSignal(cp.constant(rpm), [3.0, 6.0], [0.15, 0.05], cp.Imperfections(), seed=0)
     der = derived_quantities(vt)
-    trains = [(LiveSim(Stepper(vt, model, spacing)), StreamMonitor(MonitorConfig(), derived=der, clock=None))
-              for _ in range(n_trains)]
+    trains = [(LiveSim(Stepper(vt, model, spacing)),
+               StreamMonitor(MonitorConfig(), derived=der, clock=None, keep_events=False)) for _ in range(n_trains)]
     dt = 1.0 / RATE_HZ
     n_warm, n_run = int(1.0 * RATE_HZ), int(seconds * RATE_HZ)
     cpu_dyn = cpu_mon = 0.0
@@ -65,7 +65,6 @@ def run_case(vt, model: str, spacing: float, rpm: float, seconds: float, n_train
                 c1 = time.process_time()
                 if blocks:   # one block a message, as sim_node sends a batch's samples
                     mon.feed(blocks[0] if len(blocks) == 1 else np.concatenate(blocks), CHANNELS)
-                mon.events.clear()
                 c2 = time.process_time()
                 if phase == "run":
                     cpu_dyn += c1 - c0

@@ -18,7 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..monitor.events import EVENT_TYPES
 from .bag_analysis import Analysis, summary_text
+
+#: shading colour of an event kind in cycles.png (a kind without one: SHADE_OTHER)
+SHADE_COLORS = {"float": "red", "bounce": "orange"}
+SHADE_OTHER = "purple"
 
 
 
@@ -94,8 +99,9 @@ def cycles_figure(a: Analysis):
     cmap = plt.get_cmap("viridis")
     fig, axes = plt.subplots(len(rows), 1, figsize=(10, 11), sharex=True)
     evs = a.summary.get("events", [])
+    # the cam ranges of the events that stand for an ERROR (their type's severity: float, bounce, ...)
     spans = {k: _spans([(e["cam_start_deg"], e["cam_end_deg"]) for e in evs if e["kind"] == k])
-             for k in ("float", "bounce")}
+             for k, cls in EVENT_TYPES.items() if cls.severity == "ERROR"}
     for ax, (name, scale, label) in zip(axes, rows):
         arr = c.data[name] * scale
         with warnings.catch_warnings():  # all-NaN bins of a short recording
@@ -114,9 +120,9 @@ def cycles_figure(a: Analysis):
             ax.plot(deg, kin, color="C3", lw=1.2, ls="--", label="kinematic lift (cam law)")
         if name == "contact_force":
             ax.axhline(0.0, color="0.3", lw=0.6, gid="reference")
-        for kind, col in (("float", "red"), ("bounce", "orange")):
-            for k, (s0, s1) in enumerate(spans[kind]):
-                ax.axvspan(s0, s1, color=col, alpha=0.12, lw=0,
+        for kind, kind_spans in spans.items():
+            for k, (s0, s1) in enumerate(kind_spans):
+                ax.axvspan(s0, s1, color=SHADE_COLORS.get(kind, SHADE_OTHER), alpha=0.12, lw=0,
                            label=f"{kind} events (cam range)" if k == 0 else "_nolegend_")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

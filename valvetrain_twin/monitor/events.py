@@ -5,6 +5,11 @@ degrees and engine rpm for people. Cam angles in events are taken modulo one cam
 (``cam_*_deg`` in [0, 360) cam degrees, 0 = firing TDC of the cylinder) and also given on the
 720° crank cycle (``crank_*_deg`` = 2 × cam, in [0, 720)). ``cycle`` is the cam revolution index
 floor(θ / 2π) of the event start, ``cam_start_rad`` the unwrapped start angle.
+
+Each event type names its ``kind`` and its ``severity`` (the verdict level it stands for: ERROR for a
+float or a bounce, WARN for a resonance or a low Ω/ω); every subclass with a ``kind`` of its own is
+entered in :data:`EVENT_TYPES` when it is defined, so that the findings, the Rerun view and
+:func:`event_from_dict` know a new detector's events without a table of their own.
 """
 
 from __future__ import annotations
@@ -34,11 +39,26 @@ def _clean(v: Any) -> Any:
     return v
 
 
+#: event kind -> event type, filled by :meth:`Event.__init_subclass__` (definition order)
+EVENT_TYPES: dict[str, type["Event"]] = {}
+#: the severities an event type may have, least severe first
+SEVERITIES = ("WARN", "ERROR")
+
+
 @dataclass
 class Event:
     """Common part of all events (an angle range [start, end] in cam angle and time)."""
 
     kind: ClassVar[str] = "event"
+    #: the verdict level this kind of event stands for (WARN or ERROR)
+    severity: ClassVar[str] = "WARN"
+
+    def __init_subclass__(cls, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        if "kind" in cls.__dict__:
+            if cls.severity not in SEVERITIES:
+                raise ValueError(f"event {cls.kind!r}: severity {cls.severity!r} is not one of {SEVERITIES}")
+            EVENT_TYPES[cls.kind] = cls
 
     time_start_s: float
     time_end_s: float
@@ -89,6 +109,7 @@ class FloatEvent(Event):
     """
 
     kind: ClassVar[str] = "float"
+    severity: ClassVar[str] = "ERROR"
 
     min_contact_force_n: float = math.nan
     max_separation_m: float = math.nan
@@ -113,6 +134,7 @@ class BounceEvent(Event):
     """
 
     kind: ClassVar[str] = "bounce"
+    severity: ClassVar[str] = "ERROR"
 
     seating_velocity_m_s: float = math.nan
     bounce_height_m: float = math.nan
@@ -170,7 +192,10 @@ class OmegaRatioEvent(Event):
                 f"(δ_d = {self.delta_d:.2e}) at {self.speed_rpm:.0f} rpm")
 
 
-EVENT_TYPES = {c.kind: c for c in (FloatEvent, BounceEvent, ResonanceEvent, OmegaRatioEvent)}
+def severity_of(kind: str | None, default: str = "WARN") -> str:
+    """Severity of an event kind (``default`` for a kind no event type has, e.g. a foreign dict)."""
+    cls = EVENT_TYPES.get(kind or "")
+    return cls.severity if cls is not None else default
 
 
 def event_from_dict(d: dict[str, Any]) -> Event:

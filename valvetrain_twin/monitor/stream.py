@@ -2,7 +2,9 @@
 
 Feed it sample blocks (rows = samples at uniform cam-angle spacing, columns = channels named as in
 :data:`valvetrain_twin.contract.CHANNELS`) in any split: the events are the same as for the whole
-recording in one block (the detectors carry their state across blocks). :meth:`StreamMonitor.status`
+recording in one block (the detectors carry their state across blocks). The monitor holds a list of
+detectors (:mod:`.detector`: float, bounce, the cam revolution's resonances, and any registered later),
+cuts the blocks into segments for them and joins their verdicts. :meth:`StreamMonitor.status`
 gives the verdict (OK / WARN / ERROR / STALE) with human-readable key-values; what each level means
 and what to do about it: docs/alarms.md.
 """
@@ -20,8 +22,10 @@ from ..contract import CHANNELS, parse_channel_label
 from ..errors import InputError
 from ..units import cam_rad_s_to_engine_rpm
 from .config import MonitorConfig
-from .detectors import BounceDetector, CycleTracker, FloatDetector, Segment, checked_harmonic_max, delta_d
-from .events import Event, FloatEvent, TWO_PI
+from .detector import Detector, Segment, build_detectors, fmt_value
+from .detectors import BounceDetector, FloatDetector
+from .events import Event, TWO_PI
+from .resonance import CycleTracker, delta_d
 
 LEVELS = ("OK", "WARN", "ERROR", "STALE")
 
@@ -66,19 +70,34 @@ class StreamMonitor:
         (bench data: Ω from ``config.omega_n`` or estimated from the acceleration spectrum).
     clock:
         wall clock for STALE (seconds, monotonic); ``None`` disables STALE (offline analysis).
+    detectors:
+        names of registered detectors (:func:`~valvetrain_twin.monitor.detector.detector_names`) to hold;
+        None: every registered one. The ``cycles`` detector (cam speed, Ω/ω) is always needed.
+    keep_events:
+        keep every event in :attr:`events` (offline analysis); False for a live monitor that takes
+        the events :meth:`feed` returns and must not grow over hours.
     """
 
     def __init__(self, config: MonitorConfig | None = None, derived: Mapping[str, Any] | None = None,
-                 clock: Callable[[], float] | None = _time.monotonic):
+                 clock: Callable[[], float] | None = _time.monotonic, detectors: Sequence[str] | None = None,
+                 keep_events: bool = True):
         self.config = config or MonitorConfig()
         self.clock = clock
         self.derived: dict[str, Any] = {}
-        self.floats = FloatDetector(self.config)
-        self.bounces = BounceDetector(self.config)
-        self.cycles = CycleTracker(self.config)
+        #: the detectors, in precedence order (``detectors``: names of registered ones; None = all)
+        self.detectors: list[Detector] = build_detectors(self.config, detectors)
+        cycles = [d for d in self.detectors if isinstance(d, CycleTracker)]
+        if len(cycles) != 1:
+            raise InputError("the monitor needs exactly one 'cycles' detector (its cam speed and Ω/ω)",
+                             f"detectors given: {', '.join(type(d).__name__ for d in self.detectors)}")
+        self.cycles: CycleTracker = cycles[0]
         self.cycles.omega_provider = lambda: self.omega_source()[0]
+        self.floats = next((d for d in self.detectors if isinstance(d, FloatDetector)), None)
+        self.bounces = next((d for d in self.detectors if isinstance(d, BounceDetector)), None)
+        #: every event fed so far (``keep_events`` False: none kept, the caller takes feed()'s return)
         self.events: list[Event] = []
-        self.counts: dict[str, int] = {"float": 0, "bounce": 0, "resonance": 0, "omega_ratio": 0}
+        self.keep_events = keep_events
+        self.counts: dict[str, int] = {c.kind: 0 for d in self.detectors for c in d.event_types}
         self.n_samples = 0
         self.n_blocks = 0
         self.n_bad_samples = 0
@@ -86,10 +105,8 @@ class StreamMonitor:
         self._last_feed_wall: float | None = None
         self._last: dict[str, float] = {}
         self._last_theta: float | None = None
-        self._last_hold_event_time = -math.inf
-        self._last_float: FloatEvent | None = None
         self._colmap_cache: dict[tuple[str, ...], dict[str, int | None]] = {}
-        self._have: dict[str, bool] = {}
+        self._present: dict[tuple[str, ...], frozenset[str]] = {}
         self.cam_orders_source = "unknown"
         self.set_derived(derived)
 
@@ -135,7 +152,7 @@ class StreamMonitor:
     def reconfigure(self, config: MonitorConfig) -> None:
         """New thresholds from the next block on; tracking state (open events, cycle) is kept."""
         self.config = config
-        for det in (self.floats, self.bounces, self.cycles):
+        for det in self.detectors:
             det.cfg = config
         self._update_targets()
 
@@ -145,6 +162,11 @@ class StreamMonitor:
         except (TypeError, ValueError):
             return math.nan
         return v if math.isfinite(v) and v > 0 else math.nan
+
+    @property
+    def surge_hz(self) -> float:
+        """Spring surge frequency in use [Hz] (NaN when unknown)."""
+        return self.cycles.surge_rad_s / TWO_PI
 
     def omega_source(self) -> tuple[float, str]:
         """(Ω [rad/s], where it came from: 'param' | 'derived' | 'estimate' | 'none')."""
@@ -182,6 +204,7 @@ class StreamMonitor:
                 raise InputError("sample block has no 'cam_angle' channel",
                                  f"channels given: {', '.join(names) or '(none)'}")
             self._colmap_cache[names] = m
+            self._present[names] = frozenset(f for f, i in m.items() if i is not None)
         return m
 
     def feed(self, block: np.ndarray | Sequence[Sequence[float]], channels: Any = CHANNELS) -> list[Event]:
@@ -206,12 +229,11 @@ class StreamMonitor:
         cols = {f: (a[:, i] if i is not None else nan) for f, i in m.items()}
         if m["time"] is None:
             cols["time"] = np.zeros(n)
-        self._have = {f: (i is not None) for f, i in m.items()}
         good = np.isfinite(cols["theta"])
         if not good.all():
             self.n_bad_samples += int((~good).sum())
             cols = {f: v[good] for f, v in cols.items()}
-        seg = Segment(**cols)
+        seg = Segment(**cols, present=self._present[names])
         n = len(seg)
         if n == 0:
             return []
@@ -237,37 +259,34 @@ class StreamMonitor:
 
     def _discontinuity(self) -> None:
         self.n_discontinuities += 1
-        self.floats.reset()
-        self.bounces.reset()
-        self.cycles.reset()
+        for det in self.detectors:
+            det.reset()
 
     def _process(self, seg: Segment) -> list[Event]:
         if len(seg) == 0:
             return []
         evs: list[Event] = []
-        evs.extend(self.floats.feed(seg))
-        evs.extend(self.bounces.feed(seg))
-        evs.extend(self.cycles.feed(seg))
-        evs.sort(key=lambda e: (e.time_start_s, e.cam_start_rad))
-        for e in evs:
-            self.counts[e.kind] = self.counts.get(e.kind, 0) + 1
-            if e.kind in ("float", "bounce"):
-                self._last_hold_event_time = max(self._last_hold_event_time, e.time_end_s)
-            if isinstance(e, FloatEvent):
-                self._last_float = e
-        self.events.extend(evs)
+        for det in self.detectors:
+            evs.extend(det.feed(seg))
+        if len(evs) > 1:
+            evs.sort(key=lambda e: (e.time_start_s, e.cam_start_rad))
+        self._take(evs)
         i = -1
         self._last = dict(time=float(seg.time[i]), theta=float(seg.theta[i]), omega=float(seg.omega[i]))
         return evs
 
-    def finish(self) -> list[Event]:
-        """End of a recording: close a float that is still open (offline analysis)."""
-        evs: list[Event] = list(self.floats.finish())
+    def _take(self, evs: list[Event]) -> None:
         for e in evs:
-            self.counts[e.kind] += 1
-            self._last_hold_event_time = max(self._last_hold_event_time, e.time_end_s)
-            self._last_float = e  # type: ignore[assignment]
-        self.events.extend(evs)
+            self.counts[e.kind] = self.counts.get(e.kind, 0) + 1
+        if self.keep_events:
+            self.events.extend(evs)
+
+    def finish(self) -> list[Event]:
+        """End of a recording: close what is still open (a float; offline analysis)."""
+        evs: list[Event] = []
+        for det in self.detectors:
+            evs.extend(det.finish())
+        self._take(evs)
         return evs
 
     # ------------------------------------------------------------------ verdict
@@ -279,12 +298,16 @@ class StreamMonitor:
             t_now = self.clock() if now is None else now
             if self._last_feed_wall is None or t_now - self._last_feed_wall > cfg.stale_timeout:
                 return "STALE"
-        last = self._last
-        t_last = last.get("time", math.nan)
-        if self.floats.active or (math.isfinite(t_last) and t_last - self._last_hold_event_time <= cfg.event_hold):
-            return "ERROR"
-        if any(k for k in self.cycles.active.values()):
-            return "WARN"
+        t_last = self._last.get("time", math.nan)
+        worst = "OK"
+        for det in self.detectors:
+            lv = det.level(t_last)
+            if lv == "ERROR":
+                return "ERROR"
+            if lv == "WARN":
+                worst = lv
+        if worst == "WARN":
+            return worst
         _w, _Om, _src, ratio = self._speed_ratio()
         return "WARN" if math.isfinite(ratio) and ratio < cfg.omega_ratio_min else "OK"
 
@@ -307,40 +330,26 @@ class StreamMonitor:
         """
         cfg = self.config
         vals: dict[str, str] = {}
-        last = self._last
         w, Om, src, ratio = self._speed_ratio()
         dd = delta_d(w, Om)
-        vals["engine speed [rpm]"] = _fmt(cam_rad_s_to_engine_rpm(w), "{:.1f}")
-        vals["cam speed [rad/s]"] = _fmt(w, "{:.2f}")
-        vals["Omega [rad/s]"] = _fmt(Om, "{:.1f}") + f" ({src})"
-        vals["f_n [Hz]"] = _fmt(Om / TWO_PI if math.isfinite(Om) else math.nan, "{:.1f}")
-        vals["surge [Hz]"] = _fmt(self.cycles.surge_rad_s / TWO_PI, "{:.1f}")
-        vals["Omega/omega"] = _fmt(ratio, "{:.2f}") + f" (min {cfg.omega_ratio_min:g})"
-        vals["delta_d = (omega/Omega)^2"] = _fmt(dd, "{:.3e}") + f" (note above {cfg.delta_d_limit:g})"
+        vals["engine speed [rpm]"] = fmt_value(cam_rad_s_to_engine_rpm(w), "{:.1f}")
+        vals["cam speed [rad/s]"] = fmt_value(w, "{:.2f}")
+        vals["Omega [rad/s]"] = fmt_value(Om, "{:.1f}") + f" ({src})"
+        vals["f_n [Hz]"] = fmt_value(Om / TWO_PI if math.isfinite(Om) else math.nan, "{:.1f}")
+        vals["surge [Hz]"] = fmt_value(self.surge_hz, "{:.1f}")
+        vals["Omega/omega"] = fmt_value(ratio, "{:.2f}") + f" (min {cfg.omega_ratio_min:g})"
+        vals["delta_d = (omega/Omega)^2"] = fmt_value(dd, "{:.3e}") + f" (note above {cfg.delta_d_limit:g})"
         note = (f"note: delta_d = {dd:.2e} above {cfg.delta_d_limit:g} (cam law adequacy, not an alarm)"
                 if math.isfinite(dd) and dd > cfg.delta_d_limit else "")
         vals["note"] = note[len("note: "):] if note else "none"
         if self.cycles.run_estimator:
-            vals["Omega estimate [rad/s]"] = _fmt(self.cycles.omega_estimate, "{:.1f}")
-        for k in ("float", "bounce", "resonance", "omega_ratio"):
-            vals[f"{k} events"] = str(self.counts.get(k, 0))
-        lf = self._last_float
-        vals["last float"] = (f"cam {lf.cam_start_deg:.2f}-{lf.cam_end_deg:.2f} deg at {lf.speed_rpm:.0f} rpm"
-                              if lf is not None else "none")
-        vals["float active"] = "yes" if self.floats.active else "no"
-        vals["last seating velocity [m/s]"] = _fmt(self.bounces.last_seating_velocity, "{:.3f}")
-        vals["max seating velocity [m/s]"] = _fmt(self.bounces.max_seating_velocity, "{:.3f}")
-        rel = self.cycles.cam_relative
-        kmax = checked_harmonic_max(cfg.harmonic_max, rel)
-        vals["resonance orders checked"] = (
-            f"1-{kmax}, weighed: >= {cfg.harmonic_min_fraction * 100:g} % of the strongest cam order"
-            if rel is not None and cfg.harmonic_min_fraction > 0 else
-            f"1-{kmax}, every order" if rel is not None else
-            f"1-{kmax}, unweighted (cam spectrum unknown; harmonic_max {cfg.harmonic_max})")
-        act = [f"order {k} x omega ~ {t}" for t, k in self.cycles.active.items() if k]
-        vals["resonance"] = ", ".join(act) if act else "none"
-        src_f = ("contact force" if self._have.get("force") and cfg.float_source != "lift" else "lift deviation")
-        vals["float criterion"] = src_f if cfg.float_source != "force" else "contact force"
+            vals["Omega estimate [rad/s]"] = fmt_value(self.cycles.omega_estimate, "{:.1f}")
+        for k, n in self.counts.items():
+            vals[f"{k} events"] = str(n)
+        t_last = self._last.get("time", math.nan)
+        parts = [det.status(t_last) for det in self.detectors]
+        for p in parts:
+            vals.update(p.values)
         vals["samples"] = str(self.n_samples)
         vals["blocks"] = str(self.n_blocks)
         if self.n_bad_samples or self.n_discontinuities:
@@ -356,19 +365,9 @@ class StreamMonitor:
             vals["input age [s]"] = f"{age:.2f}"
             if age > cfg.stale_timeout:
                 return Status("STALE", f"no sample blocks for {age:.2f} s (timeout {cfg.stale_timeout:g} s)", vals)
-        errors, warns = [], []
-        t_last = last.get("time", math.nan)
-        if self.floats.active:
-            errors.append("valve float in progress")
-        elif math.isfinite(t_last) and t_last - self._last_hold_event_time <= cfg.event_hold:
-            if lf is not None and lf.time_end_s >= t_last - cfg.event_hold:
-                errors.append(f"valve float at cam {lf.cam_start_deg:.2f}-{lf.cam_end_deg:.2f} deg, "
-                              f"{lf.speed_rpm:.0f} rpm")
-            else:
-                errors.append("valve bounce")
-        for t, k in self.cycles.active.items():
-            if k:
-                warns.append(f"spring resonance: order {k} x omega within {cfg.resonance_band * 100:g}% of the {t}")
+        # ERROR names its first cause in precedence order (a float outranks a bounce); WARN every cause
+        errors = next(([r for r in p.reasons[:1]] for p in parts if p.level == "ERROR"), [])
+        warns = [r for p in parts if p.level == "WARN" for r in p.reasons]
         if math.isfinite(ratio) and ratio < cfg.omega_ratio_min:
             warns.append(f"Omega/omega = {ratio:.2f} below {cfg.omega_ratio_min:g}")
         # delta_d above its limit is a note on the cam law's adequacy (paper eq. 9: the kinematic law no
@@ -382,13 +381,6 @@ class StreamMonitor:
         if not math.isfinite(Om):
             return Status("OK", "no float or bounce; Omega unknown (resonance check off)" + tail, vals)
         return Status("OK", "no float, bounce or resonance" + tail, vals)
-
-
-def _fmt(v: float, f: str) -> str:
-    try:
-        return f.format(v) if math.isfinite(v) else "n/a"
-    except (TypeError, ValueError):
-        return "n/a"
 
 
 def monitor_recording(samples: np.ndarray, channels: Any = CHANNELS, config: MonitorConfig | None = None,

@@ -40,6 +40,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from ..contract import CHANNEL_INDEX, CHANNEL_NAMES
+from ..monitor.events import event_from_dict, severity_of
 
 CI = CHANNEL_INDEX
 TWO_PI = 2.0 * math.pi
@@ -447,7 +448,7 @@ class TwinRerun:
         idx = [rr.TimeColumn("time", duration=t - t0),
                rr.TimeColumn("cam_deg", sequence=np.rint(np.degrees(th)).astype(np.int64))]
         text = [self._describe(d) for d in rows]
-        level = ["ERROR" if d["kind"] in ("float", "bounce") else "WARN" for d in rows]
+        level = [severity_of(d.get("kind")) for d in rows]     # each event type's own severity
         colors = np.array([EVENT_COLORS.get(d["kind"], [200, 200, 200]) for d in rows], np.uint8)
         self.rec.send_columns("events", indexes=idx, columns=rr.TextLog.columns(text=text, level=level, color=colors))
         mark = np.array([(d.get("max_separation_m") or 0.0) * 0 + self._lift_at(d) for d in rows], float)
@@ -461,8 +462,6 @@ class TwinRerun:
     @staticmethod
     def _describe(d: dict) -> str:
         try:
-            from ..monitor import event_from_dict
-
             return event_from_dict(d).describe()
         except Exception:  # noqa: BLE001 - foreign event dict
             return (f"{d.get('kind')} at cam {d.get('cam_start_deg', float('nan')):.1f}-"

@@ -89,7 +89,9 @@ class MonitorNode(Node):
         self.config_roots = config_roots(extra)
         self.bench = self._bench_mode()
         cfg = MonitorConfig.from_params(values, path="monitor_node")   # ConfigError -> exit 2, one line
-        self.mon = StreamMonitor(cfg, clock=time.monotonic)
+        # events are published and logged, the node keeps none (kept, they grew ~20 MB per engine hour at
+        # float speeds: issue 6 soak)
+        self.mon = StreamMonitor(cfg, clock=time.monotonic, keep_events=False)
         self.status_name = f"{self.get_name()}: valvetrain monitor"
 
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
@@ -212,9 +214,6 @@ class MonitorNode(Node):
             self.pub_events.publish(json_msg(d))
             self.events_published += 1
             self._log_event(ev)
-        # published and logged: the node keeps none (StreamMonitor.events holds every event of a
-        # recording for `analyze`; live it grew ~20 MB per engine hour at float speeds, issue 6 soak)
-        self.mon.events.clear()
         if self.mon.level() != self._last_level:
             self._publish_status(force=True)
 
@@ -255,7 +254,7 @@ class MonitorNode(Node):
             self._warn_once("cam_orders", f"resonance orders not weighed by the cam spectrum: {source}")
         Om, src = self.mon.omega_source()
         self.get_logger().info(f"derived quantities received: Omega = {Om:.1f} rad/s ({src}), surge = "
-                               f"{self.mon.cycles.surge_rad_s / (2 * math.pi):.1f} Hz, cam orders: {source}")
+                               f"{self.mon.surge_hz:.1f} Hz, cam orders: {source}")
         self._publish_params()
 
     def _log_event(self, ev) -> None:
