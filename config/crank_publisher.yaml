@@ -1,4 +1,6 @@
-# ROS 2 params file of crank_publisher (the mock crank encoder).
+# ROS 2 params file of crank_publisher (the mock crank encoder): every parameter at its default.
+# The defaults, ranges and descriptions live in valvetrain_twin/crank_params.py (the node declares
+# them from there); test/test_defaults.py keeps this file equal to it.
 #   crank_publisher --ros-args --params-file config/crank_publisher.yaml
 # Doubles are written 1.0 (not 1): rclpy types parameters from the YAML literal.
 # All parameters are read-only at runtime (a profile change would break angle continuity).
@@ -38,3 +40,4 @@ crank_publisher:
     wait_for_subscribers: 0         # hold t = 0 until this many subscribers of its topic
     wait_timeout_s: 10.0
     seed: 0
+    catch_up_s: 0.5                 # a late wake-up publishes the readings it missed, up to this far back [s wall]

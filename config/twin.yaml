@@ -4,15 +4,15 @@
 # config/monitor_node.yaml.
 crank_publisher:
   ros__parameters:
-    rate_hz: 1000.0                # encoder readings per second
+    # The twin's choices only; every other parameter keeps its default (valvetrain_twin/crank_params.py,
+    # listed in config/crank_publisher.yaml). test/test_defaults.py keeps the speeds equal to what
+    # `valvetrain-twin demo` computes from config/dmu_engine.yaml.
     readings_per_message: 5        # on crank_readings, 200 messages/s: 1/5 of the DDS cost of one a message
-    profile: "sweep"               # idle -> past overspeed -> idle
+    profile: "sweep"               # idle (idle_speed_rpm of config/dmu_engine.yaml) -> past overspeed -> idle
     low_rpm: 700.0                 # idle_speed_rpm of config/dmu_engine.yaml
     high_rpm: 2925.0               # past overspeed_rpm (2300) so that float and a resonance show up: as the demo's
                                    # max(1.12 x overspeed, 1.1 x quasi-static separation 2659 rpm); float from ~2470 rpm
-    period_s: 40.0
-    fluctuation_orders: [3.0, 6.0]
-    fluctuation_amplitudes_deg: [0.15, 0.05]
+    period_s: 40.0                 # one sweep in the 40 s run
     duration: 40.0                 # the run ends by itself
     wait_for_subscribers: 1        # sim_node (the demo waits for the monitor itself)
     wait_timeout_s: 15.0

@@ -6,7 +6,7 @@ Layer order (docs/architecture.md once written; issue 12 "Layers that do not hol
     core       cam -> dynamics -> monitor -> analysis      studies (cam, dynamics)
     storage    record (bags; rerun_log, the Rerun view, still lives here and reads cam/monitor)
     bench      bench data: import / compare / calibrate (reads files, writes bags, runs model + analysis)
-    edge cores crank_profile, crank_input, live_sim, startup, vt_params, sim_config (ROS-free parts of nodes)
+    edge cores crank_params, crank_profile, crank_input, live_sim, startup, vt_params, sim_config (ROS-free parts of nodes)
     ROS        ros/ (the nodes; the only package that imports rclpy / *_msgs at module level)
     apps       demo (an rclpy client, lazily), demo_hooks (its recorder/Rerun plug-in)
     CLI        commands/ -> cli
@@ -31,7 +31,7 @@ PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
 
 SHARED = {"errors", "config", "units", "contract", "schema"}
 CORE = {"cam", "dynamics", "monitor", "analysis", "studies"}
-EDGE_CORES = {"crank_profile", "crank_input", "live_sim", "startup", "vt_params", "sim_config"}
+EDGE_CORES = {"crank_params", "crank_profile", "crank_input", "live_sim", "startup", "vt_params", "sim_config"}
 BELOW_ROS = SHARED | CORE | EDGE_CORES | {"record", "bench"}
 
 # what each package may import (besides itself). DESIGN: the shared modules form their own small order
@@ -56,7 +56,8 @@ ALLOWED: dict[str, set[str]] = {
     # bench data: reads files, writes bags (record), runs the model and the analysis
     "bench": SHARED | {"cam", "dynamics", "monitor", "analysis", "record"},
     # ROS-free pieces of the nodes
-    "crank_profile": SHARED,
+    "crank_params": SHARED,
+    "crank_profile": SHARED | {"crank_params"},
     "crank_input": SHARED,
     "live_sim": SHARED | {"crank_input", "dynamics"},
     "startup": SHARED,

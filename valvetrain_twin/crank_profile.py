@@ -33,10 +33,12 @@ from typing import Sequence
 import numpy as np
 
 from .config import check_choice, check_number
+from .crank_params import PROFILE_NAMES, crank_defaults
 from .errors import ConfigError, InputError
 from .units import DEG, RPM
 
-PROFILE_NAMES = ("constant", "ramp", "sweep", "steps", "csv")
+#: crank_publisher's parameter defaults (valvetrain_twin.crank_params): build_profile's defaults
+_D = crank_defaults()
 
 
 @dataclass(frozen=True)
@@ -189,11 +191,13 @@ def from_csv(path: str | Path) -> SpeedProfile:
     return SpeedProfile(t - t[0], np.array([r[1] for r in rows]) * RPM, "csv")
 
 
-def build_profile(name: str, *, rpm: float = 600.0, low_rpm: float = 600.0, high_rpm: float = 2100.0,
-                  period_s: float = 30.0, ramp_s: float = 30.0, hold_s: float = 0.0, cycles: int = 1,
-                  steps_rpm: Sequence[float] = (600.0, 1200.0, 1800.0), step_s: float = 5.0,
-                  transition_s: float = 0.5, csv_path: str = "") -> SpeedProfile:
-    """Profile by name (the crank_publisher parameters map one to one onto these arguments)."""
+def build_profile(name: str, *, rpm: float = _D["rpm"], low_rpm: float = _D["low_rpm"],
+                  high_rpm: float = _D["high_rpm"], period_s: float = _D["period_s"], ramp_s: float = _D["ramp_s"],
+                  hold_s: float = _D["hold_s"], cycles: int = _D["cycles"],
+                  steps_rpm: Sequence[float] = tuple(_D["steps_rpm"]), step_s: float = _D["step_s"],
+                  transition_s: float = _D["transition_s"], csv_path: str = _D["csv_path"]) -> SpeedProfile:
+    """Profile by name (the crank_publisher parameters map one to one onto these arguments, and their
+    defaults are the node's: :data:`valvetrain_twin.crank_params.CRANK_PARAMS`)."""
     if name == "constant":
         return constant(rpm)
     if name == "ramp":
@@ -225,16 +229,16 @@ class Imperfections:
     nan_at_s, nan_count: from ``nan_at_s`` the next ``nan_count`` messages carry NaN angle and speed
     """
 
-    noise_deg: float = 0.0
-    jitter_s: float = 0.0
-    drop_prob: float = 0.0
-    stall_at_s: float = 0.0
-    stall_s: float = 0.0
-    stall_mode: str = "freeze"
-    jump_at_s: float = 0.0
-    jump_deg: float = 0.0
-    nan_at_s: float = 0.0
-    nan_count: int = 0
+    noise_deg: float = _D["noise_deg"]
+    jitter_s: float = _D["jitter_s"]
+    drop_prob: float = _D["drop_prob"]
+    stall_at_s: float = _D["stall_at_s"]
+    stall_s: float = _D["stall_s"]
+    stall_mode: str = _D["stall_mode"]
+    jump_at_s: float = _D["jump_at_s"]
+    jump_deg: float = _D["jump_deg"]
+    nan_at_s: float = _D["nan_at_s"]
+    nan_count: int = _D["nan_count"]
 
     def __post_init__(self):
         check_number(self.noise_deg, "noise_deg", lo=0, unit="deg")

@@ -304,3 +304,23 @@ def markdown(sections: tuple[Section, ...], title: str = "", intro: str = "") ->
     for s in sections:
         emit(s, s.yaml)
     return "\n".join(out).rstrip() + "\n"
+
+
+@dataclass(frozen=True)
+class NodeParam:
+    """One ROS parameter of a node, declared from this table (its one source): ``default`` (its type is
+    the parameter's: write doubles as floats), ``lo``/``hi`` the inclusive range of a number,
+    ``array_type`` ('double' | 'string' | 'integer') of a list, ``constraints`` in words. The node's
+    params file in ``config/`` lists the same defaults; a test keeps them equal."""
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    array_type: str | None = None
+    constraints: str = ""
+
+
+def node_defaults(params: Mapping[str, NodeParam]) -> dict[str, Any]:
+    """{name: default} of a node's parameter table (lists copied)."""
+    return {k: (list(p.default) if isinstance(p.default, (list, tuple)) else p.default) for k, p in params.items()}

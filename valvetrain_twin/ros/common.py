@@ -205,6 +205,13 @@ def declare(node, name: str, default: Any, description: str, lo: float | None = 
                           f"write it like the default {default!r}; doubles as 1.0", path=name) from None
 
 
+def declare_all(node, params, read_only: bool = False) -> dict[str, Any]:
+    """Declare every :class:`~valvetrain_twin.schema.NodeParam` of ``params`` (a node's parameter table,
+    its one source of defaults, ranges and descriptions) with :func:`declare`; returns {name: value}."""
+    return {k: declare(node, k, p.default, p.description, lo=p.lo, hi=p.hi, read_only=read_only,
+                       array_type=p.array_type, constraints=p.constraints) for k, p in params.items()}
+
+
 def _declare(node, name, default, description, lo, hi, read_only, array_type, constraints):
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 

@@ -56,8 +56,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .. import crank_profile as cp
 from ..contract import CRANK_JOINT, CRANK_READING_CHANNELS, crank_batch_label
+from ..crank_params import CRANK_PARAMS, IMPERFECTION_KEYS, PROFILE_KEYS
 from ..errors import ConfigError
-from .common import declare, diag_array, diag_status, qos_profile, run_node
+from .common import declare_all, diag_array, diag_status, qos_profile, run_node
 
 
 class CrankPublisher(Node):
@@ -65,54 +66,22 @@ class CrankPublisher(Node):
 
     def __init__(self, **kwargs):
         super().__init__("crank_publisher", **kwargs)
-        ro = dict(read_only=True)
-        g = lambda *a, **k: declare(self, *a, **{**ro, **k})  # noqa: E731
-        rate = g("rate_hz", 1000.0, "encoder readings per second [Hz, wall time]", lo=1.0, hi=20000.0)
-        self.batch = int(g("readings_per_message", 1, "readings a message: 1 = crank_angle (sensor_msgs/JointState), "
-                           "N > 1 = crank_readings (std_msgs/Float64MultiArray, N x 3), a message every N readings",
-                           lo=1, hi=1000))
-        profile = g("profile", "sweep", "speed profile: constant | ramp | sweep | steps | csv",
-                    constraints="one of " + ", ".join(cp.PROFILE_NAMES))
-        kw = dict(
-            rpm=g("rpm", 1500.0, "constant: engine speed [rpm]", lo=0.0, hi=10000.0),
-            low_rpm=g("low_rpm", 600.0, "ramp/sweep: start / low engine speed [rpm]", lo=0.0, hi=10000.0),
-            high_rpm=g("high_rpm", 2400.0, "ramp/sweep: end / high engine speed [rpm]", lo=0.0, hi=10000.0),
-            period_s=g("period_s", 40.0, "sweep: duration of one up/down cycle [s]", lo=0.01, hi=1e6),
-            ramp_s=g("ramp_s", 30.0, "ramp: ramp time [s]", lo=0.01, hi=1e6),
-            hold_s=g("hold_s", 0.0, "ramp: hold at start / sweep: hold at the top [s]", lo=0.0, hi=1e6),
-            cycles=g("cycles", 1, "sweep: number of up/down cycles", lo=1, hi=100000),
-            steps_rpm=g("steps_rpm", [600.0, 1200.0, 1800.0, 2400.0], "steps: engine speeds [rpm]"),
-            step_s=g("step_s", 5.0, "steps: time at each speed [s]", lo=0.01, hi=1e6),
-            transition_s=g("transition_s", 0.5, "steps: linear change between steps [s]", lo=0.001, hi=1e6),
-            csv_path=g("csv_path", "", "csv: speed trace with columns time_s,engine_rpm"),
-        )
-        orders = g("fluctuation_orders", [3.0, 6.0], "torsional fluctuation orders [per crank rev]",
-                   array_type="double")
-        amps = g("fluctuation_amplitudes_deg", [0.15, 0.05], "fluctuation amplitude per order [deg crank]",
-                 array_type="double")
-        imp = cp.Imperfections(
-            noise_deg=g("noise_deg", 0.0, "Gaussian angle noise, std [deg crank]", lo=0.0, hi=360.0),
-            jitter_s=g("jitter_s", 0.0, "sample-instant jitter, full width [s]", lo=0.0, hi=1.0),
-            drop_prob=g("drop_prob", 0.0, "probability of dropping a message", lo=0.0, hi=0.99),
-            stall_at_s=g("stall_at_s", 0.0, "stall start [s of profile time]", lo=0.0, hi=1e9),
-            stall_s=g("stall_s", 0.0, "stall length [s] (0: no stall)", lo=0.0, hi=1e9),
-            stall_mode=g("stall_mode", "freeze", "stall: 'freeze' (angle held, speed 0) or 'silent' (no messages)"),
-            jump_at_s=g("jump_at_s", 0.0, "angle jump instant [s of profile time]", lo=0.0, hi=1e9),
-            jump_deg=g("jump_deg", 0.0, "angle jump [deg crank], negative = back (0: none)", lo=-1e6, hi=1e6),
-            nan_at_s=g("nan_at_s", 0.0, "first NaN message [s of profile time]", lo=0.0, hi=1e9),
-            nan_count=g("nan_count", 0, "number of NaN messages (0: none)", lo=0, hi=1000000),
-        )
-        self.time_scale = g("time_scale", 1.0, "profile seconds per wall second", lo=0.01, hi=100.0)
-        self.duration = g("duration", 0.0, "exit after this much profile time [s] (0: run until stopped)",
-                          lo=0.0, hi=1e9)
-        self.publish_clock = g("publish_clock", True, "publish /clock (rosgraph_msgs/Clock) for use_sim_time")
-        clock_rate = g("clock_rate_hz", 100.0, "/clock publication rate [Hz, wall]", lo=1.0, hi=10000.0)
-        self.wait_for = g("wait_for_subscribers", 0, "hold t=0 until this many crank_angle subscribers", lo=0, hi=100)
-        self.wait_timeout = g("wait_timeout_s", 10.0, "give up waiting for subscribers after [s wall]",
-                              lo=0.0, hi=3600.0)
-        seed = g("seed", 0, "random seed of the imperfections", lo=0, hi=2**31 - 1)
-        self.catch_up = g("catch_up_s", 0.5, "a late wake-up publishes the readings of the instants it missed, "
-                          "up to this far back [s wall]; older ones are skipped and counted", lo=0.0, hi=10.0)
+        # every parameter read-only, declared from its one table (valvetrain_twin.crank_params)
+        v = declare_all(self, CRANK_PARAMS, read_only=True)
+        rate = v["rate_hz"]
+        self.batch = int(v["readings_per_message"])
+        profile = v["profile"]
+        kw = {k: v[k] for k in PROFILE_KEYS}
+        orders, amps = v["fluctuation_orders"], v["fluctuation_amplitudes_deg"]
+        imp = cp.Imperfections(**{k: v[k] for k in IMPERFECTION_KEYS})
+        self.time_scale = v["time_scale"]
+        self.duration = v["duration"]
+        self.publish_clock = v["publish_clock"]
+        clock_rate = v["clock_rate_hz"]
+        self.wait_for = v["wait_for_subscribers"]
+        self.wait_timeout = v["wait_timeout_s"]
+        seed = v["seed"]
+        self.catch_up = v["catch_up_s"]
         if self.get_parameter("use_sim_time").value:
             raise ConfigError("crank_publisher is the time source: use_sim_time must be false")
         if profile not in cp.PROFILE_NAMES:
