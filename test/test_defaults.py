@@ -107,3 +107,22 @@ def test_sim_node_yaml_and_twin_yaml_agree_with_the_node():
     twin = _ros_params("twin.yaml", "sim_node")
     bad = {k: (v, declared.get(k)) for k, v in twin.items() if k != "model" and not _same(v, declared.get(k))}
     assert not bad, f"config/twin.yaml sim_node section: only `model` is the twin's choice: {bad}"
+
+
+def test_one_table_of_config_units():
+    """A study factor's unit and sim_node's parameter descriptors read one table (valvetrain_twin.units)."""
+    from valvetrain_twin import units, vt_params
+    from valvetrain_twin.config import load_yaml
+    from valvetrain_twin.studies import study
+
+    assert vt_params.unit_of is units.unit_of and study.unit_of is units.unit_of
+    for name in ("exhaust_doe.yaml", "exhaust_tolerance_mc.yaml"):
+        path = REPO / "config" / "studies" / name
+        raw = load_yaml(path)
+        factors = study.parse_study(raw, path).factors
+        assert factors
+        for f in factors:
+            given = (raw["factors"].get(f.name) or {}).get("unit") if isinstance(raw["factors"], dict) else None
+            assert f.unit == (given or units.unit_of(f.path)), f.path
+    assert units.unit_of("valvetrains.exhaust.springs.0.rate_n_per_mm") == "N/mm"
+    assert units.unit_of("blend_fraction") == units.unit_of("x_fraction") == "-" and units.unit_of("lift") == ""

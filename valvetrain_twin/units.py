@@ -36,3 +36,29 @@ def engine_rpm_to_cam_rad_s(engine_rpm):
 def cam_rad_s_to_engine_rpm(omega_cam):
     """Camshaft angular speed ω [rad/s] -> engine (crank) speed [rpm] (4-stroke, 2:1)."""
     return omega_cam * CRANK_PER_CAM / RPM
+
+
+# ------------------------------------------------------------------------------ units of config keys
+#: config key suffix -> its unit as written in the YAML (longest suffix first; the config's own naming,
+#: docs/usage.md): what sim_node's parameter descriptors and a study's factors show
+UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_n_m_s_per_rad", "N·m·s/rad"), ("_n_m_per_rad", "N·m/rad"), ("_n_s_per_m", "N·s/m"),
+    ("_n_per_mm", "N/mm"), ("_kg_m2", "kg·m²"), ("_crank_deg", "deg crank"), ("_cam_deg", "deg cam"),
+    ("_kg", "kg"), ("_deg", "deg"), ("_mm", "mm"), ("_bar", "bar (absolute)"), ("_gpa", "GPa"),
+    ("_rpm", "rpm"), ("_hz", "Hz"), ("_n", "N"), ("_ratio", "-"), ("_fraction", "-"), ("_coils", "coils"),
+)
+#: whole keys without a unit suffix
+UNIT_KEYS = {"spring_elements": "count", "rocker_ratio": "-", "poisson_ratio": "-", "carry_fraction": "-",
+             "blend_fraction": "-"}
+
+
+def unit_of(key: str) -> str:
+    """Unit of a config key (``rate_n_per_mm`` -> ``N/mm``) or of the last key of a dotted path
+    (``valvetrains.exhaust.springs.0.rate_n_per_mm``); '' when it names none."""
+    key = key.rsplit(".", 1)[-1]
+    if key in UNIT_KEYS:
+        return UNIT_KEYS[key]
+    for suffix, unit in UNIT_SUFFIXES:
+        if key.endswith(suffix):
+            return unit
+    return ""

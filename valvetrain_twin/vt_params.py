@@ -33,29 +33,10 @@ from typing import Any, Mapping
 from .cam import schema as cam_schema
 from .dynamics import schema as dyn_schema
 from .schema import Field, field_at
+from .units import UNIT_KEYS, UNIT_SUFFIXES, unit_of  # noqa: F401 - re-exported (the units of config keys)
 
-#: key suffix -> unit shown in the descriptor (longest suffix first); the YAML's units, not SI
-UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
-    ("_n_m_s_per_rad", "N·m·s/rad"), ("_n_m_per_rad", "N·m/rad"), ("_n_s_per_m", "N·s/m"),
-    ("_n_per_mm", "N/mm"), ("_kg_m2", "kg·m²"), ("_crank_deg", "deg crank"), ("_cam_deg", "deg cam"),
-    ("_kg", "kg"), ("_deg", "deg"), ("_mm", "mm"), ("_bar", "bar (absolute)"), ("_gpa", "GPa"),
-    ("_rpm", "rpm"), ("_hz", "Hz"), ("_n", "N"), ("_ratio", "-"), ("_coils", "coils"),
-)
-#: whole keys without a unit suffix
-UNIT_KEYS = {"spring_elements": "count", "rocker_ratio": "-", "poisson_ratio": "-", "carry_fraction": "-",
-             "blend_fraction": "-"}
 #: keys of the cam event that are valvetrain parameters (the rest of the event is the cam's law)
 EVENT_KEYS = ("rocker_ratio", "lash_mm")
-
-
-def unit_of(key: str) -> str:
-    """Unit of a YAML key from its suffix ('' when it has none)."""
-    if key in UNIT_KEYS:
-        return UNIT_KEYS[key]
-    for suffix, unit in UNIT_SUFFIXES:
-        if key.endswith(suffix):
-            return unit
-    return ""
 
 
 @dataclass

@@ -20,6 +20,7 @@ from typing import Any, Mapping
 from ..config import (apply_overrides, brepr, check_choice, check_engine_rpm, check_keys, check_number,
                       default_config_path, load_yaml)
 from ..errors import ConfigError, TwinError
+from ..units import unit_of
 
 DESIGN_TYPES = ("full-factorial", "latin-hypercube", "sobol", "monte-carlo")
 DISTRIBUTIONS = ("normal", "uniform")
@@ -32,21 +33,6 @@ _STUDY_KEYS = ("study", "description", "config", "valve", "model", "speeds", "sp
                "separation_resolution_rpm", "batch_size", "design", "optimize", "factors")
 _FACTOR_KEYS = ("path", "levels", "range", "n_levels", "integer", "tolerance", "distribution", "nominal", "unit")
 _DESIGN_KEYS = ("type", "samples", "seed", "include_base")
-
-#: unit of a config value, from the end of its key (the config's own naming: docs/usage.md)
-_UNIT_SUFFIXES = (("_n_m_s_per_rad", "N·m·s/rad"), ("_n_m_per_rad", "N·m/rad"), ("_n_s_per_m", "N·s/m"),
-                  ("_n_per_mm", "N/mm"), ("_kg_m2", "kg·m²"), ("_cam_deg", "cam deg"),
-                  ("_crank_deg", "crank deg"), ("_rpm", "rpm"), ("_bar", "bar"), ("_mm", "mm"), ("_kg", "kg"),
-                  ("_n", "N"), ("_hz", "Hz"), ("_ratio", "1"), ("_fraction", "1"))
-
-
-def unit_of_path(path: str) -> str:
-    """Unit named by the last key of a dotted config path (``springs.0.rate_n_per_mm`` -> ``N/mm``), else ''."""
-    key = path.rsplit(".", 1)[-1]
-    for suf, unit in _UNIT_SUFFIXES:
-        if key.endswith(suf):
-            return unit
-    return ""
 
 
 @dataclass
@@ -339,7 +325,7 @@ def _factors(fs, dtype: str, base: dict, err) -> list[Factor]:
             raise err(f"{key}: give exactly one of levels, range, tolerance (found {', '.join(kinds) or 'none'})",
                       key=key)
         kind = kinds[0]
-        f = Factor(name=name, path=path, unit=str(spec.get("unit", unit_of_path(path))),
+        f = Factor(name=name, path=path, unit=str(spec.get("unit", unit_of(path))),
                    integer=bool(spec.get("integer", False)))
         if kind == "tolerance" and dtype != "monte-carlo":
             raise err(f"{key}.tolerance: only a monte-carlo design draws tolerances", "use levels or range", key=key)
