@@ -57,7 +57,8 @@ setup(
         "test": ["pytest>=7", "hypothesis>=6.100", "psutil>=5.9", "mcap>=1.1", "mcap-ros2-support>=0.5",
                  "colcon-core", "colcon-ros", "colcon-python-setup-py", "colcon-package-information",
                  "colcon-library-path", "colcon-recursive-crawl", "catkin-pkg",
-                 "ruff"],  # test/test_lint.py runs it with ruff.toml
+                 "ruff",   # test/test_lint.py runs it with ruff.toml
+                 "mypy"],  # test/test_types.py runs it with mypy.ini on the core
     },
     zip_safe=True,
     maintainer="valvetrain_twin developers",

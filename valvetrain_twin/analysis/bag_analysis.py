@@ -82,13 +82,13 @@ def load_bag(path: str | Path) -> BagData:
     topics = {n: (ti.msgtype, ti.count) for n, ti in reader.topics.items()}
     warnings = list(reader.warnings)
     role: dict[str, str] = {}
-    for n, (typ, _cnt) in topics.items():
+    for tname, (typ, _cnt) in topics.items():
         for t in TOPICS:
-            if _match(n, t.name):
+            if _match(tname, t.name):
                 if typ != t.type:
-                    warnings.append(f"topic {n!r} has type {typ!r}, expected {t.type!r}: skipped")
+                    warnings.append(f"topic {tname!r} has type {typ!r}, expected {t.type!r}: skipped")
                 else:
-                    role[n] = t.name
+                    role[tname] = t.name
                 break
     found = set(role.values())
     if "valvetrain/samples" not in found:
@@ -278,7 +278,7 @@ def cycle_peaks(c: Cycles) -> list[dict]:
     }
     out = []
     for i, k in enumerate(c.index):
-        row = {"cycle": int(k), "speed_rpm": float(c.speed_rpm[i]), "complete": bool(c.complete[i])}
+        row: dict[str, Any] = {"cycle": int(k), "speed_rpm": float(c.speed_rpm[i]), "complete": bool(c.complete[i])}
         for key, v in cols.items():
             x = float(v[i])
             row[key] = int(x) if key == "contact_lost_samples" else (x if math.isfinite(x) else None)
@@ -361,7 +361,8 @@ def monitor_setup(bag: BagData, config=None) -> dict:
         src, cfg = "recorded", _recorded_config(rec, "valvetrain/monitor_params")
     else:
         src, cfg = "defaults", MonitorConfig()
-    amps, co_src = None, ""
+    amps: Any = None
+    co_src = ""
     for mp in (early or ([rec] if rec else [])):
         a, s_ = _cam_orders_of(mp)
         if a is not None:
@@ -369,9 +370,10 @@ def monitor_setup(bag: BagData, config=None) -> dict:
     if amps is None:
         from ..monitor import cam_orders_from_derived
 
-        a, why = cam_orders_from_derived(bag.derived) if bag.derived else (None, "no derived quantities")
-        amps = None if a is None else [float(x) for x in a]
-        co_src = f"from the bag's derived quantities ({why})" if a is not None else f"unknown ({why}): orders unweighted"
+        spec, why = cam_orders_from_derived(bag.derived) if bag.derived else (None, "no derived quantities")
+        amps = None if spec is None else [float(x) for x in spec]
+        co_src = (f"from the bag's derived quantities ({why})" if spec is not None
+                  else f"unknown ({why}): orders unweighted")
     return {"source": src, "config": cfg, "params": cfg.to_params(), "runtime_changes": len(later), "later": later,
             "cam_orders": amps, "cam_orders_source": co_src}
 
@@ -412,7 +414,7 @@ def compare_events(live: list[dict], offline: list[dict], tol_rad: float = math.
     live = [e for e in live if e.get("kind") != "restart"]
     used = set()
     unmatched = []
-    by_kind: dict[str, list[int]] = {}
+    by_kind: dict[Any, list[int]] = {}
     for j, o in enumerate(offline):
         by_kind.setdefault(o.get("kind"), []).append(j)
     for e in live:
@@ -423,7 +425,7 @@ def compare_events(live: list[dict], offline: list[dict], tol_rad: float = math.
                 continue
             o = offline[j]
             b0, b1, so = o.get("cam_start_rad"), o.get("cam_end_rad"), o.get("speed_rpm")
-            if None in (a0, a1, b0, b1):
+            if a0 is None or a1 is None or b0 is None or b1 is None:
                 continue
             if abs(a0 - b0) > tol_rad or abs(a1 - b1) > tol_rad:
                 continue
@@ -796,7 +798,7 @@ def summary_text(a: Analysis) -> str:
              f"{sp['min']:.0f}–{sp['max']:.0f} rpm")
     L += comp
     m = s.get("monitor") or {}
-    src = {"recorded": "the live monitor's recorded settings (valvetrain/monitor_params)",
+    src: dict[Any, str] = {"recorded": "the live monitor's recorded settings (valvetrain/monitor_params)",
            "override": "--monitor-params", "defaults": "the defaults (no valvetrain/monitor_params in the bag)"}
     L.append(f"monitor (offline, {src.get(m.get('source'), m.get('source'))}"
              + (f", {m['runtime_changes']} runtime change(s) applied" if m.get("runtime_changes") else "") + "):")

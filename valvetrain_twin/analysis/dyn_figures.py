@@ -38,7 +38,7 @@ def figure_config(args=None) -> tuple[dict, str, Path]:
 
     cfg, path = load_config(getattr(args, "config", None), getattr(args, "overrides", None),
                             default="paper_fig2b.yaml")
-    vts = cfg.get("valvetrains") if isinstance(cfg.get("valvetrains"), dict) else {}
+    vts = v if isinstance(v := cfg.get("valvetrains"), dict) else {}
     if PAPER_VALVE in vts or not vts:
         valve = PAPER_VALVE  # (no valvetrains: load_valvetrain names the missing section)
     elif len(vts) == 1:
@@ -93,7 +93,7 @@ def dynamic_figure(cfg: dict, valve: str, cfg_path: Path, no: int, law: str, rpm
     plt = _plt()
     red = (cfg["valvetrains"][valve] or {}).get("reduced") or {}
     fig, ax = plt.subplots(figsize=(7.5, 5.2))
-    d = None
+    d: dict = {}
     handles = []
     for i, (x0, col) in enumerate(zip(PAPER_X0_MM, ("C0", "C1", "C2"))):
         th, a, kin, d, s = dynamic_acceleration(cfg, law, x0, rpm, valve=valve)
@@ -134,7 +134,7 @@ def draw_dynamic_figures(out_dir, args=None, rpm: float | None = None, config=No
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg, valve, cfg_path = config if config is not None else figure_config(args)
-    eng = cfg.get("engine") if isinstance(cfg.get("engine"), dict) else {}
+    eng = e if isinstance(e := cfg.get("engine"), dict) else {}
     rpm = float(rpm or eng.get("rated_speed_rpm", 2100.0))
     dpi = int(getattr(args, "dpi", 120) or 120)
     paths = []

@@ -28,10 +28,10 @@ def run_model_on_trace(bag, spacing: float, config_path: str, overrides=None, mo
 
     cfg, _ = load_config(config_path, overrides)
     d = bag.derived or {}
-    valve = d.get("valve") if isinstance(d.get("valve"), str) else "exhaust"
+    valve = v if isinstance(v := d.get("valve"), str) else "exhaust"
     vt = load_valvetrain(cfg, valve=valve)
     if model is None:
-        model = d.get("model") if d.get("model") in MODELS else "1dof"
+        model = m if isinstance(m := d.get("model"), str) and m in MODELS else "1dof"
     st = Stepper(vt, model=model, spacing_deg=math.degrees(spacing))
     s = bag.samples
     th0, w0, t0 = (float(s[0, CI[k]]) for k in ("cam_angle", "cam_speed", "time"))

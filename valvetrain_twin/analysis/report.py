@@ -15,6 +15,7 @@ import json
 import math
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -87,6 +88,7 @@ def cycles_figure(a: Analysis):
     cam ranges with float / bounce events shaded once (the union of their ranges)."""
     plt = _mpl()
     c = a.cycles
+    assert c is not None, "cycles_figure: the analysis has no cycles (callers check a.cycles)"
     deg = np.degrees(c.angle)
     rows = [("valve_lift", 1e3, "valve lift [mm]"), ("valve_velocity", 1.0, "valve velocity [m/s]"),
             ("valve_acceleration", 1.0, "valve acceleration [m/s²]"), ("contact_force", 1.0, "contact force [N]")]
@@ -131,7 +133,7 @@ def cycles_figure(a: Analysis):
     with warnings.catch_warnings():  # the x range: the valve event (lift above 1 % of its peak) ± 25°
         warnings.simplefilter("ignore", RuntimeWarning)
         top = np.nanmax(c.data["valve_lift"], axis=0)
-    open_ = np.flatnonzero(np.isfinite(top) & (top > 0.01 * np.nanmax(top))) if np.isfinite(top).any() else []
+    open_: Any = np.flatnonzero(np.isfinite(top) & (top > 0.01 * np.nanmax(top))) if np.isfinite(top).any() else []
     if len(open_) and open_[-1] - open_[0] < 0.8 * deg.size:
         axes[-1].set_xlim(max(0.0, deg[open_[0]] - 25.0), min(360.0, deg[open_[-1]] + 25.0))
     else:

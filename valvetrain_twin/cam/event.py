@@ -150,7 +150,7 @@ class _RampSpec:
     carry_fraction: float  # fraction of the flank over which the carried velocity decays
 
 
-def _ramp(section: Mapping, path: str, S: schema.Section) -> _RampSpec | None:
+def _ramp(section: Mapping | None, path: str, S: schema.Section) -> _RampSpec | None:
     if section is None:
         return None
     S.check_keys(section, path)

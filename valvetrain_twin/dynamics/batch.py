@@ -12,7 +12,7 @@ import math
 import multiprocessing as mp
 import os
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -183,7 +183,7 @@ def simulate(vt, model: str = "1dof", rpm: float | Sequence[float] = 2100.0, cyc
         return _many(vt, model, list(map(float, rpm)), dict(cycles=cycles, spacing_deg=spacing_deg, settle=settle,
                      max_settle_cycles=max_settle_cycles, settle_tol=settle_tol, max_step_deg=max_step_deg),
                      processes, progress)
-    rpm = float(rpm)
+    rpm = float(rpm)  # type: ignore[arg-type]  # one number here (a sequence returned above)
     if not (math.isfinite(rpm) and rpm > 0):
         raise InputError(f"rpm = {rpm!r}: engine speed must be > 0 rpm")
     cycles = int(cycles)
@@ -309,7 +309,7 @@ def dynamic_separation_speed(vt, model: str = "1dof", rpm_from: float = 500.0, r
                              processes: int = 2, progress=None) -> float | None:
     """Lowest engine speed [rpm] with valve float in the settled cycle: coarse sweep, then bisection."""
     rpms = speed_range(rpm_from, rpm_to, rpm_step)
-    kw = dict(cycles=1, spacing_deg=spacing_deg, settle=True, max_settle_cycles=40, settle_tol=1e-4)
+    kw: dict[str, Any] = dict(cycles=1, spacing_deg=spacing_deg, settle=True, max_settle_cycles=40, settle_tol=1e-4)
     res = _many(vt, model, rpms.tolist(), kw, processes, progress, summary_only=True)
     idx = next((i for i, r in enumerate(res) if r["float"]), None)
     if idx is None:

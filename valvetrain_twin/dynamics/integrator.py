@@ -65,7 +65,7 @@ def phi_tables(A: np.ndarray, B: np.ndarray, h: float, lmax: int = LMAX) -> tupl
     acc = I / math.factorial(nterm + NPOLY)
     for p in range(nterm - 1, -1, -1):
         acc = X @ acc + I / math.factorial(p + NPOLY)
-    phis = [None] * (NPOLY + 1)
+    phis: list[np.ndarray] = [I] * (NPOLY + 1)
     phis[NPOLY] = acc
     for k in range(NPOLY - 1, -1, -1):
         phis[k] = X @ phis[k + 1] + I / math.factorial(k)
@@ -74,7 +74,6 @@ def phi_tables(A: np.ndarray, B: np.ndarray, h: float, lmax: int = LMAX) -> tupl
     binom = [[math.comb(j, k) for k in range(NPOLY)] for j in range(NPOLY)]
     Phis = np.zeros((lmax + 1, m, m))
     Hs = np.zeros((lmax + 1, NPOLY, m, B.shape[1]))
-    levels = []
     total = lmax + extra
     for step in range(total + 1):
         if step >= extra:
@@ -92,7 +91,6 @@ def phi_tables(A: np.ndarray, B: np.ndarray, h: float, lmax: int = LMAX) -> tupl
             Gn.append(s / 2.0 ** j)
         G = Gn
         Phi = Phi @ Phi
-    del levels
     # back to the original basis: Φ = S Φ' S⁻¹, H = S H'
     Phis = Phis * (sc[None, :, None] / sc[None, None, :])
     Hs = Hs * sc[None, None, :, None]

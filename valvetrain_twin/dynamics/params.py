@@ -218,8 +218,9 @@ class Valvetrain:
 
     def replace(self, **kw) -> "Valvetrain":
         """A copy with fields replaced; a new ``event`` re-anchors the gas force at its EVO."""
-        if "event" in kw and kw.get("gas", self.gas) is not None:
-            kw["gas"] = replace(kw.get("gas", self.gas), open_delay=evo_delay(kw["event"]))
+        gas = kw.get("gas", self.gas)
+        if "event" in kw and gas is not None:
+            kw["gas"] = replace(gas, open_delay=evo_delay(kw["event"]))
         return replace(self, **kw)
 
 
@@ -275,7 +276,7 @@ def _spring(sec: Mapping, path: str) -> SpringSpec:
                               "correct the rate or the geometry (tolerance 15 %)", path=f"{path}.rate_n_per_mm")
     if "mass_kg" in sec:
         mass = S.read(sec, "mass_kg", path)
-    elif d is not None:
+    elif d is not None and D is not None:
         nt = S.read(sec, "total_coils", path)
         mass = RHO_STEEL * (math.pi * d * d / 4.0) * (math.pi * D * nt)
     else:
@@ -300,7 +301,8 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
     sec = get_section(vts, valve, "valvetrains")
     if event is None:
         event = load_event(config, valve)
-    eng = config.get("engine") if isinstance(config.get("engine"), Mapping) else {}
+    eng_raw = config.get("engine")
+    eng: Mapping = eng_raw if isinstance(eng_raw, Mapping) else {}
     engine = {k: schema.ENGINE.read(eng, k, "engine") for k in schema.ENGINE.keys() if k in eng}
 
     if "reduced" in sec:

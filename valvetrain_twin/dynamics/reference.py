@@ -72,8 +72,8 @@ def reference_solution(vt, lm, omega: float, z0: np.ndarray, mode0: int, theta0:
 
             def g(tt, zz, i=i, sign=sign, eps=eps):
                 return g0(tt, zz, i) - sign * eps
-            g.terminal = True
-            g.direction = sign
+            g.terminal = True       # type: ignore[attr-defined]  # solve_ivp's event attributes
+            g.direction = sign      # type: ignore[attr-defined]
             events.append(g)
         sel = (t_out > t) & (t_out <= t_end)
         sol = solve_ivp(rhs, (t, t_end), z, method=method, rtol=rtol, atol=atol, events=events,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from typing import Any
 
 import numpy as np
 
@@ -150,13 +151,14 @@ def _settle_loop(st: "Stepper", j0: int, omega: float, peak: float, tol: float, 
     ``max_revs``); the criterion of :func:`valvetrain_twin.dynamics.batch.simulate`."""
     th0 = j0 * st.dtheta
     st.reset(th0, omega, 0.0)
-    prev_th = prev_lift = None
+    prev_th: np.ndarray | None = None
+    prev_lift: np.ndarray | None = None
     change, revs, settled = math.inf, 0, False
     ci, li = _C["cam_angle"], _C["valve_lift"]
     while revs < max_revs:
         revs += 1
         b = st.advance(th0 + revs * TWO_PI, omega)
-        if prev_lift is not None and len(b):
+        if prev_lift is not None and prev_th is not None and len(b):
             back = b[:, ci] - TWO_PI
             inside = back >= prev_th[0] - 1e-12
             if inside.any():
@@ -195,11 +197,11 @@ class Stepper:
         self.speed_quantum = float(speed_quantum)
         self.cache_size = int(cache_size)
         self.cache_bytes = int(cache_bytes)
-        self._pending = None
+        self._pending: dict[str, Any] | None = None
         self._special = True           # 1dof: scalar kernel (False: the generic one, same arithmetic; tests)
         self.max_step_deg = float(max_step_deg)
         self._configure(vt, model, spacing_deg)
-        self._z = None
+        self._z: np.ndarray | None = None
 
     # ------------------------------------------------------------------ configuration
     def _configure(self, vt, model, spacing_deg):
@@ -221,7 +223,7 @@ class Stepper:
         self._cache_nbytes = 0
         self._last = (None, None, None)                # (key, tables, ω_q) of the previous call
         self.builds = 0                                # propagator tables built (cache misses)
-        self._derived = None
+        self._derived: dict[str, Any] | None = None
         m = self.model
         n = m.n
         # per mode: rows [a_i·q̈ over (z, u)] for each contact i, then the valve acceleration row
@@ -272,7 +274,7 @@ class Stepper:
 
     def _apply_pending(self):
         p = self._pending
-        self._pending = None
+        self._pending: dict[str, Any] | None = None
         old_model, old_theta = self.model_name, self._node * self.dtheta if self._z is not None else None
         self._configure(p["vt"], p["model"], p["spacing"])
         if self._z is None:
@@ -417,7 +419,7 @@ class Stepper:
         self._mode = self._indicator_now()
 
     @property
-    def state(self) -> np.ndarray:
+    def state(self) -> np.ndarray | None:
         return None if self._z is None else self._z.copy()
 
     @property
@@ -430,6 +432,7 @@ class Stepper:
         """(tables, ω_q) for the speed ω: ω rounded to the relative grid ``speed_quantum`` (log-spaced,
         exact when 0), tables from the LRU cache or built (numba, µs for 1dof … ~1 ms for ohc)."""
         q = self.speed_quantum
+        key: float
         if q > 0:
             key = round(math.log(omega) / q)
             if key == self._last[0]:

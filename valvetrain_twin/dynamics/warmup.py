@@ -78,7 +78,7 @@ def ensure_cache_dir(environ=None) -> str | None:
             env["NUMBA_CACHE_DIR"] = str(cand)
             cfg = sys.modules.get("numba.core.config")
             if cfg is not None and env is os.environ:  # numba already imported: its config too
-                cfg.CACHE_DIR = str(cand)
+                setattr(cfg, "CACHE_DIR", str(cand))
             return str(cand)
     return None  # nothing writable: numba's own fallbacks decide (and name the problem)
 

@@ -201,9 +201,6 @@ PARAMS: dict[str, ParamSpec] = {
 _FIELD_NAMES = {f.name for f in fields(MonitorConfig)}
 assert {s.field for s in PARAMS.values()} == _FIELD_NAMES, "PARAMS must cover MonitorConfig"
 
-_DEFAULT: "MonitorConfig | None" = None
-
-
 def _construct(kw: dict[str, Any]) -> MonitorConfig:
     obj = object.__new__(MonitorConfig)
     for k, v in kw.items():
@@ -216,5 +213,6 @@ def _make_default() -> MonitorConfig:
     return _construct(kw)
 
 
-_DEFAULT = _make_default()
+#: the defaults, built without validation (MonitorConfig's own validation goes through from_params, which reads it)
+_DEFAULT: MonitorConfig = _make_default()
 

@@ -63,7 +63,7 @@ class Segment:
         return len(self.theta)
 
     def slice(self, a: int, b: int) -> "Segment":
-        return Segment(*(getattr(self, f)[a:b] for f in self.COLUMNS), present=self.present)
+        return Segment(**{f: getattr(self, f)[a:b] for f in self.COLUMNS}, present=self.present)
 
 
 @dataclass

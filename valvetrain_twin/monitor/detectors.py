@@ -114,6 +114,7 @@ class FloatDetector:
         for s, e in zip(starts, ends):
             s, e = int(s), int(e)
             if self._open is None:
+                pa: tuple[float, float, float] | None
                 if s > 0:
                     pa = (th[s - 1], t[s - 1], q[s - 1])
                 else:

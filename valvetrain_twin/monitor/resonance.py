@@ -252,7 +252,7 @@ class CycleTracker:
             if self._buf_cycles >= cfg.estimate_window_cycles:
                 cols = [np.concatenate([p[k] for p in self._buf]) for k in range(4)]
                 self._buf, self._buf_cycles = [], 0
-                est = estimate_omega_spectrum(*cols, min_order=cfg.estimate_min_order)
+                est = estimate_omega_spectrum(cols[0], cols[1], cols[2], cols[3], min_order=cfg.estimate_min_order)
                 if est is not None:
                     self.omega_estimate, self.estimate_order = est
         else:
@@ -275,8 +275,9 @@ class CycleTracker:
             if k:
                 self.active[target] = k
                 amp = rel = math.nan
-                if self.cam_orders is not None and k <= len(self.cam_orders):
-                    amp, rel = float(self.cam_orders[k - 1]), float(self.cam_relative[k - 1])
+                orders, relative = self.cam_orders, self.cam_relative
+                if orders is not None and relative is not None and k <= len(orders):
+                    amp, rel = float(orders[k - 1]), float(relative[k - 1])
                 out.append(ResonanceEvent(**common, order=k, target=target, target_hz=Wt / TWO_PI,
                                           excitation_hz=k * w / TWO_PI, detuning=det,
                                           omega_ratio=ratio, delta_d=dd, amplitude_m_rad2=amp,
