@@ -100,7 +100,7 @@ class _Stream:
         self.levels: dict[str, int] = {}
         node.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
         node.create_subscription(String, "valvetrain/events", self._on_event, qos_profile("events"))
-        node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, qos_profile("diagnostics"))
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos_profile("diagnostics"))
 
     def _cycle(self, t: float) -> dict:
         k = int(math.floor((t - (self.t0 or t)) / self.period)) if math.isfinite(t) else -1

@@ -10,10 +10,12 @@ NODE = {"crank": "valvetrain_twin.ros.crank_publisher", "sim": "valvetrain_twin.
         "monitor": "valvetrain_twin.ros.monitor_node"}
 
 
-def spawn(node: str, env: dict, params: dict | None = None, params_file=None) -> subprocess.Popen:
+def spawn(node: str, env: dict, params: dict | None = None, params_file=None,
+          ros_args: list[str] | None = None) -> subprocess.Popen:
+    """Start a node process; ``ros_args``: more ``--ros-args`` (e.g. ``["-r", "__ns:=/bench1"]``)."""
     from valvetrain_twin.demo import ros_value
 
-    cmd = [sys.executable, "-m", NODE.get(node, node), "--ros-args"]
+    cmd = [sys.executable, "-m", NODE.get(node, node), "--ros-args", *(ros_args or [])]
     if params_file:
         cmd += ["--params-file", str(params_file)]
     for k, v in (params or {}).items():

@@ -51,14 +51,14 @@ def _run(drop_blocks=(), drop_crank=(), restart_at_block=None, events=3, extra_r
                                                                    "cam_end_rad": 1.1 + i})))
     n_samples = sum(len(m[2].data) // N_CHANNELS for m in blocks)
     t_end = msgs[-1][1] + 1_000_000
-    diags = [("diagnostics", t_end, _diag(t_end, "crank_publisher: output",
+    diags = [("/diagnostics", t_end, _diag(t_end, "crank_publisher: output",
                                          {"published": len(cranks), "stamp_period_s": 1.0 / CRANK_HZ,
                                           "skipped_late": 0, "dropped_on_purpose": 0, "rate_hz": CRANK_HZ,
                                           "achieved_rate_hz": CRANK_HZ, "stamps": "grid"})),
-             ("diagnostics", t_end + 1, _diag(t_end + 1, "sim_node: dynamics",
+             ("/diagnostics", t_end + 1, _diag(t_end + 1, "sim_node: dynamics",
                                              {"blocks_published": len(blocks), "samples_published": n_samples,
                                               "restarts": 1 + (restart_at_block is not None) + extra_restarts})),
-             ("diagnostics", t_end + 2, _diag(t_end + 2, "monitor_node: valvetrain monitor",
+             ("/diagnostics", t_end + 2, _diag(t_end + 2, "monitor_node: valvetrain monitor",
                                              {"events published": events}))]
     lost = {id(blocks[i]) for i in drop_blocks} | {id(cranks[i]) for i in drop_crank}
     kept = [m for m in msgs if id(m) not in lost]
@@ -120,7 +120,7 @@ def test_a_hole_at_a_restart_is_the_restart_not_a_loss(tmp_path):
     msgs, blocks, cranks = _run(drop_blocks=(6,), restart_at_block=7)
     n6 = len(blocks[6][2].data) // N_CHANNELS
     for i, (topic, t, m) in enumerate(msgs):   # the publisher's counts without the never-published block
-        if topic == "diagnostics" and m.status[0].name == "sim_node: dynamics":
+        if topic == "/diagnostics" and m.status[0].name == "sim_node: dynamics":
             vals = {kv.key: kv.value for kv in m.status[0].values}
             vals["blocks_published"] = int(vals["blocks_published"]) - 1
             vals["samples_published"] = int(vals["samples_published"]) - n6
@@ -163,7 +163,7 @@ def test_missing_events_and_the_recorders_own_counts(tmp_path):
 
 def test_a_bag_without_the_publishers_counts_is_not_called_complete(tmp_path):
     msgs, _, _ = _run()
-    msgs = [m for m in msgs if m[0] != "diagnostics"]
+    msgs = [m for m in msgs if m[0] != "/diagnostics"]
     c = completeness(load_bag(_write(tmp_path / "b", msgs)))
     assert c["complete"] is None and set(c["unchecked"]) == {"crank", "samples", "events"}
     assert c["lines"][0].startswith("recording: no hole found, but not checked")

@@ -45,7 +45,7 @@ def _subs(col):
     blocks = col.sub("valvetrain/samples", Float64MultiArray, "samples", lambda m: unpack_block(m)[0])
     crank = col.sub("crank_angle", JointState, "sensor", lambda m: (stamp_to_sec(m.header.stamp), m.position[0]))
     events = col.sub("valvetrain/events", String, "events", lambda m: json.loads(m.data))
-    diag = col.sub("diagnostics", DiagnosticArray, "diagnostics",
+    diag = col.sub("/diagnostics", DiagnosticArray, "diagnostics",
                    lambda m: {s.name: (level_name(s.level), s.message, {k.key: k.value for k in s.values})
                               for s in m.status})
     return blocks, crank, events, diag

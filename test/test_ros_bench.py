@@ -70,7 +70,7 @@ def _bench_monitor(ros_env, repo, log_path, warn_mm):
                 if st.name.endswith("bench vs model"):
                     seen.append((level_name(st.level), st.message, {kv.key: kv.value for kv in st.values}))
 
-        node.create_subscription(DiagnosticArray, "diagnostics", on_diag, qos_profile("diagnostics"))
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, qos_profile("diagnostics"))
         ex = make_executor()
         ex.add_node(node)
         yield node, ex, seen

@@ -37,7 +37,7 @@ def _collect(ros_env, params, seconds, clock=False, recv=None, diag=None):
                        lambda m: (stamp_to_sec(m.header.stamp), list(m.name), m.position[0], m.velocity[0]))
         clk = col.sub("/clock", Clock, "clock", lambda m: stamp_to_sec(m.clock)) if clock else []
         if diag is not None:
-            col.sub("diagnostics", DiagnosticArray, "diagnostics",
+            col.sub("/diagnostics", DiagnosticArray, "diagnostics",
                     lambda m: [diag.append({kv.key: kv.value for kv in st.values}) for st in m.status
                                if st.name == "crank_publisher: output"])
         crank = spawn("crank", ros_env, {"wait_for_subscribers": 1, **params})

@@ -1,5 +1,6 @@
 """ROS details a ROS user checks (issue 13): rosdep keys in package.xml, test-only dependencies, no
-absolute paths in the shipped bags, a meaningful ros_distro, replay's counts that add up."""
+absolute paths in the shipped bags, a meaningful ros_distro, replay's counts that add up, statuses on the
+absolute /diagnostics from nodes in a namespace."""
 
 from __future__ import annotations
 
@@ -88,3 +89,44 @@ def test_replay_counts_add_up():
     assert "not published" not in replay_plan(counts, list(counts), {})
     assert replay_done(2941, 2941) == "done: 2941 of 2941 planned messages published"
     assert "fewer readable messages" in replay_done(2900, 2941)
+
+
+def test_every_node_publishes_the_absolute_diagnostics_topic():
+    """The nodes' publishers name contract.DIAGNOSTICS_TOPIC, which is /diagnostics (static: every node)."""
+    import ast
+
+    from valvetrain_twin.contract import DIAGNOSTICS_TOPIC, TOPIC_BY_NAME
+
+    assert DIAGNOSTICS_TOPIC == "/diagnostics" and TOPIC_BY_NAME["diagnostics"].name == "/diagnostics"
+    found = {}
+    for f in sorted((REPO / "valvetrain_twin" / "ros").glob("*.py")):
+        for n in ast.walk(ast.parse(f.read_text())):
+            if (isinstance(n, ast.Call) and getattr(n.func, "attr", "") in ("create_publisher", "create_subscription")
+                    and n.args and isinstance(n.args[0], ast.Name) and n.args[0].id == "DiagnosticArray"):
+                found.setdefault(f.stem, []).append(ast.unparse(n.args[1]))
+    assert set(found) >= {"crank_publisher", "sim_node", "monitor_node"}, found
+    assert all(a == "DIAGNOSTICS_TOPIC" for args in found.values() for a in args), found
+
+
+@pytest.mark.ros
+def test_nodes_in_a_namespace_report_on_the_root_diagnostics(ros_env):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from _ros_helpers import Collector, output, spawn, stop
+
+    ns = ["-r", "__ns:=/bench1"]
+    col = Collector()
+    procs = []
+    try:
+        root = col.sub("/diagnostics", DiagnosticArray, "diagnostics", lambda m: [s.name for s in m.status])
+        inner = col.sub("/bench1/diagnostics", DiagnosticArray, "diagnostics", lambda m: [s.name for s in m.status])
+        procs = [spawn("crank", ros_env, {"profile": "constant", "rpm": 600.0}, ros_args=ns),
+                 spawn("monitor", ros_env, ros_args=ns)]
+        want = {"crank_publisher: output", "monitor_node: valvetrain monitor"}
+        seen = lambda: want <= {n for _, names in root for n in names}  # noqa: E731
+        assert col.spin(40.0, until=seen), (root[-3:], [output(p) for p in procs])
+        col.spin(1.0)
+        assert inner == []
+    finally:
+        stop(*procs)
+        col.close()

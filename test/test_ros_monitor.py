@@ -71,7 +71,7 @@ class Harness:
         self.diag: list[tuple[float, str, str, dict]] = []   # (t_monotonic, level, message, values)
         self.node.create_subscription(String, "valvetrain/events", lambda m: self.events.append(json.loads(m.data)),
                                       qos_profile("events"))
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, qos_profile("diagnostics"))
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos_profile("diagnostics"))
         self.ex = make_executor()
         self.ex.add_node(self.node)
 
@@ -227,7 +227,7 @@ def _twin_run(ros_env, rpm: float, duration: float, monitor_params: dict | None 
         events = col.sub("valvetrain/events", String, "events", lambda m: json.loads(m.data))
         params = col.sub("valvetrain/monitor_params", String, "latched", lambda m: json.loads(m.data))
         derived = col.sub("valvetrain/derived", String, "latched", lambda m: json.loads(m.data))
-        diag = col.sub("diagnostics", DiagnosticArray, "diagnostics",
+        diag = col.sub("/diagnostics", DiagnosticArray, "diagnostics",
                        lambda m: [(level_name(s.level), s.message) for s in m.status if "valvetrain monitor" in s.name])
         sim = spawn("sim", ros_env, {"spacing_deg": 0.5})
         mon = spawn("monitor", ros_env, monitor_params or {})

@@ -28,7 +28,7 @@ def _subs(col):
     crank = col.sub("crank_angle", JointState, "sensor", lambda m: (stamp_to_sec(m.header.stamp), m.position[0] if len(m.position) else math.nan))
     derived = col.sub("valvetrain/derived", String, "latched", lambda m: json.loads(m.data))
     js = col.sub("valvetrain/joint_states", JointState, "sensor", lambda m: (list(m.name), list(m.position)))
-    diag = col.sub("diagnostics", DiagnosticArray, "diagnostics",
+    diag = col.sub("/diagnostics", DiagnosticArray, "diagnostics",
                    lambda m: {s.name: (level_name(s.level), s.message, {k.key: k.value for k in s.values})
                               for s in m.status})
     return blocks, crank, derived, js, diag

@@ -61,7 +61,7 @@ def parse_channel_label(label: str) -> list[tuple[str, str]]:
 
 @dataclass(frozen=True)
 class Topic:
-    name: str           # relative name (resolved in the node's namespace)
+    name: str           # relative name (resolved in the node's namespace); absolute: /diagnostics
     type: str           # ROS 2 type name as rosbags spells it
     qos: str            # key into QOS
     content: str
@@ -90,6 +90,10 @@ QOS = {
 RECORD_DEPTH = {"sensor": 10000, "samples": 2000, "latched": 100, "diagnostics": 1000, "events": 1000,
                 "clock": 1000}
 
+#: the statuses go to the absolute /diagnostics whatever the node's namespace (the ROS convention, REP 107:
+#: one aggregator reads every node's statuses); every other topic is relative
+DIAGNOSTICS_TOPIC = "/diagnostics"
+
 TOPICS: tuple[Topic, ...] = (
     Topic("crank_angle", "sensor_msgs/msg/JointState", "sensor",
           "one encoder reading a message: joint 'crankshaft': position = unwrapped crank angle [rad], "
@@ -108,10 +112,11 @@ TOPICS: tuple[Topic, ...] = (
     Topic("valvetrain/monitor_params", "std_msgs/msg/String", "latched",
           "JSON: monitor_node's effective configuration (parameters in edge units, Ω and surge in use, "
           "cam-order amplitudes), re-latched on every change; `analyze` reruns a bag with it"),
-    Topic("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics",
+    Topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics",
           "monitor and sim_node verdicts: OK / WARN / ERROR / STALE with key-values"),
 )
-TOPIC_BY_NAME = {t.name: t for t in TOPICS}
+#: contract topics by name without a leading "/" (as bags and ``--topics`` may spell them either way)
+TOPIC_BY_NAME = {t.name.lstrip("/"): t for t in TOPICS}
 
 #: joint names in crank_angle and valvetrain/joint_states
 CRANK_JOINT = "crankshaft"

@@ -8,7 +8,7 @@ next; when sim_node and the monitor are subscribed (waited for as long as they m
 :data:`STARTUP_NO_PROGRESS_S`), crank_publisher starts with a finite
 ``duration``; when it has finished its profile the others are stopped with SIGINT (SIGTERM and
 SIGKILL after a grace period) and the run is summarised from what this process heard on
-``valvetrain/events``, ``diagnostics``, ``valvetrain/derived`` and ``valvetrain/samples``.
+``valvetrain/events``, ``/diagnostics``, ``valvetrain/derived`` and ``valvetrain/samples``.
 
 Hooks for other layers (the recorder, Rerun output) — no edit of this file needed:
 
@@ -348,7 +348,7 @@ class _Listener:
         from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Float64MultiArray, String
 
-        from .contract import CHANNEL_INDEX
+        from .contract import CHANNEL_INDEX, DIAGNOSTICS_TOPIC
         from .ros.common import make_executor, qos_profile
 
         self.node = rclpy.create_node("twin_demo")
@@ -373,7 +373,7 @@ class _Listener:
         n.create_subscription(String, "valvetrain/events", self._on_event, qos_profile("events"))
         n.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"))
         n.create_subscription(String, "valvetrain/monitor_params", self._on_params, qos_profile("latched"))
-        n.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, qos_profile("diagnostics"))
+        n.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, qos_profile("diagnostics"))
         n.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
         self.executor = make_executor()
         self.executor.add_node(n)

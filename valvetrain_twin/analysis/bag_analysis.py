@@ -26,7 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..contract import CHANNEL_INDEX, CHANNEL_NAMES, CHANNELS, CRANK_TOPICS, TOPICS, parse_channel_label, parse_crank_batch
+from ..contract import (CHANNEL_INDEX, CHANNEL_NAMES, CHANNELS, CRANK_TOPICS, DIAGNOSTICS_TOPIC, TOPICS,
+                        parse_channel_label, parse_crank_batch)
 from ..errors import BagError
 from ..units import cam_rad_s_to_engine_rpm
 
@@ -36,7 +37,7 @@ CI = CHANNEL_INDEX
 
 def _match(name: str, topic: str) -> bool:
     """Bag topic ``name`` is the contract topic ``topic`` (any namespace: '/bench1/crank_angle')."""
-    n = name.lstrip("/")
+    n, topic = name.lstrip("/"), topic.lstrip("/")
     return n == topic or n.endswith("/" + topic)
 
 
@@ -164,7 +165,7 @@ def load_bag(path: str | Path) -> BagData:
                 live.append(json.loads(msg.data))
             except ValueError:
                 warnings.append("a valvetrain/events message holds malformed JSON: ignored")
-        elif r == "diagnostics":
+        elif r == DIAGNOSTICS_TOPIC:
             for st in msg.status:
                 lv = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
                 diags.append((t_ns * 1e-9, {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(lv, str(lv)),

@@ -29,7 +29,7 @@ ones are skipped and counted. (An rclpy timer dropped such ticks silently: 600-7
 of 1 kHz under two CPU burners on 2 cores.) So the stamps are on the grid and a stamp gap in a
 recording is a lost message unless the node reports a skip.
 
-Counts: ``diagnostics`` (``crank_publisher: output``, about once a second and once at the end,
+Counts: ``/diagnostics`` (``crank_publisher: output``, about once a second and once at the end,
 waiting for the acknowledgements before exiting) carries ``published``, ``dropped_on_purpose``
 (imperfections), ``skipped_late``, ``late_wakeups``, ``late_max_ms``, ``rate_hz``,
 ``achieved_rate_hz`` (readings per profile second, published + dropped on purpose) and ``stamps``
@@ -55,7 +55,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .. import crank_profile as cp
-from ..contract import CRANK_JOINT, CRANK_READING_CHANNELS, crank_batch_label
+from ..contract import CRANK_JOINT, CRANK_READING_CHANNELS, DIAGNOSTICS_TOPIC, crank_batch_label
 from ..crank_params import CRANK_PARAMS, IMPERFECTION_KEYS, PROFILE_KEYS
 from ..errors import ConfigError
 from .common import declare_all, diag_array, diag_status, qos_profile, run_node
@@ -97,7 +97,7 @@ class CrankPublisher(Node):
                                       MultiArrayDimension(label=crank_batch_label(), size=len(CRANK_READING_CHANNELS),
                                                           stride=len(CRANK_READING_CHANNELS))]
         self.messages = 0         # DDS messages sent (= readings published when readings_per_message is 1)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile("diagnostics"))
         if self.publish_clock:
             from rosgraph_msgs.msg import Clock
 

@@ -2,12 +2,12 @@
 mode, the model beside a measured stream: ``bench_config_file``, docs/bench_data.md).
 
 A thin adapter over :class:`valvetrain_twin.monitor.StreamMonitor` (the same code runs offline over
-bags). Topics (names relative, QoS keys of :data:`valvetrain_twin.contract.QOS`):
+bags). Topics (names relative but ``/diagnostics``, QoS keys of :data:`valvetrain_twin.contract.QOS`):
 
 * subscribes ``valvetrain/samples`` (``std_msgs/Float64MultiArray`` blocks, QoS ``samples``), the
   latched ``valvetrain/derived`` (``std_msgs/String`` JSON: ``omega_n_rad_s``, ``surge_hz``, ...) and, with ``crank_status``
   (off by default: a callback per crank message for two status values), ``crank_angle``;
-* publishes ``diagnostics`` (``diagnostic_msgs/DiagnosticArray``, one status named
+* publishes ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, one status named
   ``<node>: valvetrain monitor``) every ``diagnostics_period_s`` (1 s) and at once when the level
   changes (OK / WARN / ERROR / STALE; STALE when no block arrived for ``stale_timeout_s``), and
   each event once as JSON on ``valvetrain/events`` (``std_msgs/String``, QoS ``events``: reliable,
@@ -44,7 +44,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ..config import config_roots
-from ..contract import CHANNELS, CRANK_JOINT, parse_crank_batch
+from ..contract import CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, parse_crank_batch
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
@@ -94,7 +94,7 @@ class MonitorNode(Node):
         self.mon = StreamMonitor(cfg, clock=time.monotonic, keep_events=False)
         self.status_name = f"{self.get_name()}: valvetrain monitor"
 
-        self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.pub_params = self.create_publisher(String, "valvetrain/monitor_params", qos_profile("latched"))
         if not samples_in_process:
@@ -142,10 +142,11 @@ class MonitorNode(Node):
             return None
         from ..bench.live import LiveBenchCompare
         from ..config import check_config_path, load_config
-        from ..dynamics import MODELS, load_valvetrain
+        from ..dynamics import load_valvetrain
+        from ..dynamics.models import model_names
 
-        if model not in MODELS:
-            raise ConfigError(f"monitor_node: bench_model = {model!r}: expected one of {', '.join(MODELS)}")
+        if model not in model_names():
+            raise ConfigError(f"monitor_node: bench_model = {model!r}: expected one of {', '.join(model_names())}")
 
         real = check_config_path(path, self.config_roots, "bench_config_file")
         cfg, _ = load_config(real, over)

@@ -45,7 +45,7 @@ import time
 
 from rclpy.node import Node
 
-from ..contract import RECORD_DEPTH, TOPICS
+from ..contract import RECORD_DEPTH, TOPIC_BY_NAME, TOPICS
 from ..errors import BagError, TwinError
 from ..record.bag import COMPRESSIONS, STORAGES, BagWriter, contract_qos, default_bag_path
 from .common import declare, qos_profile, run_node
@@ -113,7 +113,7 @@ class Recorder(Node):
             raise TwinError(f"recorder: storage {storage!r} unknown", f"choose one of: {', '.join(STORAGES)}")
         if compression not in COMPRESSIONS:
             raise TwinError(f"recorder: compression {compression!r} unknown", f"choose one of: {', '.join(COMPRESSIONS)}")
-        spec = {t.name: t for t in TOPICS}
+        spec = TOPIC_BY_NAME
         self.writer = BagWriter(out or default_bag_path(), storage=storage, compression=compression,
                                 split_size=int(split_mb * 1e6), split_duration=split_s, flush_period=flush_s,
                                 custom_data={"recorded_by": "valvetrain_twin recorder", "namespace": self.get_namespace()})
@@ -145,7 +145,8 @@ class Recorder(Node):
             d = int(depth) or RECORD_DEPTH[t.qos]
             self.depths[key] = d
             self.received[key] = self.dropped[key] = self.lost[key] = 0
-            sub = self.create_subscription(cls, name, self._make_cb(t), qos_profile(t.qos, depth=d), raw=True,
+            # an absolute contract topic (/diagnostics) is subscribed as such, in any namespace
+            sub = self.create_subscription(cls, t.name if t.name.startswith("/") else name, self._make_cb(t), qos_profile(t.qos, depth=d), raw=True,
                                            event_callbacks=self._events(key))
             self._subs.append(sub)
         self.rerun = None

@@ -36,7 +36,7 @@ class Replay(Node):
         self.reader = BagReader(bag)
         for w in self.reader.warnings:
             self.get_logger().warning(w)
-        spec = {t.name: t for t in TOPICS}
+        spec = {t.name.lstrip("/"): t for t in TOPICS}
         self.pubs = {}
         skipped: dict[str, str] = {}
         for name, ti in self.reader.topics.items():
@@ -52,7 +52,9 @@ class Replay(Node):
                 skipped[name] = f"type {ti.msgtype} not importable"
                 continue
             qos = qos_profile(spec[short].qos) if short else qos_profile("sensor")
-            self.pubs[name] = self.create_publisher(cls, rel, qos)
+            # relative names are replayed into the replay's namespace; an absolute contract topic stays absolute
+            absolute = short is not None and spec[short].name.startswith("/")
+            self.pubs[name] = self.create_publisher(cls, spec[short].name if absolute else rel, qos)
         if not self.pubs:
             raise BagError(f"nothing to publish from {bag!r}", "no topic of the bag is selected by --topics and importable")
         self._it = self.reader.raw_messages(list(self.pubs))

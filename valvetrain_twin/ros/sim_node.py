@@ -18,7 +18,7 @@ with :class:`valvetrain_twin.crank_input.CrankInputGuard`, advances the dynamics
 * ``valvetrain/derived`` (``std_msgs/String``, JSON, transient local = latched) — Ω, f, surge
   frequency, quasi-static separation speed, model, valve, spacing, channel list with units;
   re-sent after every accepted parameter change.
-* ``diagnostics`` (``diagnostic_msgs/DiagnosticArray``) — ``sim_node: crank input`` (input health:
+* ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) — ``sim_node: crank input`` (input health:
   OK / WARN with counts of faults / STALE when silent) and ``sim_node: dynamics`` (model, spacing,
   samples published), at ``diagnostics_rate_hz`` and at once when the input level changes.
 
@@ -63,9 +63,10 @@ from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from ..config import MAX_ENGINE_RPM, config_roots
-from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
+from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, channel_label, parse_crank_batch
 from ..crank_input import CrankInputGuard
-from ..dynamics import MODELS, Stepper
+from ..dynamics import Stepper
+from ..dynamics.models import model_names
 from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
 from ..live_sim import TRACK_TAU_S, LiveSim
@@ -102,7 +103,7 @@ class SimNode(Node):
             "config_file": declare(self, "config_file", "", "dynamics YAML ('' = shipped config/dmu_engine.yaml)"),
             "valve": declare(self, "valve", "exhaust", "valve (valvetrains.<valve> in the YAML)"),
             "model": declare(self, "model", "1dof", "dynamics model: 1dof | 2dof | ohc",
-                             constraints="one of " + ", ".join(MODELS)),
+                             constraints="one of " + ", ".join(model_names())),
             "spacing_deg": declare(self, "spacing_deg", 0.5, "sample spacing [cam deg]", lo=SPACING_DEG[0],
                                    hi=SPACING_DEG[1]),
             "set": declare(self, "set", [], "overrides yaml.path=value of the dynamics YAML", array_type="string"),
@@ -174,7 +175,7 @@ class SimNode(Node):
         self.pub_samples = self.create_publisher(Float64MultiArray, "valvetrain/samples", qos_profile("samples"))
         self.pub_js = self.create_publisher(JointState, "valvetrain/joint_states", qos_profile("sensor"))
         self.pub_derived = self.create_publisher(String, "valvetrain/derived", qos_profile("latched"))
-        self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
         self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
