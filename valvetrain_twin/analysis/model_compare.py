@@ -24,14 +24,15 @@ CI = CHANNEL_INDEX
 def run_model_on_trace(bag, spacing: float, config_path: str, overrides=None, model: str | None = None):
     """Samples (N, C) of the model driven by the bag's block-end (θ, ω, t). Returns (rows, model, valve)."""
     from ..config import load_config
-    from ..dynamics import MODELS, Stepper, load_valvetrain
+    from ..dynamics import Stepper, load_valvetrain
+    from ..dynamics.models import model_names
 
     cfg, _ = load_config(config_path, overrides)
     d = bag.derived or {}
     valve = v if isinstance(v := d.get("valve"), str) else "exhaust"
     vt = load_valvetrain(cfg, valve=valve)
     if model is None:
-        model = m if isinstance(m := d.get("model"), str) and m in MODELS else "1dof"
+        model = m if isinstance(m := d.get("model"), str) and m in model_names() else "1dof"
     st = Stepper(vt, model=model, spacing_deg=math.degrees(spacing))
     s = bag.samples
     th0, w0, t0 = (float(s[0, CI[k]]) for k in ("cam_angle", "cam_speed", "time"))

@@ -10,12 +10,12 @@ from ..errors import InputError
 
 
 def add_model_args(p, spacing_default: float = 0.5) -> None:
-    from ..dynamics.models import MODELS
+    from ..dynamics.models import model_names
 
     p.add_argument("--valve", default=None, metavar="NAME",
                    help="valvetrain of the config (valvetrains.<NAME>; default: the only one of the file, "
                         "else exhaust)")
-    p.add_argument("--model", default="1dof", choices=MODELS, help="dynamic model (default 1dof)")
+    p.add_argument("--model", default="1dof", choices=model_names(), help="dynamic model (default 1dof)")
     p.add_argument("--spacing-deg", type=float, default=spacing_default, metavar="DEG",
                    help=f"output cam-angle spacing [cam deg] (default {spacing_default})")
 

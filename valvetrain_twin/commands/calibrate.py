@@ -10,7 +10,7 @@ from pathlib import Path
 
 def register(sub) -> argparse.ArgumentParser:
     from ..cli import add_config_args
-    from ..dynamics.models import MODELS
+    from ..dynamics.models import model_names
 
     p = sub.add_parser("calibrate", help="fit config parameters to a measured (bench) bag",
                        description="Fit the YAML paths of --fit (damping, stiffnesses, lash, masses, spring "
@@ -24,7 +24,7 @@ def register(sub) -> argparse.ArgumentParser:
                    help="dotted YAML paths of the parameters, e.g. valvetrains.exhaust.train.damping_n_s_per_m")
     p.add_argument("--channels", metavar="NAME[,NAME...]", help="measured channels to fit (default: every measured "
                                                                 "one of lift, velocity, acceleration, forces)")
-    p.add_argument("--model", choices=MODELS, help="dynamics model (default: the bag's, else 1dof)")
+    p.add_argument("--model", choices=model_names(), help="dynamics model (default: the bag's, else 1dof)")
     p.add_argument("--skip-cycles", type=int, default=1, metavar="N", help="cycles left out at the start (default 1)")
     p.add_argument("--max-runs", type=int, default=60, metavar="N", help="residual evaluations per fit stage, finite-difference Jacobian runs not counted (default 60)")
     p.add_argument("--out", metavar="FILE", help="calibrated config to write (default: <CONFIG>_calibrated.yaml)")

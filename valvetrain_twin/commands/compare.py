@@ -8,7 +8,7 @@ import argparse
 
 def register(sub) -> argparse.ArgumentParser:
     from ..cli import add_config_args
-    from ..dynamics.models import MODELS
+    from ..dynamics.models import model_names
 
     p = sub.add_parser("compare", help="model against a measured (bench) bag: error per channel, phase, float onset",
                        description="Run the model of --config on the bag's own speed trace (as `analyze --model`) "
@@ -17,7 +17,7 @@ def register(sub) -> argparse.ArgumentParser:
                                    "onset speed measured vs predicted. The first --skip-cycles cycles (model "
                                    "start-up) are left out. Method: docs/bench_data.md.")
     p.add_argument("bag", metavar="BAG", help="bag of `valvetrain-twin import` (or any bag of the twin's topics)")
-    p.add_argument("--model", choices=MODELS, help="dynamics model (default: the bag's, else 1dof)")
+    p.add_argument("--model", choices=model_names(), help="dynamics model (default: the bag's, else 1dof)")
     p.add_argument("--skip-cycles", type=int, default=1, metavar="N", help="cycles left out at the start (default 1)")
     p.add_argument("--float-tol-mm", type=float, default=0.02, metavar="MM",
                    help="measured float: lift above the model's cam lift by more than this on 3 consecutive "

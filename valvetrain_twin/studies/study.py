@@ -171,11 +171,12 @@ def parse_study(data: Mapping, path: Path | None = None) -> Study:
         base = load_yaml(cfg_path)
     except ConfigError as exc:
         raise err(f"config: {exc}", key="config") from None
-    from ..dynamics import MODELS, load_valvetrain
+    from ..dynamics import load_valvetrain
+    from ..dynamics.models import model_names
 
     try:
         valve = _pick_valve(base, data.get("valve"))
-        model = check_choice(data.get("model", "1dof"), "model", MODELS)
+        model = check_choice(data.get("model", "1dof"), "model", model_names())
         vt = load_valvetrain(base, valve)
     except TwinError as exc:
         raise err(str(exc), "the base design must load: fix the base config or the study's valve/model") from None
