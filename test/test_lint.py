@@ -2,24 +2,18 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
+from _tools import REPO, require_tool, run_tool
 
 
 def _ruff(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-m", "ruff", *args], capture_output=True, text=True, timeout=120,
-                          cwd=str(cwd))
+    return run_tool("ruff", *args, cwd=cwd, timeout=120)
 
 
 @pytest.fixture(scope="module")
 def have_ruff():
-    if _ruff("--version").returncode != 0:
-        pytest.skip("ruff is not installed: pip install -c constraints.txt -e '.[ros,test]'")
+    require_tool("ruff")
 
 
 def test_ruff_passes(have_ruff):

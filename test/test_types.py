@@ -4,25 +4,21 @@ monitor, analysis."""
 from __future__ import annotations
 
 import configparser
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
+from _tools import REPO, require_tool, run_tool
+
 CORE = ("cam", "dynamics", "monitor", "analysis")
 
 
-def _mypy(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-m", "mypy", *args], capture_output=True, text=True, timeout=300,
-                          cwd=str(cwd))
+def _mypy(*args):
+    return run_tool("mypy", *args)
 
 
 @pytest.fixture(scope="module")
 def have_mypy():
-    if _mypy("--version").returncode != 0:
-        pytest.skip("mypy is not installed: pip install -c constraints.txt -e '.[ros,test]'")
+    require_tool("mypy")
 
 
 @pytest.mark.slow   # ~15 s of CPU with a cold cache (.mypy_cache), 2-5 s warm
