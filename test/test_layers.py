@@ -1,6 +1,6 @@
 """The layers of valvetrain_twin hold: the ROS-free part imports no ROS, imports go one way, no cycles.
 
-Layer order (docs/architecture.md once written; issue 12 "Layers that do not hold")::
+Layer order (docs/architecture.md; issue 12 "Layers that do not hold")::
 
     shared     errors, units  <-  config, contract  <-  schema          (used by every layer)
     core       cam -> dynamics -> monitor -> analysis      studies (cam, dynamics)

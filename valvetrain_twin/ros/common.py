@@ -22,7 +22,7 @@ Stable API (monitor_node and recorder_node use it; keep these signatures):
 
 Why these executors: measured on rclpy 9.1.2 between two processes, the SingleThreadedExecutor
 delivers at most ~3-4k messages/s, the MultiThreadedExecutor loses messages even at 1 kHz, the
-EventsExecutor delivers 10 kHz reliable (``/work/shared/DESIGN.md``).
+EventsExecutor delivers 10 kHz reliable (docs/architecture.md, "Executors").
 """
 
 from __future__ import annotations
