@@ -76,12 +76,12 @@ ALLOWED: dict[str, set[str]] = {
 }
 ROS_PACKAGES = {"ros"}   # import rclpy at module level; everything else must import without it
 
-#: module-level import cycles inside one package, known and left for later steps of issue 12 (dynamics: through
-#: the package __init__'s re-exports; studies: lazy imports between study, evaluate, optimize and designs).
-#: A new cycle fails test_no_new_module_cycles; remove an entry when its cycle is gone.
+#: module-level import cycles inside one package, known and left for later (dynamics: integrator imports
+#: warmup's cache-dir set-up before numba, and warm_up() builds a Stepper when called; studies: lazy imports
+#: between study, evaluate, optimize and designs). A new cycle fails test_no_new_module_cycles; remove an
+#: entry when its cycle is gone. (The dynamics package __init__ is out of it since its kernels load lazily.)
 KNOWN_MODULE_CYCLES: list[set[str]] = [
-    {"valvetrain_twin.dynamics", "valvetrain_twin.dynamics.batch", "valvetrain_twin.dynamics.integrator",
-     "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},
+    {"valvetrain_twin.dynamics.integrator", "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},
     {"valvetrain_twin.studies.designs", "valvetrain_twin.studies.evaluate", "valvetrain_twin.studies.optimize",
      "valvetrain_twin.studies.study"},
 ]

@@ -129,7 +129,8 @@ def warm_up(models=("1dof",), valvetrain=None, config=None, overrides=(), valve:
     kernels compiled in this call (numba cache misses) and loaded from the cache (cache hits).
     """
     t0 = time.perf_counter()
-    from . import Stepper, load_valvetrain
+    from .params import load_valvetrain
+    from .stepper import Stepper
 
     if valvetrain is None:
         from ..config import load_config

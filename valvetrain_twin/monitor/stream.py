@@ -320,6 +320,24 @@ class StreamMonitor:
         Om, src = self.omega_source()
         return w, Om, src, (Om / w if (Om > 0 and w > 0) else math.nan)
 
+    def _speed_values(self, w: float, Om: float, src: str, ratio: float) -> tuple[dict[str, str], str]:
+        """The status key-values of the speeds (ω, Ω, surge, Ω/ω, δ_d) and the δ_d note ('' when none)."""
+        cfg = self.config
+        dd = delta_d(w, Om)
+        vals = {"engine speed [rpm]": fmt_value(cam_rad_s_to_engine_rpm(w), "{:.1f}"),
+                "cam speed [rad/s]": fmt_value(w, "{:.2f}"),
+                "Omega [rad/s]": fmt_value(Om, "{:.1f}") + f" ({src})",
+                "f_n [Hz]": fmt_value(Om / TWO_PI if math.isfinite(Om) else math.nan, "{:.1f}"),
+                "surge [Hz]": fmt_value(self.surge_hz, "{:.1f}"),
+                "Omega/omega": fmt_value(ratio, "{:.2f}") + f" (min {cfg.omega_ratio_min:g})",
+                "delta_d = (omega/Omega)^2": fmt_value(dd, "{:.3e}") + f" (note above {cfg.delta_d_limit:g})"}
+        note = (f"note: delta_d = {dd:.2e} above {cfg.delta_d_limit:g} (cam law adequacy, not an alarm)"
+                if math.isfinite(dd) and dd > cfg.delta_d_limit else "")
+        vals["note"] = note[len("note: "):] if note else "none"
+        if self.cycles.run_estimator:
+            vals["Omega estimate [rad/s]"] = fmt_value(self.cycles.omega_estimate, "{:.1f}")
+        return vals, note
+
     def status(self, now: float | None = None) -> Status:
         """Current verdict. ``now``: wall-clock time (defaults to ``clock()``) for the STALE check.
 
@@ -329,21 +347,8 @@ class StreamMonitor:
         message), never a level of its own.
         """
         cfg = self.config
-        vals: dict[str, str] = {}
         w, Om, src, ratio = self._speed_ratio()
-        dd = delta_d(w, Om)
-        vals["engine speed [rpm]"] = fmt_value(cam_rad_s_to_engine_rpm(w), "{:.1f}")
-        vals["cam speed [rad/s]"] = fmt_value(w, "{:.2f}")
-        vals["Omega [rad/s]"] = fmt_value(Om, "{:.1f}") + f" ({src})"
-        vals["f_n [Hz]"] = fmt_value(Om / TWO_PI if math.isfinite(Om) else math.nan, "{:.1f}")
-        vals["surge [Hz]"] = fmt_value(self.surge_hz, "{:.1f}")
-        vals["Omega/omega"] = fmt_value(ratio, "{:.2f}") + f" (min {cfg.omega_ratio_min:g})"
-        vals["delta_d = (omega/Omega)^2"] = fmt_value(dd, "{:.3e}") + f" (note above {cfg.delta_d_limit:g})"
-        note = (f"note: delta_d = {dd:.2e} above {cfg.delta_d_limit:g} (cam law adequacy, not an alarm)"
-                if math.isfinite(dd) and dd > cfg.delta_d_limit else "")
-        vals["note"] = note[len("note: "):] if note else "none"
-        if self.cycles.run_estimator:
-            vals["Omega estimate [rad/s]"] = fmt_value(self.cycles.omega_estimate, "{:.1f}")
+        vals, note = self._speed_values(w, Om, src, ratio)
         for k, n in self.counts.items():
             vals[f"{k} events"] = str(n)
         t_last = self._last.get("time", math.nan)
