@@ -229,9 +229,10 @@ def test_recorder_subscribes_with_its_own_depths_and_closes_with_its_counts(tmp_
     try:
         depth = {s.topic_name: s.qos_profile.depth for s in node._subs}
         rel = {s.topic_name: s.qos_profile.reliability.name for s in node._subs}
-        for t in TOPICS:
-            assert depth["/" + t.name] == RECORD_DEPTH[t.qos] >= QOS[t.qos][2], t.name
-            assert rel["/" + t.name] == QOS[t.qos][0].upper()   # same reliability as the publishers offer
+        for t in TOPICS:   # resolved in the root namespace (/diagnostics is absolute already)
+            name = "/" + t.name.lstrip("/")
+            assert depth[name] == RECORD_DEPTH[t.qos] >= QOS[t.qos][2], t.name
+            assert rel[name] == QOS[t.qos][0].upper()   # same reliability as the publishers offer
         assert RECORD_DEPTH["sensor"] >= 10 * 1000 and RECORD_DEPTH["samples"] >= 10 * 150   # ~10 s of the demo
         node.on_shutdown()
     finally:
@@ -239,4 +240,4 @@ def test_recorder_subscribes_with_its_own_depths_and_closes_with_its_counts(tmp_
         rclpy.shutdown(context=ctx)
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     stats = json.loads(meta["custom_data"]["recorder_stats"])
-    assert stats["received"] == {"/" + t.name: 0 for t in TOPICS} and stats["drained_at_stop"] == 0
+    assert stats["received"] == {"/" + t.name.lstrip("/"): 0 for t in TOPICS} and stats["drained_at_stop"] == 0
