@@ -144,12 +144,15 @@ def cycles_figure(a: Analysis):
     return fig
 
 
-def plot_cycles(a: Analysis, path: Path) -> Path:
-    plt = _mpl()
-    fig = cycles_figure(a)
+def _save(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (PNG, 90 dpi) and close it."""
     fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _mpl().close(fig)
     return path
+
+
+def plot_cycles(a: Analysis, path: Path) -> Path:
+    return _save(cycles_figure(a), path)
 
 
 def plot_peaks(a: Analysis, path: Path) -> Path:
@@ -181,9 +184,7 @@ def plot_peaks(a: Analysis, path: Path) -> Path:
     fig.suptitle("peaks per cycle against speed (x: cycles with contact lost"
                  + (f"; separation ~{sep['separation_speed_rpm']:.0f} rpm" if sep.get("separation_speed_rpm") else "") + ")")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def harmonics_figure(a: Analysis):
@@ -232,11 +233,7 @@ def harmonics_figure(a: Analysis):
 
 
 def plot_harmonics(a: Analysis, path: Path) -> Path:
-    plt = _mpl()
-    fig = harmonics_figure(a)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(harmonics_figure(a), path)
 
 
 def write_report(a: Analysis, out: Path, plots: bool = True, rrd: bool = True, config=None,
