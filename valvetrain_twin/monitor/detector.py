@@ -35,8 +35,12 @@ from ..errors import InputError
 from .config import MonitorConfig
 from .events import Event
 
-#: verdict levels of a detector, least severe first (the monitor adds STALE)
-DETECTOR_LEVELS = ("OK", "WARN", "ERROR")
+#: Segment field -> the channel of a sample block it is read from (valvetrain_twin.contract.CHANNELS)
+SEGMENT_CHANNELS = {
+    "time": "time", "theta": "cam_angle", "omega": "cam_speed", "lift": "valve_lift",
+    "velocity": "valve_velocity", "acceleration": "valve_acceleration", "kinematic": "kinematic_lift",
+    "force": "contact_force", "seated": "seated",
+}
 
 
 @dataclass
@@ -56,8 +60,7 @@ class Segment:
     seated: np.ndarray
     present: frozenset[str] = frozenset()
 
-    COLUMNS: ClassVar[tuple[str, ...]] = ("time", "theta", "omega", "lift", "velocity", "acceleration",
-                                          "kinematic", "force", "seated")
+    COLUMNS: ClassVar[tuple[str, ...]] = tuple(SEGMENT_CHANNELS)
 
     def __len__(self) -> int:
         return len(self.theta)

@@ -22,20 +22,12 @@ from ..contract import CHANNELS, parse_channel_label
 from ..errors import InputError
 from ..units import cam_rad_s_to_engine_rpm
 from .config import MonitorConfig
-from .detector import Detector, Segment, build_detectors, fmt_value
+from .detector import SEGMENT_CHANNELS, Detector, Segment, build_detectors, fmt_value
 from .detectors import BounceDetector, FloatDetector
 from .events import Event, TWO_PI
 from .resonance import CycleTracker, delta_d
 
 LEVELS = ("OK", "WARN", "ERROR", "STALE")
-
-#: Segment field -> channel name in a sample block
-_COLUMNS = {
-    "time": "time", "theta": "cam_angle", "omega": "cam_speed", "lift": "valve_lift",
-    "velocity": "valve_velocity", "acceleration": "valve_acceleration", "kinematic": "kinematic_lift",
-    "force": "contact_force", "seated": "seated",
-}
-
 
 @dataclass
 class Status:
@@ -52,10 +44,7 @@ class Status:
 def _names(channels: Any) -> tuple[str, ...]:
     if isinstance(channels, str):
         return tuple(n for n, _ in parse_channel_label(channels))
-    out = []
-    for c in channels:
-        out.append(c[0] if isinstance(c, (tuple, list)) else str(c))
-    return tuple(out)
+    return tuple(c[0] if isinstance(c, (tuple, list)) else str(c) for c in channels)
 
 
 class StreamMonitor:
@@ -199,7 +188,7 @@ class StreamMonitor:
         m = self._colmap_cache.get(names)
         if m is None:
             idx = {n: i for i, n in enumerate(names)}
-            m = {f: idx.get(ch) for f, ch in _COLUMNS.items()}
+            m = {f: idx.get(ch) for f, ch in SEGMENT_CHANNELS.items()}
             if m["theta"] is None:
                 raise InputError("sample block has no 'cam_angle' channel",
                                  f"channels given: {', '.join(names) or '(none)'}")
