@@ -95,12 +95,13 @@ def _declared_defaults(path: Path) -> dict:
 
 
 def test_sim_node_yaml_and_twin_yaml_agree_with_the_node():
-    pytest.importorskip("rclpy")
-    import valvetrain_twin.ros.sim_node as sim_src   # the named constants among the defaults
+    from valvetrain_twin import live_sim
+
     declared = _declared_defaults(REPO / "valvetrain_twin/ros/sim_node.py")
+    names = {"TRACK_TAU_S": live_sim.TRACK_TAU_S}     # the named constants among the defaults (ROS-free)
     for k, v in list(declared.items()):
         if isinstance(v, ast.AST):
-            declared[k] = eval(compile(ast.Expression(v), "sim_node", "eval"), vars(sim_src))
+            declared[k] = eval(compile(ast.Expression(v), "sim_node", "eval"), dict(names))
     filed = _ros_params("sim_node.yaml", "sim_node")
     bad = {k: (v, declared.get(k)) for k, v in filed.items() if not _same(v, declared.get(k))}
     assert not bad, f"config/sim_node.yaml differs from sim_node's declared defaults: {bad}"
