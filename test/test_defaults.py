@@ -97,8 +97,14 @@ def _declared_defaults(path: Path) -> dict:
 def test_sim_node_yaml_and_twin_yaml_agree_with_the_node():
     from valvetrain_twin import live_sim
 
-    declared = _declared_defaults(REPO / "valvetrain_twin/ros/sim_node.py")
-    names = {"TRACK_TAU_S": live_sim.TRACK_TAU_S}     # the named constants among the defaults (ROS-free)
+    src = REPO / "valvetrain_twin/ros/sim_node.py"
+    declared = _declared_defaults(src)
+    # the names among the defaults: a ROS-free constant, and SimNode's own keyword defaults (standalone)
+    names = {"TRACK_TAU_S": live_sim.TRACK_TAU_S, "int": int, "float": float}
+    init = next(n for n in ast.walk(ast.parse(src.read_text()))
+                if isinstance(n, ast.FunctionDef) and n.name == "__init__")
+    args = init.args.args[len(init.args.args) - len(init.args.defaults):]
+    names.update({a.arg: ast.literal_eval(d) for a, d in zip(args, init.args.defaults)})
     for k, v in list(declared.items()):
         if isinstance(v, ast.AST):
             declared[k] = eval(compile(ast.Expression(v), "sim_node", "eval"), dict(names))
