@@ -1,12 +1,12 @@
 """The layers of valvetrain_twin hold: the ROS-free part imports no ROS, imports go one way, no cycles.
 
-Layer order (docs/architecture.md once written; issue 12 "Layers that do not hold")::
+Layer order (docs/architecture.md; issue 12 "Layers that do not hold")::
 
     shared     errors, units  <-  config, contract  <-  schema          (used by every layer)
     core       cam -> dynamics -> monitor -> analysis      studies (cam, dynamics)   camshaft (cam, dynamics)
     storage    record (bags; rerun_log, the Rerun view, still lives here and reads cam/monitor)
     bench      bench data: import / compare / calibrate (reads files, writes bags, runs model + analysis)
-    edge cores crank_profile, crank_input, live_sim, startup, vt_params, sim_config (ROS-free parts of nodes)
+    edge cores crank_params, crank_profile, crank_input, live_sim, startup, vt_params, sim_config (ROS-free parts of nodes)
     ROS        ros/ (the nodes; the only package that imports rclpy / *_msgs at module level)
     apps       demo (an rclpy client, lazily), demo_hooks (its recorder/Rerun plug-in)
     CLI        commands/ -> cli
@@ -31,7 +31,7 @@ PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
 
 SHARED = {"errors", "config", "units", "contract", "schema"}
 CORE = {"cam", "dynamics", "monitor", "analysis", "studies", "camshaft"}
-EDGE_CORES = {"crank_profile", "crank_input", "live_sim", "startup", "vt_params", "sim_config"}
+EDGE_CORES = {"crank_params", "crank_profile", "crank_input", "live_sim", "startup", "vt_params", "sim_config"}
 BELOW_ROS = SHARED | CORE | EDGE_CORES | {"record", "bench"}
 
 # what each package may import (besides itself). DESIGN: the shared modules form their own small order
@@ -58,7 +58,8 @@ ALLOWED: dict[str, set[str]] = {
     # bench data: reads files, writes bags (record), runs the model and the analysis
     "bench": SHARED | {"cam", "dynamics", "monitor", "analysis", "record"},
     # ROS-free pieces of the nodes
-    "crank_profile": SHARED,
+    "crank_params": SHARED,
+    "crank_profile": SHARED | {"crank_params"},
     "crank_input": SHARED,
     "live_sim": SHARED | {"crank_input", "dynamics"},
     "startup": SHARED,
@@ -77,12 +78,12 @@ ALLOWED: dict[str, set[str]] = {
 }
 ROS_PACKAGES = {"ros"}   # import rclpy at module level; everything else must import without it
 
-#: module-level import cycles inside one package, known and left for later steps of issue 12 (dynamics: through
-#: the package __init__'s re-exports; studies: lazy imports between study, evaluate, optimize and designs).
-#: A new cycle fails test_no_new_module_cycles; remove an entry when its cycle is gone.
+#: module-level import cycles inside one package, known and left for later (dynamics: integrator imports
+#: warmup's cache-dir set-up before numba, and warm_up() builds a Stepper when called; studies: lazy imports
+#: between study, evaluate, optimize and designs). A new cycle fails test_no_new_module_cycles; remove an
+#: entry when its cycle is gone. (The dynamics package __init__ is out of it since its kernels load lazily.)
 KNOWN_MODULE_CYCLES: list[set[str]] = [
-    {"valvetrain_twin.dynamics", "valvetrain_twin.dynamics.batch", "valvetrain_twin.dynamics.integrator",
-     "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},
+    {"valvetrain_twin.dynamics.integrator", "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},
     {"valvetrain_twin.studies.designs", "valvetrain_twin.studies.evaluate", "valvetrain_twin.studies.optimize",
      "valvetrain_twin.studies.study"},
 ]

@@ -15,10 +15,16 @@ import json
 import math
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ..monitor.events import EVENT_TYPES
 from .bag_analysis import Analysis, summary_text
+
+#: shading colour of an event kind in cycles.png (a kind without one: SHADE_OTHER)
+SHADE_COLORS = {"float": "red", "bounce": "orange"}
+SHADE_OTHER = "purple"
 
 
 
@@ -82,6 +88,7 @@ def cycles_figure(a: Analysis):
     cam ranges with float / bounce events shaded once (the union of their ranges)."""
     plt = _mpl()
     c = a.cycles
+    assert c is not None, "cycles_figure: the analysis has no cycles (callers check a.cycles)"
     deg = np.degrees(c.angle)
     rows = [("valve_lift", 1e3, "valve lift [mm]"), ("valve_velocity", 1.0, "valve velocity [m/s]"),
             ("valve_acceleration", 1.0, "valve acceleration [m/s²]"), ("contact_force", 1.0, "contact force [N]")]
@@ -94,8 +101,9 @@ def cycles_figure(a: Analysis):
     cmap = plt.get_cmap("viridis")
     fig, axes = plt.subplots(len(rows), 1, figsize=(10, 11), sharex=True)
     evs = a.summary.get("events", [])
+    # the cam ranges of the events that stand for an ERROR (their type's severity: float, bounce, ...)
     spans = {k: _spans([(e["cam_start_deg"], e["cam_end_deg"]) for e in evs if e["kind"] == k])
-             for k in ("float", "bounce")}
+             for k, cls in EVENT_TYPES.items() if cls.severity == "ERROR"}
     for ax, (name, scale, label) in zip(axes, rows):
         arr = c.data[name] * scale
         with warnings.catch_warnings():  # all-NaN bins of a short recording
@@ -114,9 +122,9 @@ def cycles_figure(a: Analysis):
             ax.plot(deg, kin, color="C3", lw=1.2, ls="--", label="kinematic lift (cam law)")
         if name == "contact_force":
             ax.axhline(0.0, color="0.3", lw=0.6, gid="reference")
-        for kind, col in (("float", "red"), ("bounce", "orange")):
-            for k, (s0, s1) in enumerate(spans[kind]):
-                ax.axvspan(s0, s1, color=col, alpha=0.12, lw=0,
+        for kind, kind_spans in spans.items():
+            for k, (s0, s1) in enumerate(kind_spans):
+                ax.axvspan(s0, s1, color=SHADE_COLORS.get(kind, SHADE_OTHER), alpha=0.12, lw=0,
                            label=f"{kind} events (cam range)" if k == 0 else "_nolegend_")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -125,7 +133,7 @@ def cycles_figure(a: Analysis):
     with warnings.catch_warnings():  # the x range: the valve event (lift above 1 % of its peak) ± 25°
         warnings.simplefilter("ignore", RuntimeWarning)
         top = np.nanmax(c.data["valve_lift"], axis=0)
-    open_ = np.flatnonzero(np.isfinite(top) & (top > 0.01 * np.nanmax(top))) if np.isfinite(top).any() else []
+    open_: Any = np.flatnonzero(np.isfinite(top) & (top > 0.01 * np.nanmax(top))) if np.isfinite(top).any() else []
     if len(open_) and open_[-1] - open_[0] < 0.8 * deg.size:
         axes[-1].set_xlim(max(0.0, deg[open_[0]] - 25.0), min(360.0, deg[open_[-1]] + 25.0))
     else:
@@ -136,12 +144,15 @@ def cycles_figure(a: Analysis):
     return fig
 
 
-def plot_cycles(a: Analysis, path: Path) -> Path:
-    plt = _mpl()
-    fig = cycles_figure(a)
+def _save(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (PNG, 90 dpi) and close it."""
     fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _mpl().close(fig)
     return path
+
+
+def plot_cycles(a: Analysis, path: Path) -> Path:
+    return _save(cycles_figure(a), path)
 
 
 def plot_peaks(a: Analysis, path: Path) -> Path:
@@ -173,9 +184,7 @@ def plot_peaks(a: Analysis, path: Path) -> Path:
     fig.suptitle("peaks per cycle against speed (x: cycles with contact lost"
                  + (f"; separation ~{sep['separation_speed_rpm']:.0f} rpm" if sep.get("separation_speed_rpm") else "") + ")")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def harmonics_figure(a: Analysis):
@@ -224,11 +233,7 @@ def harmonics_figure(a: Analysis):
 
 
 def plot_harmonics(a: Analysis, path: Path) -> Path:
-    plt = _mpl()
-    fig = harmonics_figure(a)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(harmonics_figure(a), path)
 
 
 def write_report(a: Analysis, out: Path, plots: bool = True, rrd: bool = True, config=None,

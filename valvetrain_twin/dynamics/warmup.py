@@ -78,7 +78,7 @@ def ensure_cache_dir(environ=None) -> str | None:
             env["NUMBA_CACHE_DIR"] = str(cand)
             cfg = sys.modules.get("numba.core.config")
             if cfg is not None and env is os.environ:  # numba already imported: its config too
-                cfg.CACHE_DIR = str(cand)
+                setattr(cfg, "CACHE_DIR", str(cand))
             return str(cand)
     return None  # nothing writable: numba's own fallbacks decide (and name the problem)
 
@@ -129,7 +129,8 @@ def warm_up(models=("1dof",), valvetrain=None, config=None, overrides=(), valve:
     kernels compiled in this call (numba cache misses) and loaded from the cache (cache hits).
     """
     t0 = time.perf_counter()
-    from . import Stepper, load_valvetrain
+    from .params import load_valvetrain
+    from .stepper import Stepper
 
     if valvetrain is None:
         from ..config import load_config

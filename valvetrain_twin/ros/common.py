@@ -22,7 +22,7 @@ Stable API (monitor_node and recorder_node use it; keep these signatures):
 
 Why these executors: measured on rclpy 9.1.2 between two processes, the SingleThreadedExecutor
 delivers at most ~3-4k messages/s, the MultiThreadedExecutor loses messages even at 1 kHz, the
-EventsExecutor delivers 10 kHz reliable (``/work/shared/DESIGN.md``).
+EventsExecutor delivers 10 kHz reliable (docs/architecture.md, "Executors").
 """
 
 from __future__ import annotations
@@ -203,6 +203,13 @@ def declare(node, name: str, default: Any, description: str, lo: float | None = 
     except InvalidParameterTypeException as exc:
         raise ConfigError(f"{node.get_name()} parameter {name}: {str(exc).removesuffix(f': {name}')}",
                           f"write it like the default {default!r}; doubles as 1.0", path=name) from None
+
+
+def declare_all(node, params, read_only: bool = False) -> dict[str, Any]:
+    """Declare every :class:`~valvetrain_twin.schema.NodeParam` of ``params`` (a node's parameter table,
+    its one source of defaults, ranges and descriptions) with :func:`declare`; returns {name: value}."""
+    return {k: declare(node, k, p.default, p.description, lo=p.lo, hi=p.hi, read_only=read_only,
+                       array_type=p.array_type, constraints=p.constraints) for k, p in params.items()}
 
 
 def _declare(node, name, default, description, lo, hi, read_only, array_type, constraints):
