@@ -40,13 +40,14 @@ RECONF = ("config_file", "valve", "model", "spacing_deg", "set")
 class Proposal:
     """An accepted change, to :meth:`SimConfig.commit`: the valvetrain it gives, its config path,
     the node parameters and explicit typed values after it, and the typed leaves when the section
-    was read anew (None: the same leaves)."""
+    was read anew (None: the same leaves), and its derived quantities when computed with the check."""
 
     valvetrain: Any
     path: Any
     cfg: dict
     typed: dict
     leaves: list | None
+    derived: dict | None = None     # its derived quantities, when the check computed them (sim_node)
 
 
 class SimConfig:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
@@ -100,6 +101,9 @@ class MonitorNode(Node):
         if self.crank_status:
             self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
             self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"))
+        self._derived_gen = 0
+        self._cam_result = None
+        self._cam_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="monitor-cam-orders")
         self.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -247,15 +251,33 @@ class MonitorNode(Node):
             self._warn_once("derived", f"valvetrain/derived ignored: {exc}")
             return
         self.mon.set_derived(d)
+        Om, src = self.mon.omega_source()
+        self.get_logger().info(f"derived quantities received: Omega = {Om:.1f} rad/s ({src}), surge = "
+                               f"{self.mon.cycles.surge_rad_s / (2 * math.pi):.1f} Hz; loading the cam spectrum")
+        self._publish_params()
+        # the cam spectrum loads the config the message names (up to 1 MiB of YAML: seconds): in a worker
+        # thread, so that the blocks keep being monitored; the newest message's result is taken in _tick
+        self._derived_gen += 1
+        self._cam_pool.submit(self._load_cam_orders, d, self._derived_gen)
+
+    def _load_cam_orders(self, d: dict, gen: int) -> None:
+        """Worker thread: the cam-order amplitudes of a derived message (changes nothing but a slot)."""
         from ..monitor import cam_orders_from_derived
 
-        amps, source = cam_orders_from_derived(d, roots=self.config_roots)
+        if gen != self._derived_gen:
+            return          # a newer message came meanwhile
+        self._cam_result = (gen, *cam_orders_from_derived(d, roots=self.config_roots))
+
+    def _take_cam_orders(self) -> None:
+        """On the executor: swap in the cam orders the worker loaded, when they belong to the newest message."""
+        res, self._cam_result = self._cam_result, None
+        if res is None or res[0] != self._derived_gen:
+            return
+        _, amps, source = res
         self.mon.set_cam_orders(amps, source)
         if amps is None:
             self._warn_once("cam_orders", f"resonance orders not weighed by the cam spectrum: {source}")
-        Om, src = self.mon.omega_source()
-        self.get_logger().info(f"derived quantities received: Omega = {Om:.1f} rad/s ({src}), surge = "
-                               f"{self.mon.cycles.surge_rad_s / (2 * math.pi):.1f} Hz, cam orders: {source}")
+        self.get_logger().info(f"cam orders: {source}")
         self._publish_params()
 
     def _log_event(self, ev) -> None:
@@ -308,8 +330,13 @@ class MonitorNode(Node):
         self.get_logger().info("parameters applied from the next block: " +
                                ", ".join(f"{p.name}={p.value}" for p in params))
 
+    def on_shutdown(self) -> None:
+        self._cam_pool.shutdown(wait=False, cancel_futures=True)
+
     # ------------------------------------------------------------------ diagnostics
     def _tick(self) -> None:
+        if self._cam_result is not None:
+            self._take_cam_orders()
         if self._unlogged and time.monotonic() - self._log_window >= 1.0:
             self._flush_unlogged()
             self._log_window, self._logged_in_window = time.monotonic(), 0

@@ -74,6 +74,7 @@ from ..units import DEG, RPM
 from .. import vt_params
 from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, run_node, sec_to_stamp, \
     stamp_to_sec
+from .param_service import OffExecutorParameterService
 
 SPACING_DEG = SPACING_RANGE_DEG   # the Stepper's output spacing range [cam deg]
 _I = CHANNEL_INDEX
@@ -97,7 +98,11 @@ class SimNode(Node):
     _vt_over = property(lambda self: self.conf.typed)
 
     def __init__(self, **kwargs):
+        kwargs.setdefault("start_parameter_services", False)   # OffExecutorParameterService below
         super().__init__("sim_node", **kwargs)
+        #: incremented whenever a change of the configuration is applied (the off-executor check's guard)
+        self.param_generation = 0
+        self._prepared: tuple | None = None     # (params list, Proposal or None) checked off the executor
         cfg = {
             "config_file": declare(self, "config_file", "", "dynamics YAML ('' = shipped config/dmu_engine.yaml)"),
             "valve": declare(self, "valve", "exhaust", "valve (valvetrains.<valve> in the YAML)"),
@@ -182,6 +187,11 @@ class SimNode(Node):
         self._restarted = False
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        timeout = declare(self, "validation_timeout_s", 30.0, "a SetParameters call whose check (loading the "
+                          "valvetrain) takes longer than this is refused [s wall]; the check runs off the executor",
+                          lo=0.1, hi=600.0, read_only=True)
+        self._param_service = OffExecutorParameterService(self, self._prepare_change, self._needs_check,
+                                                          timeout_s=timeout)
 
         self.batch = BlockBatcher(self.block_min, self.block_max, self.block_delay)
         self._msg = Float64MultiArray()
@@ -268,10 +278,35 @@ class SimNode(Node):
             finally:
                 self._internal = False
 
+    def _needs_check(self, params) -> bool:
+        """A change that loads a valvetrain (checked off the executor by the parameter service)."""
+        return any(p.name in RECONF or p.name in self._vt_leaves for p in params)
+
+    def _prepare_change(self, params):
+        """The check of a SetParameters call, in the parameter service's worker thread (it changes
+        nothing): the Proposal (with its derived quantities) or None; TwinError refuses."""
+        changes = {p.name: p.value for p in params if p.name in RECONF}
+        typed = {p.name: p.value for p in params if p.name in self._vt_leaves}
+        prop = self.conf.propose(changes, typed)
+        if prop is not None:
+            prop.derived = _derived_of(prop.valvetrain)
+        return prop
+
+    def take_prepared(self, params, prop) -> None:
+        """The parameter service hands over the result of :meth:`_prepare_change` for ``params``
+        (None: clears it) just before it sets them; :meth:`_validate` then only swaps it in."""
+        self._prepared = None if prop is None else (params, prop)
+
     def _validate(self, params) -> SetParametersResult:
         """A parameter change is checked by SimConfig (the valvetrain it gives is loaded); refused with
-        the loader's one-line reason, or kept to be applied by :meth:`_apply`."""
+        the loader's one-line reason, or kept to be applied by :meth:`_apply`. A SetParameters call over
+        DDS was checked already in the parameter service's worker (:meth:`_prepare_change`): its
+        result is taken as it is, the executor is not held."""
         if self._internal:
+            return SetParametersResult(successful=True)
+        if self._prepared is not None and self._prepared[0] is params:
+            if self._prepared[1] is not None:
+                self._pending_vt = self._prepared[1]
             return SetParametersResult(successful=True)
         changes = {p.name: p.value for p in params if p.name in RECONF}
         typed = {p.name: p.value for p in params if p.name in self._vt_leaves}
@@ -299,7 +334,8 @@ class SimNode(Node):
             self.get_logger().error(f"parameter change not applied: {exc}")
             return
         self.conf.commit(prop)
-        self._derived_cache = None
+        self.param_generation += 1
+        self._derived_cache = getattr(prop, "derived", None)
         if prop.leaves is not None:
             self._sync_leaves(prop.leaves)
         typed = ", ".join(f"{p.name.rsplit('.', 1)[-1]} = {p.value:g}" for p in params if p.name in self._vt_leaves)
@@ -408,12 +444,7 @@ class SimNode(Node):
         """Derived quantities of the valvetrain in force (the stepper's own ``derived`` follows only at
         its next step after a change)."""
         if self._derived_cache is None:
-            try:
-                from ..dynamics.derived import derived_quantities
-
-                self._derived_cache = derived_quantities(self._vt)
-            except Exception:  # noqa: BLE001 - fall back on the stepper's
-                self._derived_cache = dict(self.stepper.derived)
+            self._derived_cache = _derived_of(self._vt) or dict(self.stepper.derived)
         return self._derived_cache
 
     def _publish_derived(self) -> None:
@@ -449,10 +480,21 @@ class SimNode(Node):
         self.pub_diag.publish(arr)
 
     def on_shutdown(self) -> None:
+        self._param_service.destroy()
         self._flush()
         bad = ", ".join(f"{k} {v}" for k, v in self.guard.counts.items() if v) or "none"
         self.get_logger().info(f"stopping: {self.samples_published} samples in {self.blocks_published} blocks; "
                                f"input faults: {bad}")
+
+
+def _derived_of(vt) -> dict | None:
+    """Derived quantities of a valvetrain (None when they cannot be computed: the stepper's are used)."""
+    try:
+        from ..dynamics.derived import derived_quantities
+
+        return derived_quantities(vt)
+    except Exception:  # noqa: BLE001 - fall back on the stepper's
+        return None
 
 
 def main(args: list[str] | None = None) -> int:
