@@ -44,5 +44,26 @@
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <!-- Endpoint defaults, read because use_twin_dds_profile also sets RMW_FASTRTPS_USE_QOS_FROM_XML=1:
+         rmw_fastrtps's own defaults (synchronous publication, PREALLOCATED_WITH_REALLOC history memory,
+         no data sharing) except one: readers allocate a sample's payload when it arrives and free it
+         when it is taken (DYNAMIC). With PREALLOCATED_WITH_REALLOC a reader's payload pool keeps
+         every buffer at the largest size it ever held: monitor_node fed 20 blocks of 112 MB kept
+         2.2 GB after refusing them all; with DYNAMIC it is back at its start RSS (+1 MB,
+         test/test_message_memory.py). The ROS QoS of each topic (depth, reliability, durability)
+         is still the node's. -->
+    <data_writer profile_name="valvetrain_twin_writer" is_default_profile="true">
+      <qos>
+        <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+    </data_writer>
+    <data_reader profile_name="valvetrain_twin_reader" is_default_profile="true">
+      <qos>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+    </data_reader>
   </profiles>
 </dds>

@@ -4,7 +4,8 @@ Real processes over real DDS (``ros_env``): crank_publisher at 1500 rpm -> sim_n
 in this process. A SetParameters call names a 1 MiB config file (the shipped valvetrain padded
 with comment lines, valid; PyYAML needs seconds for it on this machine). The check runs in
 sim_node's parameter-service worker: the sample blocks keep coming while it runs (no gap in the
-sample stream's cam angle, no gap in their arrival longer than ``MAX_GAP_S``), and the reply is
+sample stream's cam angle, no gap in their arrival longer than ``MAX_GAP_S``, 100 ms, or on a
+machine noisier than that, twice the largest gap seen without a check), and the reply is
 the truthful result once the check is done (successful; the parameter then holds the new file and
 valvetrain/derived names it). A refusal of a large file (a negative overspeed at its end) comes back
 ``successful = false`` with the loader's reason, the old file kept, the stream likewise unbroken.
@@ -59,10 +60,25 @@ def _call_while_streaming(col, blocks, arrivals, params: dict, timeout: float = 
     return fut.result().results[0], t1 - t0, [t0, *during, t1], blocks[n0:]
 
 
-def _check_unbroken(times, blks, what: str):
+def _baseline_gap(col, arrivals, seconds: float) -> float:
+    """Largest gap between block arrivals over ``seconds`` with no check running (this machine's own
+    scheduling noise: the tests run niced beside other jobs)."""
+    n0 = len(arrivals)
+    t0 = time.monotonic()
+    col.spin(seconds)
+    return float(np.diff([t0, *arrivals[n0:], time.monotonic()]).max())
+
+
+def _check_unbroken(times, blks, what: str, baseline: float):
+    """No hole in the stream, and no gap longer than MAX_GAP_S, or (on a machine whose own noise is
+    larger) than twice the largest gap seen without a check."""
     gaps = np.diff(times)
+    k = int(np.argmax(gaps))
+    print(f"{what}: {len(blks)} blocks, largest gap {gaps[k] * 1e3:.0f} ms at {times[k] - times[0]:.2f} s of "
+          f"{times[-1] - times[0]:.2f} s (without a check: {baseline * 1e3:.0f} ms)")
     assert len(blks) > 20, f"{what}: only {len(blks)} blocks while the check ran"
-    assert gaps.max() < MAX_GAP_S, f"{what}: a gap of {gaps.max():.3f} s in the blocks while the check ran"
+    limit = max(MAX_GAP_S, 2.0 * baseline)
+    assert gaps.max() < limit, f"{what}: a gap of {gaps.max():.3f} s in the blocks while the check ran"
     th = np.concatenate([b[:, TH] for b in blks])
     np.testing.assert_allclose(np.diff(th), 0.5 * DEG, rtol=1e-6, err_msg=f"{what}: a hole in the stream")
 
@@ -93,15 +109,16 @@ def test_a_large_config_is_checked_off_the_executor_and_the_reply_is_truthful(ro
                                          "wait_for_subscribers": 1})
         assert col.spin(30, until=lambda: len(blocks) > 50), output(sim)
 
+        base = _baseline_gap(col, arrivals, 4.0)
         res, took, times, blks = _call_while_streaming(col, blocks, arrivals, {"config_file": str(bad)})
         assert not res.successful and "overspeed_rpm" in res.reason, res.reason
-        _check_unbroken(times, blks, "refused 1 MiB config")
+        _check_unbroken(times, blks, "refused 1 MiB config", base)
         assert get_params(col, "sim_node", ["config_file"])["config_file"] == ""   # the old value kept
 
         res, took, times, blks = _call_while_streaming(col, blocks, arrivals, {"config_file": str(good)})
         assert res.successful, res.reason
         assert took > 0.5, f"the 1 MiB config was checked in {took:.2f} s: the test does not load the executor"
-        _check_unbroken(times, blks, "accepted 1 MiB config")
+        _check_unbroken(times, blks, "accepted 1 MiB config", base)
         assert get_params(col, "sim_node", ["config_file"])["config_file"] == str(good)
         assert col.spin(10, until=lambda: any(d.get("config_file") == str(good) for _, d in derived))
         n0 = len(blocks)
@@ -112,6 +129,7 @@ def test_a_large_config_is_checked_off_the_executor_and_the_reply_is_truthful(ro
         col.close()
     log = output(sim)
     assert "Traceback" not in log
+    print(*[ln for ln in log.splitlines() if "on the executor" in ln], sep="\n")
     print(f"1 MiB config checked in {took:.2f} s; largest block gap meanwhile {np.diff(times).max() * 1e3:.0f} ms")
 
 

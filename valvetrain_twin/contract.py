@@ -175,3 +175,171 @@ def unpack_block(msg) -> tuple[np.ndarray, list[tuple[str, str]]]:
         raise InputError(f"sample block layout ({n} x {c}, {len(channels)} channel names) does not match "
                          f"its {data.size} values")
     return data[off:off + n * c].reshape(n, c).copy(), channels
+
+
+# ------------------------------------------------------------------------------------------------
+# Bounded decoders of the serialized (CDR) messages a node takes with ``raw=True`` (issue 11 §6)
+#
+# rclpy turns a message into Python objects before the callback runs: a 112 MB sample block became
+# an array.array, then a numpy copy, then the monitor's history, before any check could look at its
+# size (20 of them took monitor_node to 2.6 GB, and it kept 2.4 GB). The twin's nodes take their
+# inputs as the CDR bytes instead and read the sizes in the header first: a message over its limit
+# is refused before anything proportional to it is allocated; the data of an accepted one is read
+# in place (numpy views of the bytes, read-only).
+
+#: largest sample block a reader takes [samples]: 65,536 x 14 channels = 7.3 MB, and at most 16.8 MB with
+#: :data:`MAX_BLOCK_CHANNELS` (sim_node sends at most
+#: ``block_max_samples``, 16,384 by default; the shared-memory segment of the DDS profile is 8 MiB)
+MAX_BLOCK_SAMPLES = 65536
+#: most channels (columns) a block may carry: the contract has 14; a reader takes extra ones by name
+MAX_BLOCK_CHANNELS = 32
+#: largest JSON text a node reads from a ``std_msgs/String`` (``valvetrain/derived``) [bytes]: its
+#: overrides are at most 1,000 of 4,096 characters (``config.MAX_OVERRIDES``); a sim_node's is ~3 kB
+MAX_JSON_BYTES = 5 * 2 ** 20
+#: most joints a ``crank_angle`` JointState may name (the contract's has one: ``crankshaft``)
+MAX_JOINTS = 64
+_MAX_LABEL = 4096           # longest dimension label [bytes]: the contract's is 220
+
+
+class _Cdr:
+    """Reader of one CDR-encapsulated message (``rmw_fastrtps``: XCDR1 plain, little or big endian;
+    XCDR2 plain, whose 8-byte values align to 4). Every read is bounds-checked; a fault is InputError."""
+
+    def __init__(self, buf, what: str):
+        self.b = memoryview(buf).cast("B") if not isinstance(buf, (bytes, bytearray)) else buf
+        self.what = what
+        if len(self.b) < 4:
+            raise InputError(f"{what}: {len(self.b)} bytes, not a serialized message")
+        kind = self.b[1] | (self.b[0] << 8)
+        if kind not in (0x0000, 0x0001, 0x0006, 0x0007):
+            raise InputError(f"{what}: CDR encapsulation 0x{kind:04x} not supported (plain XCDR1/XCDR2 only)")
+        self.e = "<" if kind & 1 else ">"
+        self.align8 = 8 if kind < 0x0006 else 4
+        self.p = 4
+
+    def _align(self, n: int) -> None:
+        self.p += (-(self.p - 4)) % n
+
+    def _need(self, n: int) -> None:
+        if n < 0 or self.p + n > len(self.b):
+            raise InputError(f"{self.what}: truncated ({len(self.b)} bytes, {self.p + n} needed)")
+
+    def u32(self) -> int:
+        import struct
+
+        self._align(4)
+        self._need(4)
+        v = struct.unpack_from(self.e + "I", self.b, self.p)[0]
+        self.p += 4
+        return v
+
+    def string(self, limit: int) -> str:
+        n = self.u32()
+        if n > limit:
+            raise InputError(f"{self.what}: a string of {n:,} bytes (at most {limit:,})")
+        self._need(n)
+        raw = bytes(self.b[self.p:self.p + n])
+        self.p += n
+        return raw[:-1].decode("utf-8", "replace") if raw.endswith(b"\0") else raw.decode("utf-8", "replace")
+
+    def f64s(self, limit: int, what: str) -> np.ndarray:
+        """A float64 sequence of at most ``limit`` values: a read-only view of the bytes."""
+        n = self.u32()
+        if n > limit:
+            raise InputError(f"{self.what}: {n:,} {what} in one message (at most {limit:,})")
+        if n == 0:
+            return np.zeros(0)
+        self._align(self.align8)
+        self._need(8 * n)
+        a = np.frombuffer(self.b, dtype=self.e + "f8", count=n, offset=self.p)
+        self.p += 8 * n
+        return a if self.e == "<" else a.astype("<f8")
+
+
+def _layout(r: _Cdr, max_dims: int = 8) -> tuple[list[tuple[str, int, int]], int]:
+    n = r.u32()
+    if n > max_dims:
+        raise InputError(f"{r.what}: {n:,} layout dims (at most {max_dims})")
+    dims = []
+    for _ in range(n):
+        label = r.string(_MAX_LABEL)
+        dims.append((label, r.u32(), r.u32()))
+    return dims, r.u32()
+
+
+def block_from_cdr(buf, max_samples: int = MAX_BLOCK_SAMPLES) -> tuple[np.ndarray, list[tuple[str, str]]]:
+    """:func:`unpack_block` of the serialized bytes of a ``Float64MultiArray`` sample block (the
+    callback argument of a ``raw=True`` subscription): ``(block N x C, channels)``, the block a
+    read-only view of ``buf``. A block of more than ``max_samples`` samples or
+    :data:`MAX_BLOCK_CHANNELS` channels is refused (InputError) from its header, before its data is
+    touched; so is a layout that does not match the data."""
+    limit = max_samples * MAX_BLOCK_CHANNELS            # values
+    if len(buf) > 8 * limit + 65536:
+        raise InputError(f"sample block of {len(buf):,} bytes: larger than the {max_samples:,} samples x "
+                         f"{MAX_BLOCK_CHANNELS} channels a block may be")
+    r = _Cdr(buf, "sample block")
+    dims, off = _layout(r)
+    if len(dims) != 2:
+        raise InputError(f"sample block has {len(dims)} layout dims, expected 2 (sample, channels)")
+    n, c = dims[0][1], dims[1][1]
+    if n > max_samples or c > MAX_BLOCK_CHANNELS or off > limit:
+        raise InputError(f"sample block of {n:,} samples x {c:,} channels (offset {off:,}): larger than the "
+                         f"{max_samples:,} x {MAX_BLOCK_CHANNELS} a block may be")
+    channels = parse_channel_label(dims[1][0])
+    data = r.f64s(2 * limit, "values")
+    if len(channels) != c or data.size < off + n * c:
+        raise InputError(f"sample block layout ({n} x {c}, {len(channels)} channel names) does not match "
+                         f"its {data.size} values")
+    return data[off:off + n * c].reshape(n, c), channels
+
+
+def crank_batch_from_cdr(buf) -> np.ndarray:
+    """:func:`parse_crank_batch` of the serialized bytes of a ``crank_readings`` message: more than
+    :data:`MAX_CRANK_BATCH` readings are refused from the header (ValueError, as parse_crank_batch)."""
+    try:
+        r = _Cdr(buf, "crank_readings message")
+        dims, off = _layout(r)
+        if len(dims) != 2:
+            raise ValueError(f"layout has {len(dims)} dims, expected 2 (reading, channel)")
+        n, c = dims[0][1], dims[1][1]
+        if n > MAX_CRANK_BATCH or c > MAX_BLOCK_CHANNELS:
+            raise ValueError(f"{n:,} readings of {c:,} columns in one message: more than the {MAX_CRANK_BATCH:,} "
+                             f"x {MAX_BLOCK_CHANNELS} a batch may carry")
+        data = r.f64s((MAX_CRANK_BATCH + 1) * MAX_BLOCK_CHANNELS, "values")
+    except InputError as exc:
+        raise ValueError(str(exc)) from None
+    return parse_crank_batch(_Raw(dims, off, data))
+
+
+class _Raw:
+    """A Float64MultiArray-like view (``layout.dim[i].label/size``, ``layout.data_offset``, ``data``)."""
+
+    def __init__(self, dims, off, data):
+        self.layout = type("Layout", (), {"dim": [type("Dim", (), {"label": lb, "size": s, "stride": st})()
+                                                  for lb, s, st in dims], "data_offset": off})()
+        self.data = data
+
+
+def joint_state_from_cdr(buf) -> tuple[float, list[str], np.ndarray, np.ndarray]:
+    """(stamp [s], names, positions, velocities) of the serialized bytes of a ``sensor_msgs/JointState``;
+    more than :data:`MAX_JOINTS` names or values are refused from their counts (InputError)."""
+    r = _Cdr(buf, "JointState")
+    sec = r.u32()
+    sec = sec - 2 ** 32 if sec >= 2 ** 31 else sec          # int32
+    nsec = r.u32()
+    r.string(_MAX_LABEL)                                     # frame_id
+    n = r.u32()
+    if n > MAX_JOINTS:
+        raise InputError(f"JointState: {n:,} joint names (at most {MAX_JOINTS})")
+    names = [r.string(_MAX_LABEL) for _ in range(n)]
+    pos = r.f64s(MAX_JOINTS, "positions")
+    vel = r.f64s(MAX_JOINTS, "velocities")
+    return sec + 1e-9 * nsec, names, pos, vel
+
+
+def string_from_cdr(buf, max_bytes: int = MAX_JSON_BYTES) -> str:
+    """The text of the serialized bytes of a ``std_msgs/String``; longer than ``max_bytes`` is refused
+    (InputError) from the message size, before it is decoded."""
+    if len(buf) > max_bytes + 16:
+        raise InputError(f"String message of {len(buf):,} bytes: more than the {max_bytes:,} a node reads")
+    return _Cdr(buf, "String message").string(max_bytes + 1)

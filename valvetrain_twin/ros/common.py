@@ -48,6 +48,7 @@ __all__ = [
     "qos_profile", "pack_block", "unpack_block", "stamp_to_sec", "sec_to_stamp", "diag_status",
     "diag_array", "json_msg", "parse_json_msg", "make_executor", "spin_until", "Shutdown", "run_node",
     "LEVELS", "declare", "level_name", "use_twin_dds_profile", "DDS_PROFILE_FILE", "dds_exposure",
+    "events_executor_available",
 ]
 
 # ------------------------------------------------------------------------------------ middleware
@@ -66,7 +67,11 @@ def use_twin_dds_profile(environ=None) -> str | None:
     call it before ``rclpy.init``; child processes inherit it). The profile keeps Fast DDS's
     transports (shared memory + UDPv4) with an 8 MiB shared-memory segment instead of 512 KiB:
     large sample blocks (fine spacing or high speed) otherwise stall at the segment (see the XML
-    file's header for the measurement). Left alone when the user already names a profile file
+    file's header for the measurement). It also sets ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` (unless set)
+    so that rmw_fastrtps takes the profile's endpoint defaults: rmw's own, except that readers free
+    a sample's payload once it is taken (``DYNAMIC`` history memory; with rmw's
+    ``PREALLOCATED_WITH_REALLOC`` a reader kept every buffer at the largest message it ever got).
+    Left alone when the user already names a profile file
     (``FASTDDS_DEFAULT_PROFILES_FILE`` / ``FASTRTPS_DEFAULT_PROFILES_FILE``, even empty), when
     ``RMW_IMPLEMENTATION`` is not a Fast DDS one, or when the file is missing.
     """
@@ -85,6 +90,9 @@ def use_twin_dds_profile(environ=None) -> str | None:
     except ConfigError:
         return None
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = path
+    # the profile's endpoint defaults (readers free a payload once taken: memory per message bounded)
+    # are read only with this; an explicit choice of the user is kept
+    env.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "1")
     return path
 
 
@@ -332,6 +340,17 @@ def parse_json_msg(msg) -> Any:
 
 
 # ------------------------------------------------------------------------- executor and shutdown
+
+def events_executor_available() -> bool:
+    """True when :func:`make_executor` gives the EventsExecutor (``rclpy.experimental``). Coroutine
+    callbacks that await a future set by another thread (:mod:`.param_service`) need it: rclpy's
+    SingleThreadedExecutor re-runs a pending task at every turn and starves the node's timers."""
+    try:
+        from rclpy.experimental import EventsExecutor  # noqa: F401
+    except Exception:  # noqa: BLE001 - not in every distro
+        return False
+    return True
+
 
 def make_executor(kind: str = "auto"):
     """Executor for a node: ``"events"`` (rclpy.experimental.EventsExecutor), ``"single"`` or

@@ -45,7 +45,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ..config import config_roots
-from ..contract import CHANNELS, CRANK_JOINT, parse_crank_batch
+from ..contract import CHANNELS, CRANK_JOINT, MAX_BLOCK_SAMPLES, block_from_cdr, crank_batch_from_cdr, \
+    joint_state_from_cdr, parse_crank_batch, string_from_cdr
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
@@ -96,15 +97,23 @@ class MonitorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.pub_params = self.create_publisher(String, "valvetrain/monitor_params", qos_profile("latched"))
+        # raw=True: every input as its CDR bytes, whose sizes are checked before anything proportional to
+        # them is built (contract.block_from_cdr, ...: a block of more than max_block_samples is refused
+        # from its header; issue 11 §6)
+        self.max_block_samples = int(declare(self, "max_block_samples", MAX_BLOCK_SAMPLES, "largest sample block "
+                                             "taken [samples]; larger ones are refused and counted",
+                                             lo=1, hi=MAX_BLOCK_SAMPLES, read_only=True))
         if not samples_in_process:
-            self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
+            self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"),
+                                     raw=True)
         if self.crank_status:
-            self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
-            self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"))
+            self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"), raw=True)
+            self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"),
+                                     raw=True)
         self._derived_gen = 0
         self._cam_result = None
         self._cam_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="monitor-cam-orders")
-        self.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"))
+        self.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"), raw=True)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
 
@@ -183,11 +192,15 @@ class MonitorNode(Node):
         self.pub_params.publish(json_msg(d))
 
     # ------------------------------------------------------------------ inputs
-    def _on_samples(self, msg: Float64MultiArray) -> None:
+    def _on_samples(self, msg) -> None:
+        """A sample block: its CDR bytes (or a Float64MultiArray)."""
         from .common import unpack_block
 
         try:
-            block, channels = unpack_block(msg)
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                block, channels = block_from_cdr(msg, self.max_block_samples)
+            else:
+                block, channels = unpack_block(msg)
         except TwinError as exc:
             self.bad_blocks += 1
             self._warn_once(f"block:{type(exc).__name__}", f"sample block rejected: {exc} (further ones counted)")
@@ -222,19 +235,23 @@ class MonitorNode(Node):
         if self.mon.level() != self._last_level:
             self._publish_status(force=True)
 
-    def _on_crank(self, msg: JointState) -> None:
+    def _on_crank(self, msg) -> None:
         try:
-            i = list(msg.name).index(CRANK_JOINT) if msg.name else 0
-            w = float(msg.velocity[i])
-        except (ValueError, IndexError):
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                _, names, _, vel = joint_state_from_cdr(msg)
+            else:
+                names, vel = list(msg.name), msg.velocity
+            i = names.index(CRANK_JOINT) if names else 0
+            w = float(vel[i])
+        except (ValueError, IndexError, TwinError):
             self._warn_once("crank", f"crank_angle without joint {CRANK_JOINT!r} velocity: ignored")
             return
         self._crank_speed = w
         self._crank_wall = time.monotonic()
 
-    def _on_crank_batch(self, msg: Float64MultiArray) -> None:
+    def _on_crank_batch(self, msg) -> None:
         try:
-            a = parse_crank_batch(msg)
+            a = crank_batch_from_cdr(msg) if isinstance(msg, (bytes, bytearray, memoryview)) else parse_crank_batch(msg)
         except ValueError as exc:
             self._warn_once("crank", f"crank_readings message ignored: {exc}")
             return
@@ -242,8 +259,11 @@ class MonitorNode(Node):
             self._crank_speed = float(a[-1, 2])
             self._crank_wall = time.monotonic()
 
-    def _on_derived(self, msg: String) -> None:
+    def _on_derived(self, msg) -> None:
+        """valvetrain/derived: its CDR bytes (at most contract.MAX_JSON_BYTES), or a String."""
         try:
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                msg = String(data=string_from_cdr(msg))
             d = parse_json_msg(msg)
             if not isinstance(d, dict):
                 raise ValueError("not a JSON object")

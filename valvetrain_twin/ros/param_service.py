@@ -25,10 +25,15 @@ the check's reason, or ``validation took longer than T s`` when ``prepare`` did 
 ``timeout_s`` (the change is then not applied, whatever the late check finds), or ``busy`` when
 ``max_pending`` calls already wait. A change made in process (``node.set_parameters``) still runs
 the check synchronously.
+
+Needs the EventsExecutor (:func:`.common.events_executor_available`): rclpy's SingleThreadedExecutor
+re-runs a pending coroutine at every turn, starving the node's timers while it waits; without the
+EventsExecutor, sim_node keeps rclpy's synchronous services.
 """
 
 from __future__ import annotations
 
+import sys
 import threading
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -44,6 +49,9 @@ from rclpy.task import Future
 from ..errors import TwinError
 
 __all__ = ["OffExecutorParameterService"]
+
+#: the interpreter's GIL switch interval while a check runs in the worker [s] (default 0.005)
+SWITCH_INTERVAL_S = 0.0005
 
 
 def _refused(reason: str) -> SetParametersResult:
@@ -135,12 +143,20 @@ class OffExecutorParameterService(ParameterService):
 
         def run():
             t0 = time.monotonic()
+            # while the check runs, the executor thread waits for the GIL at each callback: at the default
+            # 5 ms switch interval a thread woken every 1 ms ran 113 times a second while a 1 MiB YAML was
+            # parsed beside it, at 0.5 ms 361 times (docs/reliability.md). (A lower OS priority for this
+            # thread would make it worse: preempted while it holds the GIL, it holds up the executor.)
+            interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(interval, SWITCH_INTERVAL_S))
             try:
                 out = (True, self._prepare(params))
             except TwinError as exc:
                 out = (False, str(exc))
             except Exception as exc:  # noqa: BLE001 - a refused change must never kill the node
                 out = (False, f"{type(exc).__name__}: {exc}")
+            finally:
+                sys.setswitchinterval(interval)
             self.checks.append((time.monotonic() - t0, out[0]))
             return out
 

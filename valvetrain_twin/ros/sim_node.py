@@ -33,7 +33,10 @@ Parameters (declared with descriptors and ranges; ``config/sim_node.yaml``):
 ``valvetrains.exhaust.springs.0.preload_n=600.0``), block and guard settings. ``valve``,
 ``model``, ``spacing_deg``, ``config_file`` and ``set`` may change at runtime (``ros2 param set``
 or a SetParameters call): the change is validated first (the valvetrain is loaded), refused with
-the loader's reason when invalid, and applied from the next block.
+the loader's reason when invalid, and applied from the next block. A SetParameters call over DDS is
+checked in a worker thread (:mod:`.param_service`; at most ``validation_timeout_s``), so that the
+crank input keeps being processed meanwhile; its reply comes once the change is checked and applied
+or refused.
 
 Typed valvetrain parameters (:mod:`valvetrain_twin.ros.vt_params`): one DOUBLE (INTEGER for
 ``spring_elements``) per numeric leaf of ``valvetrains.<valve>`` plus ``events.<valve>.rocker_ratio``
@@ -63,17 +66,18 @@ from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from ..config import MAX_ENGINE_RPM, config_roots
-from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
+from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, MAX_BLOCK_SAMPLES, channel_label, crank_batch_from_cdr, \
+    joint_state_from_cdr, parse_crank_batch
 from ..crank_input import CrankInputGuard
 from ..dynamics import MODELS, Stepper
 from ..dynamics.stepper import SPACING_RANGE_DEG
-from ..errors import ConfigError, TwinError
+from ..errors import ConfigError, InputError, TwinError
 from ..live_sim import TRACK_TAU_S, LiveSim
 from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from .. import vt_params
-from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, run_node, sec_to_stamp, \
-    stamp_to_sec
+from .common import declare, diag_array, diag_status, events_executor_available, json_msg, pack_block, qos_profile, \
+    run_node, sec_to_stamp, stamp_to_sec
 from .param_service import OffExecutorParameterService
 
 SPACING_DEG = SPACING_RANGE_DEG   # the Stepper's output spacing range [cam deg]
@@ -98,7 +102,9 @@ class SimNode(Node):
     _vt_over = property(lambda self: self.conf.typed)
 
     def __init__(self, **kwargs):
-        kwargs.setdefault("start_parameter_services", False)   # OffExecutorParameterService below
+        # the set services are OffExecutorParameterService's (below) where the executor runs their coroutines
+        off_executor = events_executor_available() and kwargs.get("start_parameter_services", True)
+        kwargs["start_parameter_services"] = not off_executor and kwargs.get("start_parameter_services", True)
         super().__init__("sim_node", **kwargs)
         #: incremented whenever a change of the configuration is applied (the off-executor check's guard)
         self.param_generation = 0
@@ -118,9 +124,10 @@ class SimNode(Node):
         start = [os.path.dirname(os.path.realpath(cfg["config_file"]))] if cfg["config_file"] else []
         self.config_roots = config_roots([*extra, *start])
         self.block_min = declare(self, "block_min_samples", 1024, "send a block once it holds this many samples "
-                                 "(or at block_max_delay_s)", lo=1, hi=100000, read_only=True)
+                                 "(or at block_max_delay_s)", lo=1, hi=MAX_BLOCK_SAMPLES, read_only=True)
         self.block_max = declare(self, "block_max_samples", 16384, "largest block [samples] (16384 x 14 "
-                                 "doubles = 1.8 MB)", lo=1, hi=1000000, read_only=True)
+                                 "doubles = 1.8 MB; readers take at most contract.MAX_BLOCK_SAMPLES)", lo=1,
+                                 hi=MAX_BLOCK_SAMPLES, read_only=True)
         self.block_delay = declare(self, "block_max_delay_s", 0.005, "send a block once its first sample "
                                    "waited this long [s wall]", lo=0.0, hi=10.0, read_only=True)
         self.guard = CrankInputGuard(
@@ -181,9 +188,12 @@ class SimNode(Node):
         self.pub_derived = self.create_publisher(String, "valvetrain/derived", qos_profile("latched"))
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
-        self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
+        # raw=True: the CDR bytes; their sizes are checked before anything proportional to them is built
+        # (contract.joint_state_from_cdr / crank_batch_from_cdr; issue 11 §6)
+        self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"),
+                                            raw=True)
         self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
-                                                  qos_profile("sensor"))
+                                                  qos_profile("sensor"), raw=True)
         self._restarted = False
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -191,7 +201,7 @@ class SimNode(Node):
                           "valvetrain) takes longer than this is refused [s wall]; the check runs off the executor",
                           lo=0.1, hi=600.0, read_only=True)
         self._param_service = OffExecutorParameterService(self, self._prepare_change, self._needs_check,
-                                                          timeout_s=timeout)
+                                                          timeout_s=timeout) if off_executor else None
 
         self.batch = BlockBatcher(self.block_min, self.block_max, self.block_delay)
         self._msg = Float64MultiArray()
@@ -324,6 +334,7 @@ class SimNode(Node):
         if self._internal or self._pending_vt is None or \
                 not any(p.name in RECONF or p.name in self._vt_leaves for p in params):
             return
+        t_apply = time.monotonic()
         prop = self._pending_vt
         self._pending_vt = None
         new = prop.cfg
@@ -341,7 +352,8 @@ class SimNode(Node):
         typed = ", ".join(f"{p.name.rsplit('.', 1)[-1]} = {p.value:g}" for p in params if p.name in self._vt_leaves)
         self.get_logger().info(f"applied from the next block: valve {new['valve']}, model {new['model']}, "
                                f"spacing {new['spacing_deg']:g} cam deg, {len(new['set'])} override(s)"
-                               + (f", {typed}" if typed else ""))
+                               + (f", {typed}" if typed else "")
+                               + f" ({(time.monotonic() - t_apply) * 1e3:.0f} ms on the executor)")
         self._publish_derived()
 
     # ------------------------------------------------------------------------------------ input
@@ -350,22 +362,30 @@ class SimNode(Node):
             self._logged.add(kind)
             self.get_logger().warning(f"crank input: {text} (logged once; counted in diagnostics)")
 
-    def _on_crank(self, msg: JointState) -> None:
-        """One reading (``crank_angle``)."""
+    def _on_crank(self, msg) -> None:
+        """One reading (``crank_angle``; ``msg``: the JointState's CDR bytes, or a JointState)."""
         try:
-            i = list(msg.name).index(CRANK_JOINT) if len(msg.name) else 0
-            phi = float(msg.position[i])
-            w = float(msg.velocity[i]) if len(msg.velocity) > i else None  # None: speed from angle steps
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                t, names, pos, vel = joint_state_from_cdr(msg)
+            else:
+                t, names, pos, vel = stamp_to_sec(msg.header.stamp), list(msg.name), msg.position, msg.velocity
+            i = names.index(CRANK_JOINT) if len(names) else 0
+            phi = float(pos[i])
+            w = float(vel[i]) if len(vel) > i else None  # None: speed from angle steps
+        except InputError as exc:
+            self._log_once("malformed", f"crank_angle message ignored: {exc}")
+            return
         except (ValueError, IndexError):
             self._log_once("malformed", f"message without joint {CRANK_JOINT!r} position ignored")
             return
-        self._feed(stamp_to_sec(msg.header.stamp), phi, w)
+        self._feed(t, phi, w)
         self._after_input(batch=False)
 
-    def _on_crank_batch(self, msg: Float64MultiArray) -> None:
-        """Several readings (``crank_readings``), fed in order; the samples are sent at the end of the message."""
+    def _on_crank_batch(self, msg) -> None:
+        """Several readings (``crank_readings``; the CDR bytes, or a Float64MultiArray), fed in order; the
+        samples are sent at the end of the message."""
         try:
-            a = parse_crank_batch(msg)
+            a = crank_batch_from_cdr(msg) if isinstance(msg, (bytes, bytearray, memoryview)) else parse_crank_batch(msg)
         except ValueError as exc:
             self._log_once("malformed", f"crank_readings message ignored: {exc}")
             return
@@ -480,7 +500,8 @@ class SimNode(Node):
         self.pub_diag.publish(arr)
 
     def on_shutdown(self) -> None:
-        self._param_service.destroy()
+        if self._param_service is not None:
+            self._param_service.destroy()
         self._flush()
         bad = ", ".join(f"{k} {v}" for k, v in self.guard.counts.items() if v) or "none"
         self.get_logger().info(f"stopping: {self.samples_published} samples in {self.blocks_published} blocks; "
