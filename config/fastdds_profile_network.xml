@@ -35,19 +35,21 @@
       </rtps>
     </participant>
     <!-- Endpoint defaults, read because use_twin_dds_profile also sets RMW_FASTRTPS_USE_QOS_FROM_XML=1:
-         rmw_fastrtps's own defaults (synchronous publication, PREALLOCATED_WITH_REALLOC history memory,
-         no data sharing) except one: readers allocate a sample's payload when it arrives and free it
-         when it is taken (DYNAMIC). With PREALLOCATED_WITH_REALLOC a reader's payload pool keeps
-         every buffer at the largest size it ever held: monitor_node fed 20 blocks of 112 MB kept
-         2.2 GB after refusing them all; with DYNAMIC it is back at its start RSS (+1 MB,
-         test/test_message_memory.py). The ROS QoS of each topic (depth, reliability, durability)
-         is still the node's. -->
+         rmw_fastrtps's own defaults (synchronous publication, no data sharing) except the history
+         memory: a sample's payload is allocated when it is written / arrives and freed when it
+         leaves the history (DYNAMIC), where rmw's PREALLOCATED_WITH_REALLOC pool keeps every buffer
+         at the largest size it ever held. Readers: monitor_node fed 20 blocks of 112 MB kept 2.2 GB
+         after refusing them all; with DYNAMIC it is back at its start RSS (+1 MB). Writers: a
+         publisher of 100 kB blocks whose reader was stopped for 4 s kept +30-56 MB after the
+         backlog was sent; with DYNAMIC (and the nodes' periodic malloc_trim) it is back at its start
+         (test/test_message_memory.py, benchmarks/bench_backlog_memory.py). The ROS QoS of each
+         topic (depth, reliability, durability) is still the node's. -->
     <data_writer profile_name="valvetrain_twin_writer" is_default_profile="true">
       <qos>
         <publishMode><kind>SYNCHRONOUS</kind></publishMode>
         <data_sharing><kind>OFF</kind></data_sharing>
       </qos>
-      <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
     </data_writer>
     <data_reader profile_name="valvetrain_twin_reader" is_default_profile="true">
       <qos>

@@ -179,3 +179,43 @@ def test_monitor_node_fed_112_mb_blocks_refuses_them_and_keeps_its_memory(ros_en
     log = output(mon)
     assert "sample block rejected" in log and "larger than" in log, log[-2000:]
     assert "Traceback" not in log
+
+
+def test_trim_heap_gives_freed_heap_memory_back():
+    """What every node does every 10 s (common.trim_heap): freed heap memory below a live block is
+    kept by glibc until malloc_trim; after a backlog that was tens of MB per node."""
+    psutil = pytest.importorskip("psutil")
+    from valvetrain_twin.ros.common import trim_heap
+
+    proc = psutil.Process()
+    keep = []
+    blobs = [bytes(1000 + i % 7) for i in range(100_000)]      # ~100 MB of 1 kB heap chunks
+    keep.append(bytes(1000))                                    # one live chunk above them
+    high = proc.memory_info().rss
+    del blobs
+    freed = proc.memory_info().rss
+    if not trim_heap():
+        pytest.skip("no glibc malloc_trim")
+    trimmed = proc.memory_info().rss
+    print(f"RSS {high / 1e6:.0f} MB, after free {freed / 1e6:.0f} MB, after trim_heap {trimmed / 1e6:.0f} MB")
+    assert high - trimmed > 50e6, "the freed heap memory did not go back to the system"
+    assert keep
+
+
+def test_a_publisher_gives_the_memory_of_a_backlog_back(ros_env):
+    """benchmarks/bench_backlog_memory.py: its reader frozen 4 s, a publisher's writer history fills
+    with 100 kB blocks; once they are sent and the heap trimmed, the publisher is back within 15 MB
+    of its start. With rmw's writer memory (PREALLOCATED_WITH_REALLOC) it kept +30-56 MB."""
+    import json
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_backlog_memory.py"), "--json"],
+                         env=ros_env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rss = json.loads(out.stdout.strip().splitlines()[-1])["rss_mb"]
+    print("publisher RSS before / frozen reader / after / trimmed [MB]:", rss)
+    assert rss[1] - rss[0] > 5, f"the backlog did not show ({rss}): the test does not test"
+    assert rss[3] - rss[0] < 15, f"the publisher kept {rss[3] - rss[0]:.0f} MB of its backlog"

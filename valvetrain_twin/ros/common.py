@@ -432,6 +432,33 @@ def spin_until(executor, stop: Callable[[], bool] | Shutdown | None = None, time
             return True
 
 
+#: every node returns the heap memory it freed to the system this often [s wall] (:func:`trim_heap`)
+TRIM_PERIOD_S = 10.0
+_TRIM: list = []
+
+
+def trim_heap() -> bool:
+    """``malloc_trim(0)`` of glibc: give the free parts of the heap back to the system. After a
+    backlog (a starved node, DDS histories full, then taken and freed) glibc keeps the freed memory
+    in its arenas: over a soak on a busy machine each node's RSS rose by tens of MB with every
+    overload and never came down (``docs/reliability.md``, "Recorder memory"). False where there is
+    no glibc (the call is skipped)."""
+    if not _TRIM:
+        try:
+            import ctypes
+
+            fn = ctypes.CDLL("libc.so.6").malloc_trim
+            fn.argtypes, fn.restype = [ctypes.c_size_t], ctypes.c_int
+            _TRIM.append(fn)
+        except (OSError, AttributeError):
+            _TRIM.append(None)
+    fn = _TRIM[0]
+    if fn is None:
+        return False
+    fn(0)
+    return True
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: str = "node",
              executor_kind: str = "auto") -> int:
     """``main()`` body of a node: init rclpy (without its signal handlers), build the node with
@@ -477,6 +504,7 @@ def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: 
             print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
             return 2
         nodes[0].get_logger().info(dds_exposure())
+        nodes[0].create_timer(TRIM_PERIOD_S, trim_heap)
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)

@@ -106,6 +106,8 @@ class OffExecutorParameterService(ParameterService):
             pre = node._apply_descriptors(params, node._descriptors, True)   # rclpy's own first check
         except ParameterNotDeclaredException as exc:
             return _refused(str(exc))
+        except AttributeError:      # another rclpy: its set_parameters_atomically checks them at the end
+            pre = SetParametersResult(successful=True)
         if not pre.successful:
             return pre
         for _ in range(5):
