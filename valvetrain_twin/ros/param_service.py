@@ -5,104 +5,142 @@ check that loads a valvetrain (sim_node's ``config_file`` or ``set``: ~0.2 s for
 YAML, 4-5 s for a 1 MiB one on a busy 2-core machine) holds every subscription and timer of the
 node that long, so the crank input stops being processed.
 
-:class:`OffExecutorParameterService` replaces the ``set_parameters`` and
-``set_parameters_atomically`` services of a node (the four read-only services are rclpy's own).
-For each call it
+:class:`OffExecutorParameterService` serves a node's ``set_parameters`` and
+``set_parameters_atomically`` from a helper node (``<node>_param_service``, same context, no
+parameters of its own) spun by its own executor in a thread; the four read-only services stay
+rclpy's own, on the node. For each call the helper thread
 
-1. checks the descriptors on the executor (type, range, read-only: microseconds), exactly as
-   rclpy would, and refuses at once with rclpy's reason;
-2. runs the node's ``prepare(params)`` in a worker thread (one at a time, at most
-   ``max_pending`` calls waiting), awaited by the service's coroutine: the executor keeps running
-   every other callback meanwhile;
-3. back on the executor, when the node's ``param_generation`` did not change during the check (no
-   other change was applied meanwhile; else the check runs again), hands the prepared result to
-   the node (``node.take_prepared(params, result)``) and calls ``node.set_parameters_atomically``,
-   whose callbacks then only swap the result in.
+1. checks the descriptors as rclpy would (type, range, read-only) and refuses at once with rclpy's
+   reason;
+2. runs the node's ``prepare(params)`` in a worker thread and waits for it at most ``timeout_s``
+   (the node's executor keeps running every callback meanwhile);
+3. hands the prepared result to the node's executor (a 10 ms timer): there, when the node's
+   ``param_generation`` did not change during the check (else the check runs again),
+   ``node.take_prepared(params, result)`` and ``node.set_parameters_atomically(params)`` swap it in;
+4. sends the reply as soon as that returned.
 
-**What the reply means**: it is sent when the change has been checked and applied (or refused),
-as before; only the executor is not held while the caller waits. ``successful = false`` carries
-the check's reason, or ``validation took longer than T s`` when ``prepare`` did not finish within
-``timeout_s`` (the change is then not applied, whatever the late check finds), or ``busy`` when
-``max_pending`` calls already wait. A change made in process (``node.set_parameters``) still runs
-the check synchronously.
-
-Needs the EventsExecutor (:func:`.common.events_executor_available`): rclpy's SingleThreadedExecutor
-re-runs a pending coroutine at every turn, starving the node's timers while it waits; without the
-EventsExecutor, sim_node keeps rclpy's synchronous services.
+**What the reply means**: as before, it is sent when the change has been checked and applied
+(``successful = true``) or refused (the reason); only the node's executor is not held meanwhile.
+``successful = false`` also comes as ``validation took longer than T s`` (the change is not
+applied, whatever the late check finds). A change made in process (``node.set_parameters``) still
+runs the check synchronously. (An ``async`` service callback on the node's own EventsExecutor was
+tried first: the executor resumed it only behind its backlog of crank messages, so on a busy
+machine the reply came seconds after the change had been applied.)
 """
 
 from __future__ import annotations
 
 import sys
 import threading
+import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Any, Callable
 
 from rcl_interfaces.msg import SetParametersResult
-from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rcl_interfaces.srv import (DescribeParameters, GetParameters, GetParameterTypes, ListParameters, SetParameters,
+                                SetParametersAtomically)
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
-from rclpy.task import Future
+from rclpy.qos import qos_profile_parameters
 
 from ..errors import TwinError
 
-__all__ = ["OffExecutorParameterService"]
+__all__ = ["OffExecutorParameterService", "ReadOnlyParameterService"]
 
 #: the interpreter's GIL switch interval while a check runs in the worker [s] (default 0.005)
 SWITCH_INTERVAL_S = 0.0005
+#: period of the node's timer that takes a checked change on its executor [s]
+APPLY_TICK_S = 0.01
 
 
 def _refused(reason: str) -> SetParametersResult:
     return SetParametersResult(successful=False, reason=reason)
 
 
-class OffExecutorParameterService(ParameterService):
-    """rclpy's ParameterService with the two set services asynchronous (see module docstring).
+class ReadOnlyParameterService(ParameterService):
+    """rclpy's describe / get / get_types / list parameter services of ``node`` (not the set ones)."""
+
+    def __init__(self, node):  # noqa: D107 - rclpy's ParameterService.__init__ would create all six
+        import weakref
+
+        self._node_weak_ref = weakref.ref(node)
+        fq = node.get_fully_qualified_name()
+        for srv, name, cb in ((DescribeParameters, "describe_parameters", self._describe_parameters_callback),
+                              (GetParameters, "get_parameters", self._get_parameters_callback),
+                              (GetParameterTypes, "get_parameter_types", self._get_parameter_types_callback),
+                              (ListParameters, "list_parameters", self._list_parameters_callback)):
+            node.create_service(srv, f"{fq}/{name}", cb, qos_profile=qos_profile_parameters)
+
+
+class OffExecutorParameterService:
+    """The set services of ``node`` on a helper thread (see module docstring).
 
     ``prepare(params) -> Any``: runs in the worker thread, raises TwinError (or any exception) to
-    refuse; it must not change the node. ``needs_prepare(params) -> bool``: False = the call goes
-    straight to ``set_parameters_atomically`` on the executor (cheap parameters). The node provides
-    ``param_generation`` (int, incremented whenever a change is applied) and
-    ``take_prepared(params, result)`` (``result`` None: clear it).
-    Create the node with ``start_parameter_services=False`` and this service in its ``__init__``.
+    refuse; it must not change the node. ``needs_prepare(params) -> bool``: False = no check off the
+    executor (cheap parameters). The node provides ``param_generation`` (int, incremented whenever a
+    change is applied) and ``take_prepared(params, result)`` (``result`` None: clear it). Create the
+    node with ``start_parameter_services=False``; this creates the read-only services too.
     """
 
     def __init__(self, node, prepare: Callable[[list], Any], needs_prepare: Callable[[list], bool],
-                 timeout_s: float = 30.0, max_pending: int = 4):
+                 timeout_s: float = 30.0):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._node = node
         self._prepare = prepare
         self._needs = needs_prepare
         self.timeout_s = float(timeout_s)
-        self.max_pending = int(max_pending)
+        self._read_only = ReadOnlyParameterService(node)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{node.get_name()}-param-check")
-        self._pending = 0
-        self._lock = threading.Lock()
         #: (wall seconds of the check, successful) of the last 100 checks run in the worker (diagnostics)
         self.checks: deque = deque(maxlen=100)
-        super().__init__(node)
+        self._jobs: deque = deque()
+        # the node's executor takes the checked changes at its next tick (the EventsExecutor of rclpy 9 has
+        # no guard conditions; a tick with nothing to do costs a few µs)
+        node.create_timer(APPLY_TICK_S, self._on_executor)
+        fq = node.get_fully_qualified_name()
+        self._helper = rclpy.create_node(f"{node.get_name()}_param_service", namespace=node.get_namespace(),
+                                         context=node.context, start_parameter_services=False,
+                                         enable_rosout=False)
+        self._helper.create_service(SetParameters, f"{fq}/set_parameters", self._set_parameters_callback,
+                                    qos_profile=qos_profile_parameters)
+        self._helper.create_service(SetParametersAtomically, f"{fq}/set_parameters_atomically",
+                                    self._set_parameters_atomically_callback, qos_profile=qos_profile_parameters)
+        self._executor = SingleThreadedExecutor(context=node.context)
+        self._executor.add_node(self._helper)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=f"{node.get_name()}-param-service", daemon=True)
+        self._thread.start()
 
-    # rclpy's ParameterService registers these two bound methods as the services' callbacks; a
-    # coroutine callback is run as a task by the executor, which resumes it when the awaited
-    # future is done and runs other callbacks in between
-    async def _set_parameters_callback(self, request: SetParameters.Request,
-                                       response: SetParameters.Response) -> SetParameters.Response:
+    # ---------------------------------------------------------------- helper thread
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self._node.context.ok():
+            try:
+                self._executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 - context shut down / executor gone: the node is stopping
+                if self._stop.is_set() or not self._node.context.ok():
+                    return
+                time.sleep(0.1)
+
+    def _set_parameters_callback(self, request, response):
         for p in request.parameters:
-            response.results.append(await self.set_atomically([Parameter.from_parameter_msg(p)]))
+            response.results.append(self.set_atomically([Parameter.from_parameter_msg(p)]))
         return response
 
-    async def _set_parameters_atomically_callback(self, request: SetParametersAtomically.Request,
-                                                  response: SetParametersAtomically.Response
-                                                  ) -> SetParametersAtomically.Response:
-        response.result = await self.set_atomically([Parameter.from_parameter_msg(p) for p in request.parameters])
+    def _set_parameters_atomically_callback(self, request, response):
+        response.result = self.set_atomically([Parameter.from_parameter_msg(p) for p in request.parameters])
         return response
 
-    async def set_atomically(self, params: list) -> SetParametersResult:
-        """Check ``params`` off the executor, then set them atomically on it (see module docstring)."""
-        node = self._get_node()
+    def set_atomically(self, params: list) -> SetParametersResult:
+        """Check ``params`` in the worker, then set them atomically on the node's executor (helper thread)."""
+        node = self._node
         try:
             if any(not node.has_parameter(p.name) for p in params) or not self._needs(params):
-                return node.set_parameters_atomically(params)
+                return self._on_node(params, None, None)
             pre = node._apply_descriptors(params, node._descriptors, True)   # rclpy's own first check
         except ParameterNotDeclaredException as exc:
             return _refused(str(exc))
@@ -112,43 +150,22 @@ class OffExecutorParameterService(ParameterService):
             return pre
         for _ in range(5):
             gen = node.param_generation
-            ok, value = await self._in_worker(params)
+            ok, value = self._check(params)
             if not ok:
                 return _refused(value)
-            if node.param_generation != gen:
-                continue            # another change was applied meanwhile: check against it again
-            node.take_prepared(params, value)
-            try:
-                return node.set_parameters_atomically(params)
-            except ParameterNotDeclaredException as exc:
-                return _refused(str(exc))
-            finally:
-                node.take_prepared(params, None)
+            res = self._on_node(params, value, gen)
+            if res is not None:
+                return res
         return _refused("other parameter changes were applied while this one was checked (5 times): try again")
 
-    async def _in_worker(self, params: list) -> tuple[bool, Any]:
-        """(True, prepare's result) or (False, reason), awaited without holding the executor."""
-        import time
-
-        with self._lock:
-            if self._pending >= self.max_pending:
-                return False, (f"busy: {self._pending} parameter changes are being checked already "
-                               "(try again when they are answered)")
-            self._pending += 1
-        fut = Future()
-        done_lock = threading.Lock()
-
-        def finish(value) -> None:
-            with done_lock:
-                if not fut.done():
-                    fut.set_result(value)
-
+    def _check(self, params: list) -> tuple[bool, Any]:
+        """(True, prepare's result) or (False, reason): the check in the worker, at most ``timeout_s``."""
         def run():
             t0 = time.monotonic()
             # while the check runs, the executor thread waits for the GIL at each callback: at the default
             # 5 ms switch interval a thread woken every 1 ms ran 113 times a second while a 1 MiB YAML was
             # parsed beside it, at 0.5 ms 361 times (docs/reliability.md). (A lower OS priority for this
-            # thread would make it worse: preempted while it holds the GIL, it holds up the executor.)
+            # thread made it worse: preempted while it holds the GIL, it holds up the executor.)
             interval = sys.getswitchinterval()
             sys.setswitchinterval(min(interval, SWITCH_INTERVAL_S))
             try:
@@ -162,22 +179,49 @@ class OffExecutorParameterService(ParameterService):
             self.checks.append((time.monotonic() - t0, out[0]))
             return out
 
-        def ended(cf) -> None:
-            with self._lock:
-                self._pending -= 1
-            finish(cf.result())
-
-        self._pool.submit(run).add_done_callback(ended)
-        timer = threading.Timer(self.timeout_s, finish, args=((False, f"validation took longer than "
-                                                               f"{self.timeout_s:g} s: the change is not applied "
-                                                               "(give a smaller config)"),))
-        timer.daemon = True
-        timer.start()
+        fut = self._pool.submit(run)
         try:
-            return await fut
-        finally:
-            timer.cancel()
+            return fut.result(timeout=self.timeout_s)
+        except FutureTimeout:
+            return False, (f"validation took longer than {self.timeout_s:g} s: the change is not applied "
+                           "(give a smaller config)")
+
+    def _on_node(self, params: list, value: Any, gen: int | None) -> SetParametersResult | None:
+        """Run the set on the node's executor and wait for its result (None: the generation changed)."""
+        job = {"params": params, "value": value, "gen": gen, "done": threading.Event(), "result": None}
+        self._jobs.append(job)
+        if not job["done"].wait(self.timeout_s + 30.0):
+            return _refused("the node did not take the change (its executor is not running)")
+        return job["result"]
+
+    # ---------------------------------------------------------------- node's executor
+    def _on_executor(self) -> None:
+        node = self._node
+        while self._jobs:
+            job = self._jobs.popleft()
+            try:
+                if job["gen"] is not None and node.param_generation != job["gen"]:
+                    job["result"] = None            # another change was applied meanwhile: check again
+                    continue
+                node.take_prepared(job["params"], job["value"])
+                try:
+                    job["result"] = node.set_parameters_atomically(job["params"])
+                finally:
+                    node.take_prepared(job["params"], None)
+            except ParameterNotDeclaredException as exc:
+                job["result"] = _refused(str(exc))
+            except Exception as exc:  # noqa: BLE001 - reported to the caller, never kills the node
+                job["result"] = _refused(f"{type(exc).__name__}: {exc}")
+            finally:
+                job["done"].set()
 
     def destroy(self) -> None:
-        """Stop the worker (a check in progress finishes; its result is dropped)."""
+        """Stop the helper thread and the worker (a check in progress finishes; its result is dropped)."""
+        self._stop.set()
+        self._thread.join(2.0)
+        try:
+            self._executor.shutdown(timeout_sec=1.0)
+            self._helper.destroy_node()
+        except Exception:  # noqa: BLE001 - best effort at exit
+            pass
         self._pool.shutdown(wait=False, cancel_futures=True)

@@ -76,7 +76,7 @@ from ..live_sim import TRACK_TAU_S, LiveSim
 from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from .. import vt_params
-from .common import declare, diag_array, diag_status, events_executor_available, json_msg, pack_block, qos_profile, \
+from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, \
     run_node, sec_to_stamp, stamp_to_sec
 from .param_service import OffExecutorParameterService
 
@@ -102,9 +102,9 @@ class SimNode(Node):
     _vt_over = property(lambda self: self.conf.typed)
 
     def __init__(self, **kwargs):
-        # the set services are OffExecutorParameterService's (below) where the executor runs their coroutines
-        off_executor = events_executor_available() and kwargs.get("start_parameter_services", True)
-        kwargs["start_parameter_services"] = not off_executor and kwargs.get("start_parameter_services", True)
+        # the parameter services are OffExecutorParameterService's (below): the set ones on a thread of their own
+        off_executor = kwargs.get("start_parameter_services", True)
+        kwargs["start_parameter_services"] = False
         super().__init__("sim_node", **kwargs)
         #: incremented whenever a change of the configuration is applied (the off-executor check's guard)
         self.param_generation = 0
@@ -353,7 +353,9 @@ class SimNode(Node):
         self.get_logger().info(f"applied from the next block: valve {new['valve']}, model {new['model']}, "
                                f"spacing {new['spacing_deg']:g} cam deg, {len(new['set'])} override(s)"
                                + (f", {typed}" if typed else "")
-                               + f" ({(time.monotonic() - t_apply) * 1e3:.0f} ms on the executor)")
+                               + f" ({(time.monotonic() - t_apply) * 1e3:.0f} ms on the executor"
+                               + (f", checked in {self._param_service.checks[-1][0]:.2f} s off it)"
+                                  if self._param_service is not None and self._param_service.checks else ")"))
         self._publish_derived()
 
     # ------------------------------------------------------------------------------------ input
