@@ -48,6 +48,7 @@ __all__ = [
     "qos_profile", "pack_block", "unpack_block", "stamp_to_sec", "sec_to_stamp", "diag_status",
     "diag_array", "json_msg", "parse_json_msg", "make_executor", "spin_until", "Shutdown", "run_node",
     "LEVELS", "declare", "level_name", "use_twin_dds_profile", "DDS_PROFILE_FILE", "dds_exposure",
+    "events_executor_available",
 ]
 
 # ------------------------------------------------------------------------------------ middleware
@@ -66,7 +67,11 @@ def use_twin_dds_profile(environ=None) -> str | None:
     call it before ``rclpy.init``; child processes inherit it). The profile keeps Fast DDS's
     transports (shared memory + UDPv4) with an 8 MiB shared-memory segment instead of 512 KiB:
     large sample blocks (fine spacing or high speed) otherwise stall at the segment (see the XML
-    file's header for the measurement). Left alone when the user already names a profile file
+    file's header for the measurement). It also sets ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` (unless set)
+    so that rmw_fastrtps takes the profile's endpoint defaults: rmw's own, except that readers free
+    a sample's payload once it is taken (``DYNAMIC`` history memory; with rmw's
+    ``PREALLOCATED_WITH_REALLOC`` a reader kept every buffer at the largest message it ever got).
+    Left alone when the user already names a profile file
     (``FASTDDS_DEFAULT_PROFILES_FILE`` / ``FASTRTPS_DEFAULT_PROFILES_FILE``, even empty), when
     ``RMW_IMPLEMENTATION`` is not a Fast DDS one, or when the file is missing.
     """
@@ -85,6 +90,9 @@ def use_twin_dds_profile(environ=None) -> str | None:
     except ConfigError:
         return None
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = path
+    # the profile's endpoint defaults (readers free a payload once taken: memory per message bounded)
+    # are read only with this; an explicit choice of the user is kept
+    env.setdefault("RMW_FASTRTPS_USE_QOS_FROM_XML", "1")
     return path
 
 
@@ -340,6 +348,17 @@ def parse_json_msg(msg) -> Any:
 
 # ------------------------------------------------------------------------- executor and shutdown
 
+def events_executor_available() -> bool:
+    """True when :func:`make_executor` gives the EventsExecutor (``rclpy.experimental``). Coroutine
+    callbacks that await a future set by another thread (:mod:`.param_service`) need it: rclpy's
+    SingleThreadedExecutor re-runs a pending task at every turn and starves the node's timers."""
+    try:
+        from rclpy.experimental import EventsExecutor  # noqa: F401
+    except Exception:  # noqa: BLE001 - not in every distro
+        return False
+    return True
+
+
 def make_executor(kind: str = "auto"):
     """Executor for a node: ``"events"`` (rclpy.experimental.EventsExecutor), ``"single"`` or
     ``"auto"`` (events when importable). Drive it with :func:`spin_until`, never ``spin()``."""
@@ -420,6 +439,33 @@ def spin_until(executor, stop: Callable[[], bool] | Shutdown | None = None, time
             return True
 
 
+#: every node returns the heap memory it freed to the system this often [s wall] (:func:`trim_heap`)
+TRIM_PERIOD_S = 10.0
+_TRIM: list = []
+
+
+def trim_heap() -> bool:
+    """``malloc_trim(0)`` of glibc: give the free parts of the heap back to the system. After a
+    backlog (a starved node, DDS histories full, then taken and freed) glibc keeps the freed memory
+    in its arenas: over a soak on a busy machine each node's RSS rose by tens of MB with every
+    overload and never came down (``docs/reliability.md``, "Recorder memory"). False where there is
+    no glibc (the call is skipped)."""
+    if not _TRIM:
+        try:
+            import ctypes
+
+            fn = ctypes.CDLL("libc.so.6").malloc_trim
+            fn.argtypes, fn.restype = [ctypes.c_size_t], ctypes.c_int
+            _TRIM.append(fn)
+        except (OSError, AttributeError):
+            _TRIM.append(None)
+    fn = _TRIM[0]
+    if fn is None:
+        return False
+    fn(0)
+    return True
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: str = "node",
              executor_kind: str = "auto") -> int:
     """``main()`` body of a node: init rclpy (without its signal handlers), build the node with
@@ -465,6 +511,7 @@ def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: 
             print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
             return 2
         nodes[0].get_logger().info(dds_exposure())
+        nodes[0].create_timer(TRIM_PERIOD_S, trim_heap)
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)

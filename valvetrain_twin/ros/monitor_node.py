@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
@@ -44,7 +45,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ..config import config_roots
-from ..contract import CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, parse_crank_batch
+from ..contract import CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, MAX_BLOCK_SAMPLES, block_from_cdr, \
+    crank_batch_from_cdr, joint_state_from_cdr, parse_crank_batch, string_from_cdr
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
@@ -97,12 +99,23 @@ class MonitorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.pub_params = self.create_publisher(String, "valvetrain/monitor_params", qos_profile("latched"))
+        # raw=True: every input as its CDR bytes, whose sizes are checked before anything proportional to
+        # them is built (contract.block_from_cdr, ...: a block of more than max_block_samples is refused
+        # from its header; issue 11 §6)
+        self.max_block_samples = int(declare(self, "max_block_samples", MAX_BLOCK_SAMPLES, "largest sample block "
+                                             "taken [samples]; larger ones are refused and counted",
+                                             lo=1, hi=MAX_BLOCK_SAMPLES, read_only=True))
         if not samples_in_process:
-            self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
+            self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"),
+                                     raw=True)
         if self.crank_status:
-            self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
-            self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"))
-        self.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"))
+            self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"), raw=True)
+            self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch, qos_profile("sensor"),
+                                     raw=True)
+        self._derived_gen = 0
+        self._cam_result = None
+        self._cam_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="monitor-cam-orders")
+        self.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"), raw=True)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
 
@@ -182,11 +195,15 @@ class MonitorNode(Node):
         self.pub_params.publish(json_msg(d))
 
     # ------------------------------------------------------------------ inputs
-    def _on_samples(self, msg: Float64MultiArray) -> None:
+    def _on_samples(self, msg) -> None:
+        """A sample block: its CDR bytes (or a Float64MultiArray)."""
         from .common import unpack_block
 
         try:
-            block, channels = unpack_block(msg)
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                block, channels = block_from_cdr(msg, self.max_block_samples)
+            else:
+                block, channels = unpack_block(msg)
         except TwinError as exc:
             self.bad_blocks += 1
             self._warn_once(f"block:{type(exc).__name__}", f"sample block rejected: {exc} (further ones counted)")
@@ -218,19 +235,23 @@ class MonitorNode(Node):
         if self.mon.level() != self._last_level:
             self._publish_status(force=True)
 
-    def _on_crank(self, msg: JointState) -> None:
+    def _on_crank(self, msg) -> None:
         try:
-            i = list(msg.name).index(CRANK_JOINT) if msg.name else 0
-            w = float(msg.velocity[i])
-        except (ValueError, IndexError):
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                _, names, _, vel = joint_state_from_cdr(msg)
+            else:
+                names, vel = list(msg.name), msg.velocity
+            i = names.index(CRANK_JOINT) if names else 0
+            w = float(vel[i])
+        except (ValueError, IndexError, TwinError):
             self._warn_once("crank", f"crank_angle without joint {CRANK_JOINT!r} velocity: ignored")
             return
         self._crank_speed = w
         self._crank_wall = time.monotonic()
 
-    def _on_crank_batch(self, msg: Float64MultiArray) -> None:
+    def _on_crank_batch(self, msg) -> None:
         try:
-            a = parse_crank_batch(msg)
+            a = crank_batch_from_cdr(msg) if isinstance(msg, (bytes, bytearray, memoryview)) else parse_crank_batch(msg)
         except ValueError as exc:
             self._warn_once("crank", f"crank_readings message ignored: {exc}")
             return
@@ -238,8 +259,11 @@ class MonitorNode(Node):
             self._crank_speed = float(a[-1, 2])
             self._crank_wall = time.monotonic()
 
-    def _on_derived(self, msg: String) -> None:
+    def _on_derived(self, msg) -> None:
+        """valvetrain/derived: its CDR bytes (at most contract.MAX_JSON_BYTES), or a String."""
         try:
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                msg = String(data=string_from_cdr(msg))
             d = parse_json_msg(msg)
             if not isinstance(d, dict):
                 raise ValueError("not a JSON object")
@@ -247,15 +271,33 @@ class MonitorNode(Node):
             self._warn_once("derived", f"valvetrain/derived ignored: {exc}")
             return
         self.mon.set_derived(d)
+        Om, src = self.mon.omega_source()
+        self.get_logger().info(f"derived quantities received: Omega = {Om:.1f} rad/s ({src}), surge = "
+                               f"{self.mon.surge_hz:.1f} Hz; loading the cam spectrum")
+        self._publish_params()
+        # the cam spectrum loads the config the message names (up to 1 MiB of YAML: seconds): in a worker
+        # thread, so that the blocks keep being monitored; the newest message's result is taken in _tick
+        self._derived_gen += 1
+        self._cam_pool.submit(self._load_cam_orders, d, self._derived_gen)
+
+    def _load_cam_orders(self, d: dict, gen: int) -> None:
+        """Worker thread: the cam-order amplitudes of a derived message (changes nothing but a slot)."""
         from ..monitor import cam_orders_from_derived
 
-        amps, source = cam_orders_from_derived(d, roots=self.config_roots)
+        if gen != self._derived_gen:
+            return          # a newer message came meanwhile
+        self._cam_result = (gen, *cam_orders_from_derived(d, roots=self.config_roots))
+
+    def _take_cam_orders(self) -> None:
+        """On the executor: swap in the cam orders the worker loaded, when they belong to the newest message."""
+        res, self._cam_result = self._cam_result, None
+        if res is None or res[0] != self._derived_gen:
+            return
+        _, amps, source = res
         self.mon.set_cam_orders(amps, source)
         if amps is None:
             self._warn_once("cam_orders", f"resonance orders not weighed by the cam spectrum: {source}")
-        Om, src = self.mon.omega_source()
-        self.get_logger().info(f"derived quantities received: Omega = {Om:.1f} rad/s ({src}), surge = "
-                               f"{self.mon.surge_hz:.1f} Hz, cam orders: {source}")
+        self.get_logger().info(f"cam orders: {source}")
         self._publish_params()
 
     def _log_event(self, ev) -> None:
@@ -308,8 +350,13 @@ class MonitorNode(Node):
         self.get_logger().info("parameters applied from the next block: " +
                                ", ".join(f"{p.name}={p.value}" for p in params))
 
+    def on_shutdown(self) -> None:
+        self._cam_pool.shutdown(wait=False, cancel_futures=True)
+
     # ------------------------------------------------------------------ diagnostics
     def _tick(self) -> None:
+        if self._cam_result is not None:
+            self._take_cam_orders()
         if self._unlogged and time.monotonic() - self._log_window >= 1.0:
             self._flush_unlogged()
             self._log_window, self._logged_in_window = time.monotonic(), 0

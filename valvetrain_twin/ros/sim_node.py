@@ -35,7 +35,10 @@ Parameters (declared with descriptors and ranges; ``config/sim_node.yaml``):
 ``valvetrains.exhaust.springs.0.preload_n=600.0``), block and guard settings. ``valve``,
 ``model``, ``spacing_deg``, ``config_file`` and ``set`` may change at runtime (``ros2 param set``
 or a SetParameters call): the change is validated first (the valvetrain is loaded), refused with
-the loader's reason when invalid, and applied from the next block.
+the loader's reason when invalid, and applied from the next block. A SetParameters call over DDS is
+checked in a worker thread (:mod:`.param_service`; at most ``validation_timeout_s``), so that the
+crank input keeps being processed meanwhile; its reply comes once the change is checked and applied
+or refused.
 
 Typed valvetrain parameters (:mod:`valvetrain_twin.ros.vt_params`): one DOUBLE (INTEGER for
 ``spring_elements``) per numeric leaf of ``valvetrains.<valve>`` plus ``events.<valve>.rocker_ratio``
@@ -60,24 +63,26 @@ import time
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from ..config import MAX_ENGINE_RPM, config_roots
-from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, channel_label, parse_crank_batch
+from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, MAX_BLOCK_SAMPLES, channel_label, \
+    crank_batch_from_cdr, joint_state_from_cdr, parse_crank_batch
 from ..crank_input import CrankInputGuard
 from ..dynamics import Stepper
 from ..dynamics.models import model_names
 from ..dynamics.stepper import SPACING_RANGE_DEG
-from ..errors import ConfigError, TwinError
+from ..errors import ConfigError, InputError, TwinError
 from ..live_sim import TRACK_TAU_S, LiveSim
 from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from .. import vt_params
-from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, run_node, sec_to_stamp, \
-    stamp_to_sec
+from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, \
+    run_node, sec_to_stamp, stamp_to_sec
+from .param_service import OffExecutorParameterService
 
 SPACING_DEG = SPACING_RANGE_DEG   # the Stepper's output spacing range [cam deg]
 _I = CHANNEL_INDEX
@@ -100,8 +105,14 @@ class SimNode(Node):
     _vt = property(lambda self: self.conf.valvetrain)
     _vt_over = property(lambda self: self.conf.typed)
 
-    def __init__(self, publish_every_default: int = 1, raw_crank: bool = False, **kwargs):
+    def __init__(self, publish_every_default: int = 1, **kwargs):
+        # the parameter services are OffExecutorParameterService's (below): the set ones on a thread of their own
+        off_executor = kwargs.get("start_parameter_services", True)
+        kwargs["start_parameter_services"] = False
         super().__init__("sim_node", **kwargs)
+        #: incremented whenever a change of the configuration is applied (the off-executor check's guard)
+        self.param_generation = 0
+        self._prepared: tuple | None = None     # (params list, Proposal or None) checked off the executor
         cfg = {
             "config_file": declare(self, "config_file", "", "dynamics YAML ('' = shipped config/dmu_engine.yaml)"),
             "valve": declare(self, "valve", "exhaust", "valve (valvetrains.<valve> in the YAML)"),
@@ -117,9 +128,10 @@ class SimNode(Node):
         start = [os.path.dirname(os.path.realpath(cfg["config_file"]))] if cfg["config_file"] else []
         self.config_roots = config_roots([*extra, *start])
         self.block_min = declare(self, "block_min_samples", 1024, "send a block once it holds this many samples "
-                                 "(or at block_max_delay_s)", lo=1, hi=100000, read_only=True)
+                                 "(or at block_max_delay_s)", lo=1, hi=MAX_BLOCK_SAMPLES, read_only=True)
         self.block_max = declare(self, "block_max_samples", 16384, "largest block [samples] (16384 x 14 "
-                                 "doubles = 1.8 MB)", lo=1, hi=1000000, read_only=True)
+                                 "doubles = 1.8 MB; readers take at most contract.MAX_BLOCK_SAMPLES)", lo=1,
+                                 hi=MAX_BLOCK_SAMPLES, read_only=True)
         self.block_delay = declare(self, "block_max_delay_s", 0.005, "send a block once its first sample "
                                    "waited this long [s wall]", lo=0.0, hi=10.0, read_only=True)
         self.publish_every = declare(self, "publish_every_messages", int(publish_every_default),
@@ -186,19 +198,23 @@ class SimNode(Node):
         self.pub_derived = self.create_publisher(String, "valvetrain/derived", qos_profile("latched"))
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
-        self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
+        # raw=True: the CDR bytes; their sizes are checked before anything proportional to them is built
+        # (contract.joint_state_from_cdr / crank_batch_from_cdr; issue 11 §6)
+        self.sub = self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"),
+                                            raw=True)
+        self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
+                                                  qos_profile("sensor"), raw=True)
         #: in-process consumers of the bytes (CDR) of a topic: "valvetrain/samples" as published,
-        #: "crank_readings" as received (twin_node --record: the recorder in the same process)
+        #: "crank_readings" as taken (twin_node --record: the recorder in the same process)
         self.raw_sinks: dict[str, list] = {"valvetrain/samples": [], "crank_readings": []}
-        if raw_crank:   # take the bytes, hand them on, deserialise here (one take for both)
-            self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch_raw,
-                                                      qos_profile("sensor"), raw=True)
-        else:
-            self.sub_batch = self.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
-                                                      qos_profile("sensor"))
         self._restarted = False
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        timeout = declare(self, "validation_timeout_s", 30.0, "a SetParameters call whose check (loading the "
+                          "valvetrain) takes longer than this is refused [s wall]; the check runs off the executor",
+                          lo=0.1, hi=600.0, read_only=True)
+        self._param_service = OffExecutorParameterService(self, self._prepare_change, self._needs_check,
+                                                          timeout_s=timeout) if off_executor else None
 
         # every N-th message: the batcher's own wall-clock limit must not cut a block between them
         self.batch = BlockBatcher(self.block_min, self.block_max,
@@ -288,10 +304,35 @@ class SimNode(Node):
             finally:
                 self._internal = False
 
+    def _needs_check(self, params) -> bool:
+        """A change that loads a valvetrain (checked off the executor by the parameter service)."""
+        return any(p.name in RECONF or p.name in self._vt_leaves for p in params)
+
+    def _prepare_change(self, params):
+        """The check of a SetParameters call, in the parameter service's worker thread (it changes
+        nothing): the Proposal (with its derived quantities) or None; TwinError refuses."""
+        changes = {p.name: p.value for p in params if p.name in RECONF}
+        typed = {p.name: p.value for p in params if p.name in self._vt_leaves}
+        prop = self.conf.propose(changes, typed)
+        if prop is not None:
+            prop.derived = _derived_of(prop.valvetrain)
+        return prop
+
+    def take_prepared(self, params, prop) -> None:
+        """The parameter service hands over the result of :meth:`_prepare_change` for ``params``
+        (None: clears it) just before it sets them; :meth:`_validate` then only swaps it in."""
+        self._prepared = None if prop is None else (params, prop)
+
     def _validate(self, params) -> SetParametersResult:
         """A parameter change is checked by SimConfig (the valvetrain it gives is loaded); refused with
-        the loader's one-line reason, or kept to be applied by :meth:`_apply`."""
+        the loader's one-line reason, or kept to be applied by :meth:`_apply`. A SetParameters call over
+        DDS was checked already in the parameter service's worker (:meth:`_prepare_change`): its
+        result is taken as it is, the executor is not held."""
         if self._internal:
+            return SetParametersResult(successful=True)
+        if self._prepared is not None and self._prepared[0] is params:
+            if self._prepared[1] is not None:
+                self._pending_vt = self._prepared[1]
             return SetParametersResult(successful=True)
         changes = {p.name: p.value for p in params if p.name in RECONF}
         typed = {p.name: p.value for p in params if p.name in self._vt_leaves}
@@ -309,6 +350,7 @@ class SimNode(Node):
         if self._internal or self._pending_vt is None or \
                 not any(p.name in RECONF or p.name in self._vt_leaves for p in params):
             return
+        t_apply = time.monotonic()
         prop = self._pending_vt
         self._pending_vt = None
         new = prop.cfg
@@ -319,13 +361,17 @@ class SimNode(Node):
             self.get_logger().error(f"parameter change not applied: {exc}")
             return
         self.conf.commit(prop)
-        self._derived_cache = None
+        self.param_generation += 1
+        self._derived_cache = getattr(prop, "derived", None)
         if prop.leaves is not None:
             self._sync_leaves(prop.leaves)
         typed = ", ".join(f"{p.name.rsplit('.', 1)[-1]} = {p.value:g}" for p in params if p.name in self._vt_leaves)
         self.get_logger().info(f"applied from the next block: valve {new['valve']}, model {new['model']}, "
                                f"spacing {new['spacing_deg']:g} cam deg, {len(new['set'])} override(s)"
-                               + (f", {typed}" if typed else ""))
+                               + (f", {typed}" if typed else "")
+                               + f" ({(time.monotonic() - t_apply) * 1e3:.0f} ms on the executor"
+                               + (f", checked in {self._param_service.checks[-1][0]:.2f} s off it)"
+                                  if self._param_service is not None and self._param_service.checks else ")"))
         self._publish_derived()
 
     # ------------------------------------------------------------------------------------ input
@@ -334,32 +380,33 @@ class SimNode(Node):
             self._logged.add(kind)
             self.get_logger().warning(f"crank input: {text} (logged once; counted in diagnostics)")
 
-    def _on_crank(self, msg: JointState) -> None:
-        """One reading (``crank_angle``)."""
+    def _on_crank(self, msg) -> None:
+        """One reading (``crank_angle``; ``msg``: the JointState's CDR bytes, or a JointState)."""
         try:
-            i = list(msg.name).index(CRANK_JOINT) if len(msg.name) else 0
-            phi = float(msg.position[i])
-            w = float(msg.velocity[i]) if len(msg.velocity) > i else None  # None: speed from angle steps
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                t, names, pos, vel = joint_state_from_cdr(msg)
+            else:
+                t, names, pos, vel = stamp_to_sec(msg.header.stamp), list(msg.name), msg.position, msg.velocity
+            i = names.index(CRANK_JOINT) if len(names) else 0
+            phi = float(pos[i])
+            w = float(vel[i]) if len(vel) > i else None  # None: speed from angle steps
+        except InputError as exc:
+            self._log_once("malformed", f"crank_angle message ignored: {exc}")
+            return
         except (ValueError, IndexError):
             self._log_once("malformed", f"message without joint {CRANK_JOINT!r} position ignored")
             return
-        self._feed(stamp_to_sec(msg.header.stamp), phi, w)
+        self._feed(t, phi, w)
         self._after_input(batch=False)
 
-    def _on_crank_batch_raw(self, data: bytes) -> None:
-        for sink in self.raw_sinks["crank_readings"]:
-            sink(data)
+    def _on_crank_batch(self, msg) -> None:
+        """Several readings (``crank_readings``; the CDR bytes, or a Float64MultiArray), fed in order; the
+        samples are sent at the end of the message (the bytes, as taken, first to the raw sinks)."""
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            for sink in self.raw_sinks["crank_readings"]:
+                sink(bytes(msg))
         try:
-            msg = deserialize_message(data, Float64MultiArray)
-        except Exception as exc:  # noqa: BLE001 - malformed CDR: counted like a malformed message
-            self._log_once("malformed", f"crank_readings message ignored: cannot deserialise ({exc})")
-            return
-        self._on_crank_batch(msg)
-
-    def _on_crank_batch(self, msg: Float64MultiArray) -> None:
-        """Several readings (``crank_readings``), fed in order; the samples are sent at the end of the message."""
-        try:
-            a = parse_crank_batch(msg)
+            a = crank_batch_from_cdr(msg) if isinstance(msg, (bytes, bytearray, memoryview)) else parse_crank_batch(msg)
         except ValueError as exc:
             self._log_once("malformed", f"crank_readings message ignored: {exc}")
             return
@@ -465,12 +512,7 @@ class SimNode(Node):
         """Derived quantities of the valvetrain in force (the stepper's own ``derived`` follows only at
         its next step after a change)."""
         if self._derived_cache is None:
-            try:
-                from ..dynamics.derived import derived_quantities
-
-                self._derived_cache = derived_quantities(self._vt)
-            except Exception:  # noqa: BLE001 - fall back on the stepper's
-                self._derived_cache = dict(self.stepper.derived)
+            self._derived_cache = _derived_of(self._vt) or dict(self.stepper.derived)
         return self._derived_cache
 
     def _publish_derived(self) -> None:
@@ -506,10 +548,22 @@ class SimNode(Node):
         self.pub_diag.publish(arr)
 
     def on_shutdown(self) -> None:
+        if self._param_service is not None:
+            self._param_service.destroy()
         self._flush()
         bad = ", ".join(f"{k} {v}" for k, v in self.guard.counts.items() if v) or "none"
         self.get_logger().info(f"stopping: {self.samples_published} samples in {self.blocks_published} blocks; "
                                f"input faults: {bad}")
+
+
+def _derived_of(vt) -> dict | None:
+    """Derived quantities of a valvetrain (None when they cannot be computed: the stepper's are used)."""
+    try:
+        from ..dynamics.derived import derived_quantities
+
+        return derived_quantities(vt)
+    except Exception:  # noqa: BLE001 - fall back on the stepper's
+        return None
 
 
 def main(args: list[str] | None = None) -> int:

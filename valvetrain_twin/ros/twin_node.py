@@ -31,7 +31,7 @@ def _nodes(record: bool = False) -> list:
     from .sim_node import SimNode
 
     mon = MonitorNode(samples_in_process=True)   # first: up before sim_node subscribes the crank
-    sim = SimNode(publish_every_default=2, raw_crank=record)   # blocks every 2nd message; the monitor each one
+    sim = SimNode(publish_every_default=2)   # blocks every 2nd message; the monitor gets each one
     sim.add_block_sink(mon.feed_block)
     if not record:
         return [sim, mon]
