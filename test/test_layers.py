@@ -31,7 +31,7 @@ PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
 
 SHARED = {"errors", "config", "units", "contract", "schema"}
 CORE = {"cam", "dynamics", "monitor", "analysis", "studies", "camshaft"}
-EDGE_CORES = {"crank_profile", "crank_input", "live_sim", "startup", "vt_params", "sim_config"}
+EDGE_CORES = {"crank_profile", "crank_input", "live_sim", "live_camshaft", "startup", "vt_params", "sim_config"}
 BELOW_ROS = SHARED | CORE | EDGE_CORES | {"record", "bench"}
 
 # what each package may import (besides itself). DESIGN: the shared modules form their own small order
@@ -61,6 +61,8 @@ ALLOWED: dict[str, set[str]] = {
     "crank_profile": SHARED,
     "crank_input": SHARED,
     "live_sim": SHARED | {"crank_input", "dynamics"},
+    # sim_node's camshaft mode: the camshaft with the Stepper interface LiveSim drives
+    "live_camshaft": SHARED | {"camshaft", "dynamics", "sim_config"},
     "startup": SHARED,
     # sim_node's typed parameters (schema -> ROS descriptors; rcl_interfaces only inside descriptor()) and
     # its configuration precedence / block batching

@@ -7,6 +7,12 @@ Sample blocks (``valvetrain/samples``, ``std_msgs/msg/Float64MultiArray``):
   * ``layout.dim[0]`` = (label ``"sample"``, size N, stride N*C)
   * ``layout.dim[1]`` = (label = comma-separated ``name[unit]`` of the C channels, size C, stride C)
   * ``data`` row-major N x C, samples at uniform cam-angle spacing, in cam-angle order.
+
+Camshaft blocks (``camshaft/samples``, the same type; sim_node in camshaft mode, every lobe in one message):
+  * ``layout.dim[0]`` = (label = comma-separated lobe names, size L, stride L*N*C)
+  * ``layout.dim[1]`` = (label ``"sample"``, size N, stride N*C)
+  * ``layout.dim[2]`` = (label = the C channels of :data:`CAMSHAFT_CHANNELS`, size C, stride C)
+  * ``data`` row-major L x N x C: lobe j's N x C block is contiguous (``data[j*N*C:(j+1)*N*C]``).
 """
 
 from __future__ import annotations
@@ -35,6 +41,16 @@ CHANNELS: tuple[tuple[str, str], ...] = (
     ("seated", "1"),                     # 1.0 when the valve rests on its seat, else 0.0
 )
 CHANNEL_NAMES: tuple[str, ...] = tuple(n for n, _ in CHANNELS)
+#: channels of one lobe in a ``camshaft/samples`` block: :data:`CHANNELS` (``cam_angle`` = the lobe's own
+#: untwisted cam angle, 0 = its cylinder's firing TDC; ``drive_torque`` = the lobe's load torque on the
+#: shaft) and the shaft at the lobe
+CAMSHAFT_CHANNELS: tuple[tuple[str, str], ...] = CHANNELS + (
+    ("shaft_twist", "rad"),              # twist φ_j of the shaft at the lobe behind the drive
+    ("shaft_twist_rate", "rad/s"),       # its rate φ̇_j
+    ("shaft_drive_torque", "N*m"),       # torque the drive delivers to the whole shaft (the same for every lobe)
+)
+#: the topic of the whole camshaft's samples (sim_node's camshaft mode)
+CAMSHAFT_SAMPLES = "camshaft/samples"
 CHANNEL_INDEX: dict[str, int] = {n: i for i, n in enumerate(CHANNEL_NAMES)}
 N_CHANNELS = len(CHANNELS)
 
@@ -99,8 +115,12 @@ TOPICS: tuple[Topic, ...] = (
           "time [s], crank_angle [rad], crank_speed [rad/s] (NaN: unknown); an encoder publishes one of the two"),
     Topic("valvetrain/samples", "std_msgs/msg/Float64MultiArray", "samples",
           "block of N samples x C channels at uniform cam-angle spacing (see CHANNELS)"),
+    Topic(CAMSHAFT_SAMPLES, "std_msgs/msg/Float64MultiArray", "samples",
+          "sim_node camshaft mode: block of L lobes x N samples x C channels (dim[0] label = the lobe names, "
+          "see CAMSHAFT_CHANNELS), every lobe of the camshaft in one message"),
     Topic("valvetrain/joint_states", "sensor_msgs/msg/JointState", "sensor",
-          "latest state, at most 50 Hz: camshaft [rad, rad/s, N*m], valve [m, m/s, N]"),
+          "latest state, at most 50 Hz: camshaft [rad, rad/s, N*m], valve [m, m/s, N] (camshaft mode: one "
+          "joint per lobe, named as the lobe)"),
     Topic("valvetrain/derived", "std_msgs/msg/String", "latched",
           "JSON: Ω [rad/s], f [Hz], surge [Hz], quasi-static separation speed [rpm], channels, model"),
     Topic("valvetrain/events", "std_msgs/msg/String", "events",
@@ -175,3 +195,21 @@ def unpack_block(msg) -> tuple[np.ndarray, list[tuple[str, str]]]:
         raise InputError(f"sample block layout ({n} x {c}, {len(channels)} channel names) does not match "
                          f"its {data.size} values")
     return data[off:off + n * c].reshape(n, c).copy(), channels
+
+
+def unpack_camshaft_block(msg) -> tuple[np.ndarray, list[str], list[tuple[str, str]]]:
+    """``(array L x N x C float64, lobe names, [(name, unit), ...])`` of a ``camshaft/samples`` message
+    (an rclpy or a rosbags ``Float64MultiArray``; a copy). A layout that does not match its data raises
+    :class:`~valvetrain_twin.errors.InputError`."""
+    dims = list(msg.layout.dim)
+    if len(dims) != 3:
+        raise InputError(f"camshaft block has {len(dims)} layout dims, expected 3 (lobe, sample, channel)")
+    L, n, c = int(dims[0].size), int(dims[1].size), int(dims[2].size)
+    lobes = [x.strip() for x in dims[0].label.split(",") if x.strip()]
+    channels = parse_channel_label(dims[2].label)
+    off = int(msg.layout.data_offset)
+    data = np.frombuffer(msg.data, dtype=np.float64) if len(msg.data) else np.zeros(0)
+    if len(lobes) != L or len(channels) != c or data.size < off + L * n * c:
+        raise InputError(f"camshaft block layout ({L} lobes named {len(lobes)}, {n} x {c}, {len(channels)} channel "
+                         f"names) does not match its {data.size} values")
+    return data[off:off + L * n * c].reshape(L, n, c).copy(), lobes, channels

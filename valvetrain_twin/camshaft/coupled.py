@@ -390,11 +390,18 @@ class Camshaft:
         if nsamp == 0:
             return CamBlock(th, lobes_out, tw, twd, dq)
         (PHI, HH, E0S, PES), (MRS, CVS, CAS, OUTFS) = self._fast_lists(om)
-        Z = List()
-        TY = List()
-        for st in self.steppers:
-            Z.append(st._z)
-            TY.append(st._ty)
+        # the lobe states as numba typed lists: they share the arrays' memory (the kernel updates them in
+        # place), so they are kept while the steppers hold the same arrays (a reset replaces them). Building
+        # them anew cost ~100 µs per lobe and call: live, with a call per crank reading, it was most of the time
+        held = getattr(self, "_zl_held", None)      # the arrays the lists were built of (held: no id reuse)
+        if held is None or not all(z is st._z and ty is st._ty for (z, ty), st in zip(held, self.steppers)):
+            Z = List()
+            TY = List()
+            for st in self.steppers:
+                Z.append(st._z)
+                TY.append(st._ty)
+            self._zl, self._zl_held = (Z, TY), [(st._z, st._ty) for st in self.steppers]
+        Z, TY = self._zl
         modes = np.array([st._mode for st in self.steppers], dtype=np.int64)
         landed = np.array([1 if st._landed else 0 for st in self.steppers], dtype=np.int64)
         sw = np.zeros(L, dtype=np.int64)
@@ -419,7 +426,7 @@ class Camshaft:
         k1 = self._node + nsamp * ns
         t1 = t0 + (k1 - self._node) * self.dtheta / om
         for j, st in enumerate(self.steppers):
-            st._z = Z[j]
+            # st._z: updated in place through Z[j] (the same memory)
             st._mode = int(modes[j])
             st._landed = bool(landed[j])
             st.switches += int(sw[j])

@@ -159,6 +159,27 @@ def pack_block(block: np.ndarray, channels: Sequence[tuple[str, str]] = CHANNELS
     return m
 
 
+def pack_camshaft_block(block: np.ndarray, lobes: Sequence[str], channels: Sequence[tuple[str, str]], msg=None):
+    """A ``std_msgs/Float64MultiArray`` of a ``camshaft/samples`` block (L x N x C, lobe-major): dims
+    (lobe names, L, L*N*C), ("sample", N, N*C), (channel label, C, C) (:mod:`valvetrain_twin.contract`)."""
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    a = np.ascontiguousarray(block, dtype=np.float64)
+    if a.ndim != 3 or a.shape[0] != len(lobes) or a.shape[2] != len(channels):
+        raise ValueError(f"camshaft block of shape {a.shape} does not match {len(lobes)} lobes x {len(channels)} channels")
+    L, n, c = a.shape
+    m = msg if msg is not None else Float64MultiArray()
+    m.layout.dim = [MultiArrayDimension(label=",".join(lobes), size=L, stride=L * n * c),
+                    MultiArrayDimension(label="sample", size=n, stride=n * c),
+                    MultiArrayDimension(label=channel_label(channels), size=c, stride=c)]
+    m.layout.data_offset = 0
+    data = array.array("d")
+    if a.size:
+        data.frombytes(memoryview(a).cast("B"))
+    m.data = data
+    return m
+
+
 # ------------------------------------------------------------------------------------------- time
 
 def stamp_to_sec(stamp) -> float:

@@ -23,6 +23,13 @@ sim's config file, overrides and valve, the node loads that cam event and comput
 amplitudes (:mod:`valvetrain_twin.monitor.harmonics`); orders below ``harmonic_min_pct`` of the
 strongest are not flagged.
 
+Camshaft mode (``camshaft_mode:=true``, sim_node's ``camshaft_config``): one subscription of
+``camshaft/samples`` (every lobe in one message, dim[0] = the lobes), one :class:`StreamMonitor` per
+lobe fed from its slice, each with the derived quantities of its own valvetrain (the ``lobes`` list of
+``valvetrain/derived``); every event carries ``lobe``, ``cylinder`` and ``valvetrain`` and its summary
+starts with the lobe name; the diagnostics hold one status per lobe, ``<node>: <lobe>`` (e.g.
+``monitor_node: c3_exhaust``), and ``<node>: camshaft`` with the worst level and the lobes not OK.
+
 Parameters: the keys of :data:`valvetrain_twin.monitor.PARAMS` (edge units: ``_deg``, ``_mm``,
 ``_pct``, ``_n``, ``_s``; see ``config/monitor_node.yaml``), with descriptors and ranges; a change
 (``ros2 param set`` / SetParameters) is validated as a whole by ``MonitorConfig.from_params`` and
@@ -44,7 +51,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ..config import config_roots
-from ..contract import CHANNELS, CRANK_JOINT, parse_crank_batch
+from ..contract import CAMSHAFT_SAMPLES, CHANNELS, CRANK_JOINT, parse_crank_batch, unpack_camshaft_block
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
@@ -58,6 +65,8 @@ NODE_PARAMS = {
                              "are counted in one line per second (every event is still published)"),
 }
 TICK_S = 0.05   # level check period [s]: STALE is reported within stale_timeout + TICK_S
+#: severity order of the levels (the camshaft status takes the worst of its lobes)
+_SEVERITY = {"OK": 0, "WARN": 1, "STALE": 2, "ERROR": 3}
 
 
 class MonitorNode(Node):
@@ -87,15 +96,26 @@ class MonitorNode(Node):
                         "in (read for the cam spectrum), besides the shipped config folder and the working directory",
                         array_type="string", read_only=True)
         self.config_roots = config_roots(extra)
+        self.camshaft = bool(declare(self, "camshaft_mode", False, "monitor every lobe of camshaft/samples (sim_node "
+                                     "camshaft_config): one monitor and one diagnostics status per lobe",
+                                     read_only=True))
         self.bench = self._bench_mode()
+        if self.camshaft and self.bench is not None:
+            raise ConfigError("monitor_node: bench mode (bench_config_file) and camshaft_mode cannot be combined")
         cfg = MonitorConfig.from_params(values, path="monitor_node")   # ConfigError -> exit 2, one line
         self.mon = StreamMonitor(cfg, clock=time.monotonic)
         self.status_name = f"{self.get_name()}: valvetrain monitor"
+        #: camshaft mode: lobe name -> its StreamMonitor, and its identity from valvetrain/derived
+        self.lobe_mons: dict[str, StreamMonitor] = {}
+        self.lobe_info: dict[str, dict] = {}
 
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
         self.pub_events = self.create_publisher(String, "valvetrain/events", qos_profile("events"))
         self.pub_params = self.create_publisher(String, "valvetrain/monitor_params", qos_profile("latched"))
-        if not samples_in_process:
+        if self.camshaft:
+            self.create_subscription(Float64MultiArray, CAMSHAFT_SAMPLES, self._on_camshaft_samples,
+                                     qos_profile("samples"))
+        elif not samples_in_process:
             self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
         if self.crank_status:
             self.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
@@ -116,7 +136,7 @@ class MonitorNode(Node):
         self._unlogged = 0
         self.create_timer(TICK_S, self._tick)
         self.get_logger().info(
-            f"monitoring valvetrain/samples: float <= {cfg.float_force_threshold:g} N over >= "
+            f"monitoring {CAMSHAFT_SAMPLES + ' (every lobe)' if self.camshaft else 'valvetrain/samples'}: float <= {cfg.float_force_threshold:g} N over >= "
             f"{math.degrees(cfg.float_min_span):g} cam deg ({cfg.float_source}), resonance band "
             f"+-{cfg.resonance_band * 100:g} % up to order {cfg.harmonic_max}, STALE after {cfg.stale_timeout:g} s")
         self._publish_params()
@@ -218,6 +238,84 @@ class MonitorNode(Node):
         if self.mon.level() != self._last_level:
             self._publish_status(force=True)
 
+    # ------------------------------------------------------------------ camshaft mode
+    def _lobe_monitor(self, name: str) -> StreamMonitor:
+        mon = self.lobe_mons.get(name)
+        if mon is None:
+            mon = StreamMonitor(self.mon.config, clock=time.monotonic)
+            info = self.lobe_info.get(name)
+            if info is not None:
+                self._lobe_derived(mon, info)
+            self.lobe_mons[name] = mon
+        return mon
+
+    def _lobe_derived(self, mon: StreamMonitor, info: dict) -> None:
+        from ..monitor import cam_orders_from_derived
+
+        mon.set_derived(info)
+        amps, source = cam_orders_from_derived(info, roots=self.config_roots)
+        mon.set_cam_orders(amps, source)
+
+    def _on_camshaft_samples(self, msg: Float64MultiArray) -> None:
+        """One camshaft block (L x N x C): each lobe's N x C slice to its own monitor; events tagged."""
+        try:
+            block, lobes, channels = unpack_camshaft_block(msg)
+        except TwinError as exc:
+            self.bad_blocks += 1
+            self._warn_once(f"block:{type(exc).__name__}", f"camshaft block rejected: {exc} (further ones counted)")
+            return
+        before = self._level()
+        for j, name in enumerate(lobes):
+            mon = self._lobe_monitor(name)
+            try:
+                events = mon.feed(block[j], channels)
+            except TwinError as exc:
+                self.bad_blocks += 1
+                self._warn_once(f"block:{type(exc).__name__}", f"camshaft block rejected ({name}): {exc}")
+                continue
+            info = self.lobe_info.get(name, {})
+            for ev in events:
+                d = ev.to_dict()
+                d.update(lobe=name, cylinder=info.get("cylinder"), valvetrain=info.get("valvetrain"))
+                d["summary"] = f"{name}: {d['summary']}"
+                self.pub_events.publish(json_msg(d))
+                self.events_published += 1
+                self._log_event(ev, prefix=f"{name}: ")
+            mon.events.clear()
+        if self._level() != before or self._level() != self._last_level:
+            self._publish_status(force=True)
+
+    def _level(self) -> str:
+        if not self.camshaft:
+            return self.mon.level()
+        if not self.lobe_mons:
+            return "STALE"
+        return max((m.level() for m in self.lobe_mons.values()), key=lambda lv: _SEVERITY.get(lv, 3))
+
+    def _camshaft_statuses(self, now: float) -> tuple[str, list]:
+        out, worst, bad = [], "OK", []
+        for name, mon in self.lobe_mons.items():
+            st = mon.status(now)
+            info = self.lobe_info.get(name, {})
+            values = {"lobe": name, "cylinder": str(info.get("cylinder", "?")),
+                      "valvetrain": str(info.get("valvetrain", "?")), **st.values}
+            out.append(diag_status(f"{self.get_name()}: {name}", st.level, f"{name}: {st.message}", values,
+                                   hardware_id=self.hardware_id))
+            if _SEVERITY.get(st.level, 3) > _SEVERITY.get(worst, 3):
+                worst = st.level
+            if st.level != "OK":
+                bad.append(f"{name} {st.level}")
+        if not self.lobe_mons:
+            worst = "STALE"
+        msg = (f"{len(self.lobe_mons)} lobes, " + (", ".join(bad) if bad else "all OK")) if self.lobe_mons \
+            else f"no {CAMSHAFT_SAMPLES} block yet"
+        values = {"lobes": ", ".join(self.lobe_mons), "lobes not OK": ", ".join(bad) or "none",
+                  "events published": str(self.events_published)}
+        if self.bad_blocks:
+            values["rejected blocks"] = str(self.bad_blocks)
+        head = diag_status(f"{self.get_name()}: camshaft", worst, msg, values, hardware_id=self.hardware_id)
+        return worst, [head] + out
+
     def _on_crank(self, msg: JointState) -> None:
         try:
             i = list(msg.name).index(CRANK_JOINT) if msg.name else 0
@@ -246,6 +344,17 @@ class MonitorNode(Node):
         except (TwinError, ValueError) as exc:
             self._warn_once("derived", f"valvetrain/derived ignored: {exc}")
             return
+        if self.camshaft:
+            lobes = d.get("lobes") if isinstance(d.get("lobes"), list) else []
+            for info in lobes:
+                if isinstance(info, dict) and isinstance(info.get("lobe"), str):
+                    self.lobe_info[info["lobe"]] = info
+                    self._lobe_derived(self._lobe_monitor(info["lobe"]), info)
+            if not lobes:
+                self._warn_once("derived", "camshaft_mode: valvetrain/derived has no lobes (sim_node not in camshaft "
+                                "mode?)")
+            self.get_logger().info(f"derived quantities of {len(lobes)} lobes received")
+            return
         self.mon.set_derived(d)
         from ..monitor import cam_orders_from_derived
 
@@ -258,7 +367,7 @@ class MonitorNode(Node):
                                f"{self.mon.cycles.surge_rad_s / (2 * math.pi):.1f} Hz, cam orders: {source}")
         self._publish_params()
 
-    def _log_event(self, ev) -> None:
+    def _log_event(self, ev, prefix: str = "") -> None:
         """Log each event once, at most ``max_event_logs_per_s`` per second (the rest counted)."""
         now = time.monotonic()
         if now - self._log_window >= 1.0:
@@ -268,7 +377,7 @@ class MonitorNode(Node):
             self._unlogged += 1
             return
         self._logged_in_window += 1
-        self.get_logger().warning(ev.describe())
+        self.get_logger().warning(prefix + ev.describe())
 
     def _flush_unlogged(self) -> None:
         if self._unlogged:
@@ -304,6 +413,8 @@ class MonitorNode(Node):
             return
         cfg = self._candidate([])
         self.mon.reconfigure(cfg)
+        for mon in self.lobe_mons.values():
+            mon.reconfigure(cfg)
         self._publish_params()
         self.get_logger().info("parameters applied from the next block: " +
                                ", ".join(f"{p.name}={p.value}" for p in params))
@@ -317,6 +428,18 @@ class MonitorNode(Node):
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
+        if self.camshaft:
+            level = self._level()
+            if not force and level == self._last_level and now - self._last_pub < self.period:
+                return
+            level, statuses = self._camshaft_statuses(now)
+            self.pub_diag.publish(diag_array(statuses, stamp=self.get_clock().now().to_msg()))
+            if level != self._last_level:
+                if self._last_level is not None:
+                    self.get_logger().info(f"camshaft status {self._last_level} -> {level}: {statuses[0].message}")
+                self._last_level = level
+            self._last_pub = now
+            return
         st = self.mon.status(now)
         if not force and st.level == self._last_level and now - self._last_pub < self.period:
             return

@@ -66,17 +66,19 @@ from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from ..config import MAX_ENGINE_RPM, config_roots
-from ..contract import CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, parse_crank_batch
+from ..contract import CAMSHAFT_CHANNELS, CAMSHAFT_SAMPLES, CHANNEL_INDEX, CHANNELS, CRANK_JOINT, channel_label, \
+    parse_crank_batch
 from ..crank_input import CrankInputGuard
 from ..dynamics import MODELS, Stepper
 from ..dynamics.stepper import SPACING_RANGE_DEG
 from ..errors import ConfigError, TwinError
+from ..live_camshaft import CamshaftConfig, CamshaftStepper, lobe_major
 from ..live_sim import TRACK_TAU_S, LiveSim
 from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from .. import vt_params
-from .common import declare, diag_array, diag_status, json_msg, pack_block, qos_profile, run_node, sec_to_stamp, \
-    stamp_to_sec
+from .common import declare, diag_array, diag_status, json_msg, pack_block, pack_camshaft_block, qos_profile, \
+    run_node, sec_to_stamp, stamp_to_sec
 
 SPACING_DEG = SPACING_RANGE_DEG   # the Stepper's output spacing range [cam deg]
 _I = CHANNEL_INDEX
@@ -110,6 +112,13 @@ class SimNode(Node):
                                    hi=SPACING_DEG[1]),
             "set": declare(self, "set", [], "overrides yaml.path=value of the dynamics YAML", array_type="string"),
         }
+        self.camshaft_file = str(declare(
+            self, "camshaft_config", "", "camshaft mode: a camshaft layout file (config/camshaft/*.yaml): the whole "
+            "camshaft runs from the crank, published on camshaft/samples ('' = the single valve of config_file; "
+            "set applies to the camshaft document)", read_only=True))
+        coupling = declare(self, "coupling_samples", 0, "camshaft mode: output samples per coupling interval of the "
+                           "lobes and the shaft torsion (0 = auto: an interval of at most 1 cam deg)", lo=0, hi=64,
+                           read_only=True)
         extra = declare(self, "allowed_config_roots", [], "folders a runtime config_file may be in, besides the "
                         "shipped config folder, the working directory and the start config_file's folder",
                         array_type="string", read_only=True)
@@ -153,12 +162,18 @@ class SimNode(Node):
         # typed valvetrain parameters: one per numeric leaf of valvetrains.<valve> (+ rocker ratio, lash)
         self._vt_leaves: dict = {}      # name -> vt_params.Leaf: the declared ones (YAML + set values)
         self._internal = False          # True while the node sets / declares its own parameters
-        self.conf = SimConfig(cfg, self.config_roots)       # ConfigError: a bad start, one line
-        # typed values from the params file / -p: checked by the loader like any change
-        self.conf.start_typed(self._declare_leaves(list(self.conf.leaves.values()), at_start=True))
-        vt = self.conf.valvetrain
-        self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"],
-                               speed_quantum=speed_quantum)
+        if self.camshaft_file:   # camshaft mode: every lobe on the shaft (ConfigError: a bad start, one line)
+            self.conf = CamshaftConfig(self.camshaft_file, cfg["set"], cfg["spacing_deg"], coupling)
+            self.stepper = CamshaftStepper(self.conf.camshaft, speed_quantum=speed_quantum)
+            engine = self.conf.engine()
+        else:
+            self.conf = SimConfig(cfg, self.config_roots)       # ConfigError: a bad start, one line
+            # typed values from the params file / -p: checked by the loader like any change
+            self.conf.start_typed(self._declare_leaves(list(self.conf.leaves.values()), at_start=True))
+            vt = self.conf.valvetrain
+            self.stepper = Stepper(vt, model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"],
+                                   speed_quantum=speed_quantum)
+            engine = vt.engine
         self._pending_vt = None
         #: in-process consumers of every sample (twin_node: the monitor), called as sink(rows) once per
         #: crank message (:meth:`add_block_sink`)
@@ -166,7 +181,7 @@ class SimNode(Node):
         max_rpm = declare(self, "max_engine_rpm", 0.0, "crank readings faster than this are dropped as implausible "
                           "[rpm]; 0 = 2 x the engine's overspeed (engine.overspeed_rpm), as the CLI's limit",
                           lo=0.0, hi=MAX_ENGINE_RPM, read_only=True)
-        over = float(vt.engine.get("overspeed_rpm", 0.0) or 0.0)
+        over = float(engine.get("overspeed_rpm", 0.0) or 0.0)
         self.max_engine_rpm = max_rpm or (min(2.0 * over, MAX_ENGINE_RPM) if over > 0 else MAX_ENGINE_RPM)
         self.guard.max_speed_rad_s = self.max_engine_rpm * RPM
         self._derived_cache = None
@@ -180,7 +195,8 @@ class SimNode(Node):
                                                 "is smoothed over it (encoder noise), 0 = angles as read [s]",
                                                 lo=0.0, hi=1.0, read_only=True))
 
-        self.pub_samples = self.create_publisher(Float64MultiArray, "valvetrain/samples", qos_profile("samples"))
+        self.pub_samples = self.create_publisher(Float64MultiArray, CAMSHAFT_SAMPLES if self.camshaft_file
+                                                 else "valvetrain/samples", qos_profile("samples"))
         self.pub_js = self.create_publisher(JointState, "valvetrain/joint_states", qos_profile("sensor"))
         self.pub_derived = self.create_publisher(String, "valvetrain/derived", qos_profile("latched"))
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", qos_profile("diagnostics"))
@@ -211,6 +227,14 @@ class SimNode(Node):
         self.create_timer(max(self.block_delay, 0.02), self._flush_if_old)  # input stopped: the rest goes out
         self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
         self._publish_derived()
+        if self.camshaft_file:
+            c = self.conf
+            eig = ", ".join(f"{f:.0f}" for f in c.derived()["shaft_eigenfrequencies_hz"][:3])
+            self.get_logger().info(
+                f"camshaft mode: {self.stepper.n_lobes} lobes ({', '.join(self.stepper.lobe_names)}), spacing "
+                f"{self.cfg['spacing_deg']:g} cam deg, coupling every {c.coupling_samples} sample(s), shaft modes "
+                f"{eig or 'rigid'} Hz (config {self.config_path}); publishing {CAMSHAFT_SAMPLES}")
+            return
         d = self._derived()
         self.get_logger().info(
             f"{self.cfg['valve']} valve, model {self.cfg['model']}, spacing {self.cfg['spacing_deg']:g} cam deg "
@@ -223,6 +247,12 @@ class SimNode(Node):
         self.get_logger().info("loading the dynamics kernels (compiled on a first run: 15-45 s) ...")
         try:
             w = 100.0
+            if self.camshaft_file:   # the coupled kernel (numba cache) and the lobes' propagators
+                self.stepper.reset(cam_angle=0.0, cam_speed=w, time=0.0)
+                for k in range(1, 4):
+                    self.stepper.advance(cam_angle=k * 0.02, cam_speed=w, time=k * 0.02 / w)
+                self.get_logger().info(f"dynamics kernels ready in {time.monotonic() - t0:.1f} s")
+                return
             self.stepper.reset_settled(cam_angle=0.0, cam_speed=w, time=0.0, max_revs=2)
             self.stepper.reset(cam_angle=0.0, cam_speed=w, time=0.0)
             for k in range(1, 4):
@@ -414,6 +444,9 @@ class SimNode(Node):
 
     def add_block_sink(self, sink) -> None:
         """Call ``sink(rows)`` with every crank message's samples (n × C, :data:`CHANNELS`), in order."""
+        if self.camshaft_file:
+            raise ConfigError("camshaft mode has no in-process sample consumers yet (twin_node)",
+                              "run sim_node and monitor_node (camshaft_mode:=true) as separate nodes")
         self.batch.track_fresh = True
         self.block_sinks.append(sink)
 
@@ -437,8 +470,11 @@ class SimNode(Node):
         self._msgs_pending = 0
         self._feed_sinks()
         raw = self.raw_sinks["valvetrain/samples"]
+        cam = self.camshaft_file
+        names = self.stepper.lobe_names if cam else ()
         for part in parts:
-            msg = pack_block(part, CHANNELS, self._msg)
+            msg = (pack_camshaft_block(lobe_major(part, len(names)), names, CAMSHAFT_CHANNELS, self._msg) if cam
+                   else pack_block(part, CHANNELS, self._msg))
             if raw:                      # serialised once: the same bytes to DDS and to the sinks
                 data = serialize_message(msg)
                 self.pub_samples.publish(data)
@@ -454,11 +490,26 @@ class SimNode(Node):
             last = parts[-1][-1]
             js = JointState()
             sec_to_stamp(float(last[_I["time"]]), js.header.stamp)
+            if cam:
+                self.pub_js.publish(self._camshaft_joint_state(last, js))
+                return
             js.name = ["camshaft", "valve"]
             js.position = [float(last[_I["cam_angle"]]), float(last[_I["valve_lift"]])]
             js.velocity = [float(last[_I["cam_speed"]]), float(last[_I["valve_velocity"]])]
             js.effort = [float(last[_I["drive_torque"]]), float(last[_I["contact_force"]])]
             self.pub_js.publish(js)
+
+    def _camshaft_joint_state(self, last: np.ndarray, js: JointState) -> JointState:
+        """Camshaft mode: joint ``camshaft`` (drive angle θ_d [rad], ω [rad/s], shaft drive torque [N·m]) and
+        one joint per lobe, named as the lobe (valve lift [m], velocity [m/s], contact force [N])."""
+        st = self.stepper
+        r = last.reshape(st.n_lobes, -1)
+        sdt = len(CHANNELS) + 2
+        js.name = ["camshaft", *st.lobe_names]
+        js.position = [float(r[0, _I["cam_angle"]] + st.cam.offsets[0]), *map(float, r[:, _I["valve_lift"]])]
+        js.velocity = [float(r[0, _I["cam_speed"]]), *map(float, r[:, _I["valve_velocity"]])]
+        js.effort = [float(r[0, sdt]), *map(float, r[:, _I["contact_force"]])]
+        return js
 
     def _derived(self) -> dict:
         """Derived quantities of the valvetrain in force (the stepper's own ``derived`` follows only at
@@ -473,6 +524,15 @@ class SimNode(Node):
         return self._derived_cache
 
     def _publish_derived(self) -> None:
+        if self.camshaft_file:
+            d = self.conf.derived()
+            d.update(valve="camshaft", model="per lobe", spacing_deg=self.cfg["spacing_deg"],
+                     spacing_rad=self.cfg["spacing_deg"] * DEG, config_file=str(self.config_path),
+                     overrides=list(self.cfg["set"]), topic=CAMSHAFT_SAMPLES,
+                     channel_label=channel_label(CAMSHAFT_CHANNELS),
+                     channels=[{"name": n, "unit": u} for n, u in CAMSHAFT_CHANNELS])
+            self.pub_derived.publish(json_msg(d))
+            return
         d = dict(self._derived())
         d.update(valve=self.cfg["valve"], model=self.cfg["model"], spacing_deg=self.cfg["spacing_deg"],
                  spacing_rad=self.cfg["spacing_deg"] * DEG, config_file=str(self.config_path),
@@ -490,6 +550,9 @@ class SimNode(Node):
                # readers matched with the samples publisher (DDS endpoint matching, not the graph): the demo
                # starts the crank only when the recorder is among them, so that no first block is missed
                "samples_subscribers": self.pub_samples.get_subscription_count()}
+        if self.camshaft_file:
+            dyn.update(lobes=self.stepper.n_lobes, coupling_samples=self.conf.coupling_samples,
+                       camshaft_config=str(self.config_path))
         dyn.update(self.live.status_values())
         n_err = self.guard.counts.get("sim_error", 0)
         if n_err != getattr(self, "_last_sim_errors", 0):

@@ -1,0 +1,216 @@
+"""The whole camshaft behind ``sim_node`` in camshaft mode (issue 16 §2), without ROS.
+
+:class:`CamshaftStepper` gives the coupled :class:`valvetrain_twin.camshaft.Camshaft` the interface of
+:class:`valvetrain_twin.dynamics.Stepper` that :class:`valvetrain_twin.live_sim.LiveSim` drives
+(``reset``, ``reset_settled``, ``advance(cam_angle, cam_speed, time)``, ``reconfigure``), so the crank
+input guard, the angle tracking, the continuity rule (every accepted reading integrated through, in
+pieces along the Hermite curve) and the settled restarts are LiveSim's own, not a copy.
+
+Its rows are *flat*: one row per sample, L lobes × C channels (:data:`CAMSHAFT_CHANNELS`) side by side,
+so that LiveSim and :class:`valvetrain_twin.sim_config.BlockBatcher` handle them unchanged (a row with a
+non-finite value anywhere is dropped whole). :func:`lobe_major` turns a block of such rows into the
+(L, n, C) array of the ``camshaft/samples`` contract (lobe, sample, channel; docs/interfaces.md).
+
+Per lobe channel conventions (those of :class:`~valvetrain_twin.camshaft.CamBlock`): ``cam_angle`` is the
+lobe's own untwisted cam angle θ_d − δ_j [rad] (0 = its cylinder's firing TDC, so a monitor event's cam
+angle is in that cylinder's cycle), ``drive_torque`` the lobe's load torque T_j on the shaft [N·m];
+added: ``shaft_twist`` φ_j [rad], ``shaft_twist_rate`` φ̇_j [rad/s] and ``shaft_drive_torque`` [N·m], the
+torque the drive delivers to the whole shaft (the same in every lobe's row).
+
+Speed: the lobes' propagators are built per speed; the firing-order ripple makes every crank reading a new
+speed, so ω is rounded to the relative grid ``speed_quantum`` (as :class:`Stepper`'s, log-spaced,
+default 1e-3) before it reaches the camshaft; sample times are then re-interpolated by angle between the
+calls (the Stepper's convention), and the ``cam_speed`` channel is the speed given. The drive's angular
+acceleration θ̈_d [rad/s²] for the chain's inertia term J·θ̈_d is the change of the given speed between two
+calls over their time step (0 after a reset).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .contract import CAMSHAFT_CHANNELS, CHANNEL_INDEX, N_CHANNELS
+from .errors import ConfigError, SimulationError
+from .units import DEG
+
+TWO_PI = 2.0 * math.pi
+#: the three shaft channels appended to every lobe's CHANNELS
+_TW, _TWR, _SDT = N_CHANNELS, N_CHANNELS + 1, N_CHANNELS + 2
+N_CAM_CHANNELS = len(CAMSHAFT_CHANNELS)
+
+
+def auto_coupling_samples(spacing_deg: float, interval_deg: float = 1.0) -> int:
+    """Output samples per coupling interval so that the interval is at most ``interval_deg`` cam degrees
+    (≥ 1). 1° = 4 samples at 0.25°: 55 nm lift error against the monolithic reference at 2100 rpm
+    (docs/camshaft.md, 15 nm at every sample) for half the cost."""
+    return max(1, int(math.floor(interval_deg / spacing_deg + 1e-9)))
+
+
+class CamshaftStepper:
+    """A :class:`~valvetrain_twin.camshaft.Camshaft` with the Stepper interface LiveSim drives (module doc)."""
+
+    model_name = "camshaft"
+
+    def __init__(self, cam, speed_quantum: float = 1e-3):
+        self.cam = cam
+        self.speed_quantum = float(speed_quantum)
+        self.lobe_names = [lb.name for lb in cam.lobes]
+        self.n_lobes = len(self.lobe_names)
+        self.width = self.n_lobes * N_CAM_CHANNELS
+        self.spacing_deg = cam.spacing / DEG
+        self._theta_prev = None
+        self._t_prev = 0.0
+        self._om_prev = None
+
+    # ------------------------------------------------------------------ Stepper interface
+    def reconfigure(self, valvetrain=None, model=None, spacing_deg=None) -> None:
+        if valvetrain is not None or model is not None or spacing_deg is not None:
+            raise ConfigError("camshaft mode: the camshaft is fixed at start",
+                              "restart sim_node with another camshaft_config / set / spacing_deg")
+
+    def _quantise(self, omega: float) -> float:
+        q = self.speed_quantum
+        return omega if q <= 0 else math.exp(round(math.log(omega) / q) * q)
+
+    def reset(self, cam_angle: float = 0.0, cam_speed: float | None = None, time: float = 0.0) -> None:
+        """Start at rest (quasi-static, static twist) at the sample at or before drive angle ``cam_angle`` [rad]."""
+        om = float(cam_speed) if cam_speed is not None else 1.0
+        if not (math.isfinite(om) and om > 0.0) or not math.isfinite(cam_angle):
+            raise SimulationError(f"camshaft reset: angle {cam_angle!r} rad, speed {cam_speed!r} rad/s")
+        self.cam.reset(float(cam_angle), self._quantise(om))
+        self._theta_prev, self._t_prev, self._om_prev = float(cam_angle), float(time), None
+
+    def reset_settled(self, cam_angle: float, cam_speed: float, time: float = 0.0, settle_tol: float = 1e-4,
+                      max_revs: int = 40, min_revs: int = 2) -> dict:
+        """Start at ``cam_angle`` [rad] on the settled cycle of the whole camshaft at ``cam_speed`` [rad/s]:
+        run from rest one revolution at a time until every lobe's lift repeats within ``settle_tol`` × its
+        peak kinematic lift (:func:`~valvetrain_twin.camshaft.simulate_camshaft`'s criterion), then carry the
+        state back by the whole revolutions run (everything is periodic in the cam angle)."""
+        om = float(cam_speed)
+        self.reset(cam_angle, om, time)
+        cam = self.cam
+        omq = self._quantise(om)
+        peak = np.array([max(float(lb.vt.event.peak_valve_lift), 1e-6) for lb in cam.lobes])
+        k0 = cam._node
+        li = CHANNEL_INDEX["valve_lift"]
+        prev, change, settled, revs = None, math.inf, False, 0
+        while revs < max_revs:
+            revs += 1
+            b = cam.advance((k0 + revs * cam.ngrid) * cam.dtheta, omq)
+            lift = b.lobes[:, :, li]
+            if prev is not None and prev.shape == lift.shape:
+                d = np.abs(lift - prev).max(axis=1)
+                change = float(d.max())
+                if revs >= min_revs and float((d / peak).max()) < settle_tol:
+                    settled = True
+                    break
+            prev = lift
+        shift = revs * cam.ngrid
+        cam._node -= shift
+        for st in cam.steppers:
+            st._node -= shift
+            st._theta_prev -= revs * TWO_PI
+        self._theta_prev, self._t_prev, self._om_prev = float(cam_angle), float(time), None
+        return {"revs": revs, "change_m": change, "settled": settled}
+
+    def advance(self, cam_angle: float, cam_speed: float, time: float | None = None) -> np.ndarray:
+        """Advance to drive angle ``cam_angle`` [rad] at ``cam_speed`` [rad/s]; the samples crossed as flat
+        rows (n, L·C), time interpolated by angle between this call and the last (``time`` None: from ω)."""
+        if self._theta_prev is None:
+            raise SimulationError("camshaft: advance before reset")
+        th1, om = float(cam_angle), float(cam_speed)
+        if not (math.isfinite(th1) and math.isfinite(om) and om > 0.0):
+            raise SimulationError(f"camshaft advance: angle {cam_angle!r} rad, speed {cam_speed!r} rad/s")
+        th0, t0 = self._theta_prev, self._t_prev
+        t1 = float(time) if time is not None else t0 + (th1 - th0) / om
+        if th1 <= th0:
+            return np.zeros((0, self.width))
+        alpha = 0.0
+        if self._om_prev is not None and t1 > t0:
+            alpha = (om - self._om_prev) / (t1 - t0)
+        b = self.cam.advance(th1, self._quantise(om), alpha)
+        self._theta_prev, self._t_prev, self._om_prev = th1, t1, om
+        n = b.theta.size
+        L = self.n_lobes
+        rows = np.empty((n, L, N_CAM_CHANNELS))
+        if n == 0:
+            return rows.reshape(0, self.width)
+        rows[:, :, :N_CHANNELS] = b.lobes.transpose(1, 0, 2)
+        rows[:, :, _TW] = b.twist.T
+        rows[:, :, _TWR] = b.twist_rate.T
+        rows[:, :, _SDT] = b.drive_torque[:, None]
+        rows[:, :, CHANNEL_INDEX["time"]] = (t0 + (b.theta - th0) * ((t1 - t0) / (th1 - th0)))[:, None]
+        rows[:, :, CHANNEL_INDEX["cam_speed"]] = om
+        return rows.reshape(n, self.width)
+
+
+def lobe_major(rows: np.ndarray, n_lobes: int) -> np.ndarray:
+    """Flat rows (n, L·C) of :class:`CamshaftStepper` -> the contract's (L, n, C) array (a copy, C-contiguous)."""
+    n = rows.shape[0]
+    return np.ascontiguousarray(rows.reshape(n, n_lobes, -1).transpose(1, 0, 2))
+
+
+class CamshaftConfig:
+    """sim_node's configuration in camshaft mode: the camshaft file (+ ``set`` overrides of its merged
+    document), spacing and coupling; the same attributes sim_node reads of a
+    :class:`~valvetrain_twin.sim_config.SimConfig` (``cfg``, ``path``, ``valvetrain`` (None), ``typed``,
+    ``leaves``), and :meth:`propose` refuses every runtime change (the camshaft is built at start).
+    Raises ConfigError (one line, naming the lobe or key) for a bad file."""
+
+    def __init__(self, path: str, overrides=(), spacing_deg: float = 0.5, coupling_samples: int = 0,
+                 max_step_deg: float = 0.25):
+        from .camshaft import build_camshaft, load_camshaft_config
+        from .config import load_yaml
+        from .sim_config import check_spacing
+
+        check_spacing(spacing_deg)
+        over = [o for o in overrides if str(o).strip()]
+        self.doc, self.path = load_camshaft_config(path, over)
+        cs = int(coupling_samples) or auto_coupling_samples(spacing_deg)
+        self.coupling_samples = cs
+        self.camshaft = build_camshaft(self.doc, spacing_deg=spacing_deg, max_step_deg=min(max_step_deg, spacing_deg),
+                                       coupling_samples=cs)
+        base = load_yaml(self.path).get("base_config")
+        self.base_config = str((Path(self.path).parent / base).resolve()) if isinstance(base, str) else str(self.path)
+        self.cfg = {"config_file": str(self.path), "valve": "camshaft", "model": "per lobe",
+                    "spacing_deg": float(spacing_deg), "set": list(over)}
+        self.valvetrain = None
+        self.typed: dict = {}
+        self.leaves: dict = {}
+
+    def propose(self, changes: dict, typed: dict):
+        if not changes and not typed:
+            return None
+        raise ConfigError(f"camshaft mode: {', '.join(sorted({**changes, **typed}))} cannot change at runtime",
+                          "restart sim_node with the new camshaft_config / set / spacing_deg")
+
+    def engine(self) -> dict:
+        e = self.doc.get("engine")
+        return e if isinstance(e, dict) else {}
+
+    def derived(self) -> dict:
+        """``valvetrain/derived`` in camshaft mode: the shaft and, per lobe, its identity and the derived
+        quantities of its valvetrain (plus the config/valve the monitor reads the cam spectrum from)."""
+        from .dynamics.derived import derived_quantities
+
+        cam = self.camshaft
+        lobes = []
+        for lb, st in zip(cam.lobes, cam.steppers):
+            try:
+                dq = derived_quantities(lb.vt)
+            except Exception:  # noqa: BLE001 - the stepper's own
+                dq = dict(st.derived)
+            valve = lb.valve or ""
+            lobes.append({**dq, "lobe": lb.name, "cylinder": int(lb.cylinder), "valvetrain": valve,
+                          "valve": valve, "model": lb.model, "offset_cam_deg": lb.offset / DEG,
+                          "position_mm": lb.position * 1e3, "config_file": self.base_config, "overrides": []})
+        eig = cam.chain.eigenfrequencies_hz().tolist() if cam.chain is not None else []
+        return {"mode": "camshaft", "camshaft_config": str(self.path), "lobes": lobes,
+                "lobe_names": [lb.name for lb in cam.lobes], "coupling_samples": self.coupling_samples,
+                "shaft_eigenfrequencies_hz": eig[:6]}
+
+
+__all__ = ["CamshaftStepper", "CamshaftConfig", "lobe_major", "auto_coupling_samples", "N_CAM_CHANNELS"]
