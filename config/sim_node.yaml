@@ -8,6 +8,9 @@ sim_node:
     valve: "exhaust"                # valvetrains.<valve> of that YAML
     model: "1dof"                   # 1dof | 2dof | ohc (the demo, config/twin.yaml, runs ohc)
     spacing_deg: 0.5                # sample spacing [cam deg]
+    camshaft_config: ""             # camshaft mode: a camshaft layout (config/camshaft/dmu_qsk19.yaml): every lobe from
+                                    #   the crank on camshaft/samples ('' = the single valve above; docs/camshaft.md)
+    coupling_samples: 0             # camshaft mode: samples per coupling interval (0 = auto, <= 1 cam deg)
     # set: ["valvetrains.exhaust.valve.mass_kg=0.3"]   # yaml.path=value overrides (empty lists cannot be
     #                                                  # written in a params file: leave the key out)
     # Typed valvetrain parameters (one per numeric leaf of valvetrains.<valve>, YAML path as the name,
