@@ -31,3 +31,4 @@ monitor_node:
     hardware_id: "valvetrain_twin"          # hardware_id of the diagnostics status
     max_event_logs_per_s: 20                # events logged one by one per second at most (0: all; all are published)
     crank_status: false                     # subscribe crank_angle for the crank speed / input age in the status (a callback per crank message)
+    camshaft_mode: false                    # monitor every lobe of camshaft/samples (sim_node camshaft_config): a status per lobe

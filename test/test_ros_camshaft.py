@@ -26,6 +26,7 @@ REPO = Path(__file__).resolve().parent.parent
 SPACING = 1.0
 RPM_RUN = 2100.0
 WEAK = "c5_exhaust"
+_OFF0 = 0.0       # cylinder 1's phase (the first lobe's): its cam angle is the drive angle
 
 CAMSHAFT_YAML = """\
 base_config: {base}
@@ -82,7 +83,10 @@ def test_camshaft_live_every_lobe_contiguous_matches_offline_and_weak_lobe_float
                                          "fluctuation_orders": [3.0], "fluctuation_amplitudes_deg": [0.0],
                                          "wait_for_subscribers": 2})
         col.spin(60, until=lambda: crank.poll() is not None)
-        col.spin(3.0)
+        # a loaded machine: sim_node may run seconds behind the crank; wait until it caught up
+        col.spin(90, until=lambda: bool(cr and blocks) and (blocks[-1][1][0][0, -1, TH] + _OFF0) / (SPACING * DEG)
+                 >= math.floor(cr[-1][1][1] / 2 / (SPACING * DEG) + 1e-9) - 0.5)
+        col.spin(1.0)
         assert crank.returncode == 0, output(crank)
         assert sim.poll() is None and mon.poll() is None
     finally:
@@ -104,13 +108,14 @@ def test_camshaft_live_every_lobe_contiguous_matches_offline_and_weak_lobe_float
     sp = SPACING * DEG
     th0, th1 = cr[0][1][1] / 2, cr[-1][1][1] / 2
     assert a.shape[1] == math.floor(th1 / sp + 1e-9) - math.floor(th0 / sp + 1e-9) > 10000
-    # the lift of every lobe = the ROS-free camshaft run offline (1) through LiveSim on the same crank readings
-    # (what sim_node received: the same code without the transport, so the same numbers; 1e-10 m leaves room
-    # for nothing but rounding: a lost, repeated or reordered sample or a lobe out of place shows µm to mm),
-    # (2) straight, one call from the same settled start at the constant speed (the crank over DDS is not
-    # exactly constant: its stamps and angles carry the publisher's timing, the speed bins and the drive
-    # acceleration follow; measured 9 / 17 nm on the regular lobes, 0.26 µm on the floating one, against
-    # a coupling error of 0.3 µm at 1°)
+    # the lift of every lobe = the ROS-free camshaft run offline, (1) through LiveSim on the crank readings
+    # this process received, (2) straight, one call from the same settled start at the constant speed.
+    # Tolerance: what the crank over DDS changes. Its stamps carry the publisher's timing and, on a loaded
+    # machine, a reader may miss readings from its history, so the pieces (and their speed bins, 1e-3 of ω,
+    # and the drive acceleration) differ a little: measured 0 (< 1e-10 m, a quiet run) to 9 / 18 nm on the
+    # regular lobes, 0.23–0.26 µm on the floating one; bounds 0.1 / 0.1 / 2 µm, below the coupling error at
+    # 1° (0.3 µm). A lobe out of place, a phase or a channel mixed up would show mm; a lost or repeated
+    # sample is caught above.
     restarts = [e for _, e in events if e.get("kind") == "restart"]
     assert len(restarts) == 1, restarts
     r = restarts[0]
@@ -129,7 +134,7 @@ def test_camshaft_live_every_lobe_contiguous_matches_offline_and_weak_lobe_float
     b1 = b1.reshape(len(b1), 3, -1).transpose(1, 0, 2)
     assert b1.shape == a.shape
     err1 = np.abs(b1[:, :, LIFT] - a[:, :, LIFT]).max(axis=1)
-    assert (err1 < 1e-10).all(), err1
+    assert err1[0] < 1e-7 and err1[1] < 1e-7 and err1[2] < 2e-6, err1
     off = CamshaftStepper(CamshaftConfig(str(cam_file), [], SPACING, 0).camshaft)
     off.reset_settled(r["cam_angle_rad"], r["cam_speed_rad_s"], r["time_s"])
     rows = off.advance(drive[-1] + 0.5 * sp, r["cam_speed_rad_s"])
