@@ -35,7 +35,7 @@ import numpy as np
 from ..contract import CHANNEL_INDEX as C
 from ..contract import N_CHANNELS
 from ..dynamics.integrator import LMAX
-from ..dynamics.stepper import Stepper
+from ..dynamics.stepper import _OUT_COLS, Stepper
 from ..errors import InputError, SimulationError
 from . import kernels
 from .chain import TorsionChain
@@ -353,8 +353,7 @@ class Camshaft:
     def _fast_lists(self, om: float):
         """numba typed lists of every lobe's propagator tables at speed ω (kept while ω is unchanged) and
         of its speed-independent arrays."""
-        from numba.typed import List
-
+        List = _typed_list()
         tabs = [st._tables_for(om)[0] for st in self.steppers]
         key = tuple(id(t) for t in tabs)
         if getattr(self, "_fl_key", None) != key:
@@ -377,10 +376,7 @@ class Camshaft:
         return self._fl, self._fl_const
 
     def _advance_fast(self, k_end: int, om: float) -> CamBlock:
-        from numba.typed import List
-
-        from ..dynamics.stepper import _OUT_COLS
-
+        List = _typed_list()
         L = self.n_lobes
         ns = self.n_sub
         nsamp = max(0, (k_end - self._node) // ns)
@@ -436,6 +432,20 @@ class Camshaft:
             st._omega = om
         self._node = k1
         return CamBlock(th, lobes_out, tw, twd, dq)
+
+
+_LIST = None
+
+
+def _typed_list():
+    """numba.typed.List, looked up once: ``from numba.typed import List`` goes through numba.typed's module
+    ``__getattr__`` and importlib at every execution (~25 µs; twice per live call of :meth:`Camshaft.advance`)."""
+    global _LIST
+    if _LIST is None:
+        from numba.typed import List
+
+        _LIST = List
+    return _LIST
 
 
 def concat_blocks(blocks: list[CamBlock]) -> CamBlock:
