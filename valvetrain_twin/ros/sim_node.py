@@ -216,7 +216,9 @@ class SimNode(Node):
         self.add_post_set_parameters_callback(self._apply)
 
         # every N-th message: the batcher's own wall-clock limit must not cut a block between them
-        self.batch = BlockBatcher(self.block_min, self.block_max,
+        # camshaft mode: a row holds every lobe, so the block limits count lobe-samples (rows = limit / lobes)
+        per_row = self.stepper.n_lobes if self.camshaft_file else 1
+        self.batch = BlockBatcher(max(1, self.block_min // per_row), max(1, self.block_max // per_row),
                                   self.block_delay if self.publish_every == 1 else max(0.05, self.block_delay))
         self._msgs_pending = 0
         self._msg = Float64MultiArray()
