@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_camshaft_live.py [--camshaft FILE] [--rpm 2100] [--spacing 0.25]
                                                       [--coupling 0] [--duration 30] [--no-single]
-                                                      [--inproc 5]
+                                                      [--inproc 5] [--no-monitor]
 
 For each case — the camshaft (sim_node ``camshaft_config`` = ``--camshaft``, default the shipped 12-lobe
 ``config/camshaft/dmu_qsk19.yaml``; monitor_node ``camshaft_mode``) and then the single-valve twin
@@ -157,9 +157,11 @@ def run_case(env, args, camshaft_file: str | None) -> dict:
             doc, _ = load_camshaft_config(camshaft_file)
             offset0 = build_camshaft(doc, spacing_deg=args.spacing).lobes[0].offset
         procs["sim_node"] = spawn("sim_node", env, sim_params)
-        procs["monitor_node"] = spawn("monitor_node", env, {"camshaft_mode": cam})
+        if not args.no_monitor:
+            procs["monitor_node"] = spawn("monitor_node", env, {"camshaft_mode": cam})
+        readers = 1 if args.no_monitor else 2
         ok = sink.spin(180, until=lambda: sink.node.count_subscribers("crank_angle") >= 2
-                       and sink.node.count_publishers(topic) >= 1 and sink.node.count_subscribers(topic) >= 2)
+                       and sink.node.count_publishers(topic) >= 1 and sink.node.count_subscribers(topic) >= readers)
         if not ok:
             raise SystemExit(f"{'camshaft' if cam else 'single-valve'} sim_node / monitor_node did not come up")
         total = args.duration + 10.0
@@ -243,6 +245,7 @@ def main(argv=None) -> int:
     ap.add_argument("--coupling", type=int, default=0, help="coupling_samples of sim_node (0: auto, <= 1 cam deg)")
     ap.add_argument("--duration", type=float, default=30.0, help="measured window per case [s]")
     ap.add_argument("--no-single", action="store_true", help="skip the single-valve twin")
+    ap.add_argument("--no-monitor", action="store_true", help="run without monitor_node")
     ap.add_argument("--inproc", type=float, default=5.0,
                     help="seconds of crank for the in-process compute measurement (0: skip)")
     args = ap.parse_args(argv)

@@ -253,7 +253,13 @@ class MonitorNode(Node):
         from ..monitor import cam_orders_from_derived
 
         mon.set_derived(info)
-        amps, source = cam_orders_from_derived(info, roots=self.config_roots)
+        # the cam spectrum per distinct (config, valvetrain): 12 lobes share 2 (each load ~0.1-0.5 s; 12 of them
+        # at start stalled the node for seconds, and its reliable reader held sim_node back by as long)
+        key = (str(info.get("config_file")), str(info.get("valve")), str(info.get("overrides")))
+        cache = self.__dict__.setdefault("_orders_cache", {})
+        if key not in cache:
+            cache[key] = cam_orders_from_derived(info, roots=self.config_roots)
+        amps, source = cache[key]
         mon.set_cam_orders(amps, source)
 
     def _on_camshaft_samples(self, msg: Float64MultiArray) -> None:
