@@ -35,7 +35,7 @@ import numpy as np
 from ..contract import CHANNEL_INDEX as C
 from ..contract import N_CHANNELS
 from ..dynamics.integrator import LMAX
-from ..dynamics.stepper import Stepper
+from ..dynamics.stepper import _OUT_COLS, Stepper
 from ..errors import InputError, SimulationError
 from . import kernels
 from .chain import TorsionChain
@@ -353,8 +353,7 @@ class Camshaft:
     def _fast_lists(self, om: float):
         """numba typed lists of every lobe's propagator tables at speed ω (kept while ω is unchanged) and
         of its speed-independent arrays."""
-        from numba.typed import List
-
+        List = _typed_list()
         tabs = [st._tables_for(om)[0] for st in self.steppers]
         key = tuple(id(t) for t in tabs)
         if getattr(self, "_fl_key", None) != key:
@@ -377,10 +376,7 @@ class Camshaft:
         return self._fl, self._fl_const
 
     def _advance_fast(self, k_end: int, om: float) -> CamBlock:
-        from numba.typed import List
-
-        from ..dynamics.stepper import _OUT_COLS
-
+        List = _typed_list()
         L = self.n_lobes
         ns = self.n_sub
         nsamp = max(0, (k_end - self._node) // ns)
@@ -390,11 +386,18 @@ class Camshaft:
         if nsamp == 0:
             return CamBlock(th, lobes_out, tw, twd, dq)
         (PHI, HH, E0S, PES), (MRS, CVS, CAS, OUTFS) = self._fast_lists(om)
-        Z = List()
-        TY = List()
-        for st in self.steppers:
-            Z.append(st._z)
-            TY.append(st._ty)
+        # the lobe states as numba typed lists: they share the arrays' memory (the kernel updates them in
+        # place), so they are kept while the steppers hold the same arrays (a reset replaces them). Building
+        # them anew cost ~100 µs per lobe and call: live, with a call per crank reading, it was most of the time
+        held = getattr(self, "_zl_held", None)      # the arrays the lists were built of (held: no id reuse)
+        if held is None or not all(z is st._z and ty is st._ty for (z, ty), st in zip(held, self.steppers)):
+            Z = List()
+            TY = List()
+            for st in self.steppers:
+                Z.append(st._z)
+                TY.append(st._ty)
+            self._zl, self._zl_held = (Z, TY), [(st._z, st._ty) for st in self.steppers]
+        Z, TY = self._zl
         modes = np.array([st._mode for st in self.steppers], dtype=np.int64)
         landed = np.array([1 if st._landed else 0 for st in self.steppers], dtype=np.int64)
         sw = np.zeros(L, dtype=np.int64)
@@ -419,7 +422,7 @@ class Camshaft:
         k1 = self._node + nsamp * ns
         t1 = t0 + (k1 - self._node) * self.dtheta / om
         for j, st in enumerate(self.steppers):
-            st._z = Z[j]
+            # st._z: updated in place through Z[j] (the same memory)
             st._mode = int(modes[j])
             st._landed = bool(landed[j])
             st.switches += int(sw[j])
@@ -429,6 +432,20 @@ class Camshaft:
             st._omega = om
         self._node = k1
         return CamBlock(th, lobes_out, tw, twd, dq)
+
+
+_LIST = None
+
+
+def _typed_list():
+    """numba.typed.List, looked up once: ``from numba.typed import List`` goes through numba.typed's module
+    ``__getattr__`` and importlib at every execution (~25 µs; twice per live call of :meth:`Camshaft.advance`)."""
+    global _LIST
+    if _LIST is None:
+        from numba.typed import List
+
+        _LIST = List
+    return _LIST
 
 
 def concat_blocks(blocks: list[CamBlock]) -> CamBlock:
