@@ -32,7 +32,8 @@ def test_sample_is_small_and_read_by_rosbags_and_mcap_alike():
 
     # the contract's topics, each of its contract type; the sample was recorded before crank_readings
     # existed (one reading a message, crank_angle): every other topic is there
-    want = {"/" + t.name.lstrip("/"): t.type for t in TOPICS if t.name != "crank_readings"}
+    # and sim_node's camshaft mode (camshaft/samples) is not the single valve's
+    want = {"/" + t.name.lstrip("/"): t.type for t in TOPICS if t.name not in ("crank_readings", "camshaft/samples")}
     with AnyReader([SAMPLE], default_typestore=get_typestore(Stores.ROS2_KILTED)) as r:
         assert {c.topic: c.msgtype for c in r.connections} == want
         a = [(c.topic, t) for c, t, _ in r.messages()]

@@ -116,11 +116,15 @@ def _hertz(vt, s: np.ndarray, lim: dict) -> dict:
         missing.append("follower_radius_mm")
     if missing:
         return _na("no cam-follower geometry: give checks." + ", checks.".join(missing) + " (or contact.hertz / tappet)")
+    assert rb is not None and width is not None     # given (checked above)
+    rb, width = float(rb), float(width)
     th = s[:, C["cam_angle"]]
     f = s[:, C["contact_force"]]
     kin = vt.event.cam(th)
     extra = {}
     if kind == "roller":
+        assert rr is not None                   # given for a roller (checked above)
+        rr = float(rr)
         rho = roller_geometry(th, kin, rb, rr).rho_cam
         curv = 1.0 / rho + 1.0 / rr
     else:
@@ -177,7 +181,7 @@ def _springs(vt, s: np.ndarray, lim: dict) -> tuple[dict, dict]:
             worst = row
         if fat is None or g["safety"] < fat["goodman_safety"]:
             fat = row
-    if worst is None:
+    if worst is None or fat is None:
         why = "no spring with wire_diameter_mm and mean_diameter_mm"
         return _na(why), _na(why)
     shear = _entry(worst["tau_max_mpa"], s_sy / 1e6, "max", wahl_factor=worst["wahl_factor"], springs=per)
