@@ -441,11 +441,16 @@ class SimNode(Node):
         except ValueError as exc:
             self._log_once("malformed", f"crank_readings message ignored: {exc}")
             return
+        rows: list = []          # the message's samples, added to the batch at once (one add, not one a piece)
         for t, phi, w in a.tolist():
-            self._feed(t, phi, None if w != w else w)   # NaN speed: from the angle steps
+            self._feed(t, phi, None if w != w else w, rows)   # NaN speed: from the angle steps
+        self._add_rows(rows)
         self._after_input(batch=True)
 
-    def _feed(self, t: float, phi: float, w: float | None) -> None:
+    def _feed(self, t: float, phi: float, w: float | None, rows: list | None = None) -> None:
+        """One reading into the dynamics; its samples to the batch (``rows`` given: collected there, in
+        order, for :meth:`_add_rows` at the end of the message; a restart or a failed step adds or drops
+        what was collected first, as a block never spans a restart)."""
         r = self.live.feed(t, phi, w, wall=time.monotonic())
         d = r.decision
         if d.fault:
@@ -453,14 +458,26 @@ class SimNode(Node):
                            + {"drop": "reading ignored", "resync": "dynamics restarted on the settled cycle",
                               "hold": "holding"}.get(d.action, ""))
         if r.restart is not None:
+            self._add_rows(rows)
             self._flush()  # a block never spans a restart
             self.pub_events.publish(json_msg(r.restart.to_event()))
             self._restarted = True
-        for block in r.blocks:
-            self._add(block)
+        if rows is not None:
+            rows.extend(r.blocks)
+        else:
+            for block in r.blocks:
+                self._add(block)
         if r.error:
             self._log_once("sim_error", f"dynamics failed ({r.error}); restarting at the next reading")
+            if rows is not None:
+                rows.clear()
             self.batch.clear()
+
+    def _add_rows(self, rows: list | None) -> None:
+        """Add the collected samples as one block (and empty the list)."""
+        if rows:
+            self._add(rows[0] if len(rows) == 1 else np.concatenate(rows))
+            rows.clear()
 
     def _after_input(self, batch: bool) -> None:
         """Once per message: the pending samples go out once they span ``block_max_delay_s`` of sample
