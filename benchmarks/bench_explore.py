@@ -1,12 +1,16 @@
-"""Designs per second of a design study (issue 14 §4): in-process serial against a Dask LocalCluster
-of 1 and 2 worker processes, in one run.
+"""Designs per second of a design study (issue 14 §4): in-process serial, the sweep's process pool, a
+Dask LocalCluster of 1 and 2 worker processes and an external ``dask scheduler`` with 2 ``dask worker``
+processes, in one run, by wall time and by CPU time.
 
     .venv/bin/python benchmarks/bench_explore.py [--designs 200] [--models 1dof ohc] [--batch-size 10]
                                                  [--step-rpm 50] [--repeats 1]
 
 Modes: ``loop`` = :func:`valvetrain_twin.studies.evaluate.evaluate` per design in this process (no
 store, no Dask: the in-process loop); ``serial`` = ``run_study(serial=True)`` (the loop plus the
-Zarr writes); ``dask N`` = ``run_study(client=...)``. The study: a Latin hypercube of ``--designs`` designs of the shipped exhaust train (spring rate,
+Zarr writes); ``sweep pool`` = the pool ``sweep`` runs on (a forked ``multiprocessing`` pool of 2,
+one design a task, no store); ``dask N`` = ``run_study(client=...)`` on a LocalCluster; ``dask
+external`` = ``run_study`` through a ``dask scheduler`` and two ``dask worker`` processes started
+beside (what ``explore --scheduler tcp://...`` uses). The study: a Latin hypercube of ``--designs`` designs of the shipped exhaust train (spring rate,
 preload, lash, return law), speeds 1500-2700 rpm by ``--step-rpm`` plus rated and overspeed, each
 design through :func:`valvetrain_twin.studies.run_study` into a new Zarr store (store writes
 included, as ``explore`` does them). Serial = ``run_study(serial=True)`` in this process; Dask =
@@ -22,6 +26,11 @@ per design, not the cluster's start. The modes alternate per repeat; the medians
 - per mode, the share of the wall time the workers spent inside evaluate() (the store's ``eval_s``
   summed over the designs, over workers x wall): what Dask's scheduling, transfers and the store
   writes leave of the workers' time, measured within one run and so less moved by other jobs.
+
+- the CPU time of each mode (this process, which holds the client and a LocalCluster's scheduler,
+  plus every process it started: workers, nannies, the pool, the external scheduler) per design
+  against the loop's: Dask's overhead per design in CPU, which other jobs on a shared machine move
+  far less than the wall time.
 
 Last, how the cost grows: the in-process loop at 100 and 25 rpm steps gives the cost per design
 (CPU time) as a fixed part (loading the valvetrain, the cam's lift area and harmonics) plus a part per speed;
@@ -81,6 +90,69 @@ def _eval_part(model: str, n: int, batch: int, step: float, part: int, parts: in
     return time.perf_counter()
 
 
+def _cpu_of(pids) -> float:
+    """CPU seconds (user + system) of this process and of the processes ``pids`` (a mode's workers,
+    nannies, pool or scheduler; gone ones count 0)."""
+    import psutil
+
+    total = 0.0
+    for pid in (os.getpid(), *pids):
+        try:
+            c = psutil.Process(pid).cpu_times()
+            total += c.user + c.system
+        except psutil.Error:
+            pass
+    return total
+
+
+def _dask_pids(client) -> list[int]:
+    """The workers' and their nannies' process ids of a Dask client's cluster."""
+    import psutil
+
+    pids = set(client.run(os.getpid).values())
+    for pid in list(pids):
+        try:
+            par = psutil.Process(pid).parent()
+            if par is not None and par.pid != os.getpid():
+                pids.add(par.pid)
+        except psutil.Error:
+            pass
+    return sorted(pids)
+
+
+def _pool_eval(args) -> None:
+    model, n, batch, step, i = args
+    st = _POOL_STUDY.get((model, n, batch, step))
+    if st is None:
+        st = _POOL_STUDY[(model, n, batch, step)] = make_study(n, model, batch, step)
+    evaluate(st.job(), generate(st)[i], {f.name: f.path for f in st.factors})
+
+
+_POOL_STUDY: dict = {}
+
+
+def _external_cluster(workers: int = 2):
+    """A ``dask scheduler`` and ``workers`` ``dask worker`` processes on localhost (their logs in a temp
+    folder); returns (processes, address)."""
+    import socket
+    import subprocess
+
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
+    addr = f"tcp://127.0.0.1:{port}"
+    exe = Path(sys.executable).parent / "dask"
+    cli = [str(exe)] if exe.exists() else [shutil.which("dask") or "dask"]
+    logdir = Path(tempfile.mkdtemp(prefix="bench_explore_dask_"))
+    procs = [subprocess.Popen(cli + ["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=open(logdir / "scheduler.log", "w"), stderr=subprocess.STDOUT)]
+    for k in range(workers):
+        procs.append(subprocess.Popen(cli + ["worker", addr, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
+                                             "--no-dashboard", "--name", f"w{k}"],
+                                      stdout=open(logdir / f"worker{k}.log", "w"), stderr=subprocess.STDOUT))
+    return procs, addr
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--designs", type=int, default=200)
@@ -90,6 +162,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--cost-designs", type=int, default=30, help="designs of the cost-growth runs")
     ap.add_argument("--cost-only", action="store_true", help="only the cost-growth runs (no Dask)")
+    ap.add_argument("--no-external", action="store_true", help="skip the external dask scheduler mode")
     args = ap.parse_args()
     from distributed import Client, LocalCluster
 
@@ -109,6 +182,15 @@ def main() -> int:
             cl = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None,
                               silence_logs=logging.ERROR)
             clusters[k] = (cl, Client(cl))
+        ext_procs: list = []
+        if not args.cost_only and not args.no_external:
+            ext_procs, addr = _external_cluster(2)
+            ext = Client(addr, timeout="60s")
+            ext.wait_for_workers(2, timeout=60)
+            clusters["external"] = (None, ext)
+        import multiprocessing as mp
+
+        sweep_pool = mp.get_context("fork").Pool(2) if "fork" in mp.get_all_start_methods() else None
         rows = []
         for model in ([] if args.cost_only else args.models):
             st = make_study(args.designs, model, args.batch_size, args.step_rpm)
@@ -117,15 +199,30 @@ def main() -> int:
             for _, c in clusters.values():
                 c.run(warm, model)
             list(pool.map(warm, [model, model]))
+            if sweep_pool is not None:
+                sweep_pool.map(warm, [model, model], chunksize=1)
             designs = generate(st)
             paths = {f.name: f.path for f in st.factors}
             times: dict[str, list[float]] = {"loop": [], "serial": [], "dask 1 worker": [], "dask 2 workers": [],
                                              "2 plain processes": []}
+            if sweep_pool is not None:
+                times["sweep pool"] = []
+            if "external" in clusters:
+                times["dask external"] = []
+            cpu: dict[str, list[float]] = {m: [] for m in times}
+            # the processes each mode runs on (besides this one, which holds the loop, the client and a
+            # LocalCluster's scheduler); the idle clusters of the other modes are not counted
+            mode_pids = {"loop": [], "serial": [], "2 plain processes": [p.pid for p in pool._processes.values()],
+                         "dask 1 worker": _dask_pids(clusters[1][1]), "dask 2 workers": _dask_pids(clusters[2][1])}
+            if sweep_pool is not None:
+                mode_pids["sweep pool"] = [p.pid for p in sweep_pool._pool]
+            if "external" in clusters:
+                mode_pids["dask external"] = [p.pid for p in ext_procs]
             busy: dict[str, list[float]] = {m: [] for m in times}
             for r in range(args.repeats):
                 for mode in times:
                     out = tmp / f"{model}_{mode.replace(' ', '_')}_{r}.zarr"
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), _cpu_of(mode_pids[mode])
                     if mode == "loop":
                         for d in designs:
                             evaluate(st.job(), d, paths)
@@ -134,10 +231,15 @@ def main() -> int:
                     elif mode == "2 plain processes":   # the machine's own 1 -> 2 ceiling: no Dask, no store
                         list(pool.map(_eval_part, *zip(*[(model, args.designs, args.batch_size, args.step_rpm, i, 2)
                                                          for i in range(2)])))
+                    elif mode == "sweep pool":      # sweep's pool: forked, one design a task, no store
+                        sweep_pool.map(_pool_eval, [(model, args.designs, args.batch_size, args.step_rpm, i)
+                                                    for i in range(len(designs))], chunksize=1)
                     else:
-                        run_study(st, out, client=clusters[1 if "1" in mode else 2][1])
+                        key = "external" if mode == "dask external" else (1 if "1" in mode else 2)
+                        run_study(st, out, client=clusters[key][1])
                     times[mode].append(time.perf_counter() - t0)
-                    if mode not in ("loop", "2 plain processes"):  # the workers' own time in evaluate() (eval_s)
+                    cpu[mode].append(_cpu_of(mode_pids[mode]) - c0)
+                    if mode not in ("loop", "2 plain processes", "sweep pool"):  # the workers' own time in evaluate() (eval_s)
                         from valvetrain_twin.studies import open_store
 
                         busy[mode].append(float(open_store(out)["eval_s"].sum()))
@@ -148,18 +250,27 @@ def main() -> int:
             over_store = 1.0 - rate["dask 1 worker"] / rate["serial"]
             eff = rate["dask 2 workers"] / (2.0 * rate["dask 1 worker"])
             ceil = rate["2 plain processes"] / (2.0 * rate["loop"])
+            cmed = {m: statistics.median(v) for m, v in cpu.items()}
             for m in times:
                 util = ""
                 if busy[m]:
-                    k = 2 if "2" in m else 1
+                    k = 2 if ("2" in m or "external" in m) else 1
                     util = f"; workers busy in evaluate() {100 * statistics.median(busy[m]) / (k * med[m]):.0f} % of the wall"
-                print(f"{model:5s} {m:15s} {med[m]:7.2f} s  {rate[m]:7.2f} designs/s  "
-                      f"({1e3 * med[m] / args.designs / n_speeds:.2f} ms per design-speed{util})")
+                print(f"{model:5s} {m:17s} {med[m]:7.2f} s  {rate[m]:7.2f} designs/s  "
+                      f"({1e3 * med[m] / args.designs / n_speeds:.2f} ms per design-speed; CPU "
+                      f"{1e3 * cmed[m] / args.designs:.1f} ms a design, {100 * (cmed[m] / cmed['loop'] - 1):+.1f} % "
+                      f"vs the loop{util})")
             print(f"{model:5s} Dask overhead per design (1 worker vs the loop): {100 * over:+.1f} % (target <= 5 %); "
                   f"vs the serial study with its store writes: {100 * over_store:+.1f} %; "
                   f"scaling 1 -> 2 workers: {100 * eff:.0f} % (target >= 85 %)")
             print(f"{model:5s} the machine's own scaling, 2 plain processes vs the loop (same run): {100 * ceil:.0f} %; "
                   f"Dask's 2 workers reach {100 * rate['dask 2 workers'] / rate['2 plain processes']:.0f} % of them")
+            cpu_over = {m: cmed[m] / cmed["loop"] - 1.0 for m in cmed if m.startswith("dask")}
+            print(f"{model:5s} Dask overhead per design in CPU time (every process of the mode vs the loop): "
+                  + ", ".join(f"{m[5:]} {100 * v:+.1f} %" for m, v in cpu_over.items()) + " (target <= 5 %)")
+            if "dask external" in rate:
+                print(f"{model:5s} external scheduler + 2 workers: {rate['dask external']:.2f} designs/s, "
+                      f"{100 * rate['dask external'] / rate['dask 2 workers']:.0f} % of the LocalCluster's 2 workers")
             rows.append((model, rate, over, eff))
         # how the cost grows: the in-process loop at two speed steps gives a + b x speeds per design
         for model in args.models:
@@ -181,9 +292,15 @@ def main() -> int:
     finally:
         if "pool" in locals():
             pool.shutdown()
+        if locals().get("sweep_pool") is not None:
+            sweep_pool.close()
         for cl, c in clusters.values():
             c.close()
-            cl.close()
+            if cl is not None:
+                cl.close()
+        for p in locals().get("ext_procs", []):
+            p.terminate()
+            p.wait(10)
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
