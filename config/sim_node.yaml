@@ -32,6 +32,7 @@ sim_node:
     angle_filter_s: 0.01            # crank-angle tracking filter: the angle's disagreement with the reported speed is smoothed over this [s]; 0 = angles as read
     max_engine_rpm: 0.0             # readings faster than this are dropped as implausible [rpm]; 0 = 2 x engine.overspeed_rpm
     stale_s: 1.0                    # silence that makes the input STALE [s]
+    lag_warn_s: 0.5                 # sim_node running more than this behind its input (now - the newest reading's stamp) is a WARN on its dynamics status [s]
     warn_hold_s: 10.0               # the input's WARN lasts this long after its last fault, then OK with the counts [s]
     # allowed_config_roots: ["/srv/bench/configs"]   # folders a runtime config_file may be in (besides config/, cwd)
     publish_joint_states: true

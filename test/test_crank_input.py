@@ -134,3 +134,25 @@ def test_warn_fades_after_warn_hold_s_live_and_latches_offline():
     off.check(0.0, 0.0, w)
     off.check(3.0, 3.0 * w, w)                                 # gap, no wall times
     assert off.status()[0] == "WARN" and off.level() == "WARN"
+
+
+def test_input_lag_reports_the_age_of_the_newest_reading_only_on_the_stamps_clock():
+    from valvetrain_twin.crank_input import InputLag
+
+    lag = InputLag(warn_s=0.5)
+    assert math.isnan(lag.take_max()) and lag.level(math.nan) == "OK"
+    lag.update(100.0, 100.002)
+    lag.update(100.001, 100.9)              # taken 0.9 s late (a stall, a busy machine)
+    lag.update(100.002, 100.010)
+    m = lag.take_max()
+    assert m == pytest.approx(0.899) and lag.level(m) == "WARN"
+    assert lag.last_s == pytest.approx(0.008)
+    m = lag.take_max()                      # a new period: nothing taken since
+    assert math.isnan(m) and lag.level(m) == "OK"
+    lag.update(200.0, 200.003)
+    assert lag.level(lag.take_max()) == "OK"
+    # stamps on another time base: an old recording replayed, a time-scaled encoder -> not a lag
+    lag.update(1.0e9, 1.0e9 + 3600.0)
+    lag.update(1.0e9 + 100.0, 1.0e9 + 10.0)
+    assert math.isnan(lag.take_max()) and math.isnan(lag.last_s)
+    assert lag.worst_s == pytest.approx(0.899)

@@ -342,3 +342,77 @@ def test_crank_publisher_restarted_sim_resyncs_on_the_new_angle(ros_env, repo):
     finally:
         tw.close()
     assert "Traceback" not in tw.logs()
+
+
+# ------------------------------------------------------------------------------ a frozen sim_node
+
+@pytest.mark.parametrize("freeze_s", [1.0, 3.0])
+def test_sim_node_frozen_catches_up_without_a_hole_restart_or_false_float(ros_env, repo, freeze_s):
+    """A bench PC that stops sim_node for a while (SIGSTOP: swapping, a debugger, a GC of another
+    program) below the separation speed. After SIGCONT the readings queued in DDS are taken in order:
+    the twin catches up to the crank (latency back to milliseconds), every sample is published, in
+    cam-angle order, with no hole, no restart and no float. 3 s is longer than the crank's history
+    (2000 readings = 2 s at 1 kHz): the oldest second is overwritten in DDS, so sim_node meets one late
+    span of about 1 s, shorter than its gap_s (2 s), and integrates through it (counted ``late``)."""
+    tw = Twin(ros_env, repo)
+    tw.CRANK = {"profile": "constant", "rpm": 1800.0, "duration": 600.0}    # separation ~2600 rpm
+    try:
+        tw.start("sim_node")
+        tw.start("monitor_node")
+        n = tw.col.node
+        assert tw.col.spin(60, until=lambda: n.count_subscribers("crank_angle") >= 2
+                           and n.count_subscribers("valvetrain/samples") >= 2), tw.logs()
+        tw.start("crank_publisher")
+        assert tw.spin_until(lambda: tw.n_samples() > 5000, 60), tw.logs()
+        tw.col.spin(1.0)
+        sim = tw.p["sim_node"]
+        sim.send_signal(signal.SIGSTOP)
+        t_stop = time.time()
+        tw.col.spin(freeze_s)
+        sim.send_signal(signal.SIGCONT)
+        t_cont = time.time()
+
+        def caught_up() -> bool:        # O(1): called after every message the collector takes
+            t, a = tw.blocks[-1]
+            return t > t_cont and t - a[-1, TT] < 0.1
+        if not tw.spin_until(caught_up, 30):
+            lag = {}
+            for t, b in tw.blocks:
+                lag.setdefault(int(t - t_stop), []).append(t - b[-1, TT])
+            pytest.fail("sim_node did not catch up after the freeze; lag [s] by second after SIGSTOP: "
+                        + ", ".join(f"{k}: {np.median(v):.2f} ({len(v)})" for k, v in sorted(lag.items()) if k >= -2)
+                        + "; sim_node's own input_lag_ms by diagnostics: "
+                        + ", ".join(f"{t - t_stop:.0f}: {d['sim_node: dynamics'][2].get('input_lag_ms')}"
+                                    for t, d in tw.diag if "sim_node: dynamics" in d and t > t_stop - 1)
+                        + f"\n{tw.logs()}")
+        tw.col.spin(3.0)
+        recent = [t - a[-1, TT] for t, a in tw.blocks if t > tw.blocks[-1][0] - 2.0]
+        assert max(recent) < 0.5, f"still behind the crank: {max(recent):.3f} s"
+        # sim_node measured and reported its own lag: behind by about the freeze, WARN, then back to OK
+        dyn = [(t, d["sim_node: dynamics"]) for t, d in tw.diag if "sim_node: dynamics" in d]
+        lags = [(t, float(v["input_lag_ms"]) * 1e-3) for t, (lv, msg, v) in dyn if v.get("input_lag_ms") not in (None, "n/a")]
+        assert max(lg for _, lg in lags) > 0.7 * freeze_s, lags[-10:]
+        assert any(lv == "WARN" and "behind the crank" in msg for t, (lv, msg, v) in dyn if t > t_cont), dyn[-5:]
+        assert dyn[-1][1][0] == "OK" and lags[-1][1] < 0.5, dyn[-1]
+        # every sample, in order, no hole across the freeze
+        a = np.vstack([b for _, b in tw.blocks])
+        d = np.diff(a[:, TH])
+        sp = float(np.median(d))
+        assert np.all(np.abs(d - sp) < 1e-6 * sp), (
+            f"a hole or a step back in the cam angle: {np.unique(np.round(d / sp, 3))[:10]}")
+        assert a[-1, TT] > t_cont + 2.0
+        kinds = [e.get("kind") for t, e in tw.events if t > t_stop - 0.5]
+        assert "restart" not in kinds, tw.events
+        assert "float" not in [e.get("kind") for _, e in tw.events], tw.events
+        if freeze_s > 2.0:       # the overwritten readings: one late span, counted
+            late = [float(v.get("late_max_s", "0")) for t, (lv, msg, v) in dyn]
+            assert max(late) > 0.5, {k: v for k, v in dyn[-1][1][2].items() if "late" in k or "restart" in k}
+        for name, p in tw.p.items():
+            assert p.poll() is None, f"{name} ended\n{tw.logs()}"
+    finally:
+        try:
+            tw.p["sim_node"].send_signal(signal.SIGCONT)
+        except Exception:  # noqa: BLE001
+            pass
+        tw.close()
+    assert "Traceback" not in tw.logs()

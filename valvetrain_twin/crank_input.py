@@ -307,3 +307,43 @@ class AngleTracker:
         self.updates += 1
         self.innovation_max = max(self.innovation_max, abs(e))
         return th, w1
+
+
+@dataclass
+class InputLag:
+    """How far the twin runs behind its input: the age of the newest reading taken, now − its stamp [s],
+    both on the clock the stamps are on (sim_node: its ROS clock, which follows ``/clock`` with
+    ``use_sim_time``). A node that cannot keep up (a busy machine, a stall) takes its readings late
+    and its alarms come that much later; the twin says so instead of running behind in silence.
+
+    The age is meaningful only while the stamps follow that clock: an age outside
+    [−``ahead_s``, ``valid_s``] (a replayed old recording, a time-scaled encoder, another PC's clock)
+    is reported as not applicable rather than as a lag. ``warn_s``: the age above which the level is
+    WARN (the alarms are that late). The maximum is kept since the last :meth:`take_max` (one
+    diagnostics period)."""
+
+    warn_s: float = 0.5
+    valid_s: float = 60.0
+    ahead_s: float = 1.0
+    last_s: float = math.nan
+    max_s: float = math.nan
+    worst_s: float = 0.0                     # the largest valid age since the start [s]
+
+    def update(self, stamp: float, now: float) -> None:
+        age = now - stamp
+        if not (math.isfinite(age) and -self.ahead_s <= age <= self.valid_s):
+            self.last_s = math.nan
+            return
+        self.last_s = age
+        if not age <= self.max_s:            # NaN-safe: the first valid age sets it
+            self.max_s = age
+        if age > self.worst_s:
+            self.worst_s = age
+
+    def take_max(self) -> float:
+        """The largest valid age since the previous call (NaN: none), and start a new period."""
+        m, self.max_s = self.max_s, math.nan
+        return m
+
+    def level(self, period_max: float) -> str:
+        return "WARN" if math.isfinite(period_max) and period_max > self.warn_s else "OK"

@@ -56,6 +56,7 @@ such a change cannot carry typed values in the same atomic call.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -71,7 +72,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ..config import MAX_ENGINE_RPM, config_roots
 from ..contract import CAMSHAFT_CHANNELS, CAMSHAFT_SAMPLES, CHANNEL_INDEX, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, \
     MAX_BLOCK_SAMPLES, channel_label, crank_batch_from_cdr, joint_state_from_cdr, parse_crank_batch
-from ..crank_input import CrankInputGuard
+from ..crank_input import CrankInputGuard, InputLag
 from ..dynamics import Stepper
 from ..dynamics.models import model_names
 from ..dynamics.stepper import SPACING_RANGE_DEG
@@ -159,6 +160,11 @@ class SimNode(Node):
             warn_hold_s=declare(self, "warn_hold_s", 10.0, "the input's WARN lasts this long after its last fault "
                                 "[s wall], then OK with the counts", lo=0.0, hi=1e6, read_only=True),
         )
+        self.lag = InputLag(warn_s=declare(self, "lag_warn_s", 0.5, "sim_node running more than this behind its "
+                                           "input (now - the newest reading's stamp) is a WARN on its dynamics "
+                                           "status: its samples and alarms are that late [s]", lo=0.001, hi=600.0,
+                                           read_only=True))
+        self._last_stamp = math.nan
         self.publish_js = declare(self, "publish_joint_states", True, "publish valvetrain/joint_states",
                                   read_only=True)
         js_rate = declare(self, "joint_states_rate_hz", 50.0, "largest rate of valvetrain/joint_states [Hz, wall]: "
@@ -452,6 +458,7 @@ class SimNode(Node):
         order, for :meth:`_add_rows` at the end of the message; a restart or a failed step adds or drops
         what was collected first, as a block never spans a restart)."""
         r = self.live.feed(t, phi, w, wall=time.monotonic())
+        self._last_stamp = t
         d = r.decision
         if d.fault:
             self._log_once(d.fault, f"{d.fault}: {self.guard.last_fault_detail or d.detail}; "
@@ -483,6 +490,7 @@ class SimNode(Node):
         """Once per message: the pending samples go out once they span ``block_max_delay_s`` of sample
         time (a batch, or a slow encoder's reading, at once: waiting for the next message would only add
         its period to the latency); diagnostics at once when the input's level changed."""
+        self.lag.update(self._last_stamp, self.get_clock().now().nanoseconds * 1e-9)
         self._feed_sinks()
         if self.batch.pending:
             self._msgs_pending += 1
@@ -620,12 +628,17 @@ class SimNode(Node):
             self._last_sim_errors, self._sim_error_wall = n_err, time.monotonic()
         recent = time.monotonic() - getattr(self, "_sim_error_wall", -1e9) < 5.0
         dyn["sim_errors"] = n_err
-        dyn_level = "ERROR" if recent else "OK"
+        lag = self.lag.take_max()
+        dyn["input_lag_ms"] = f"{1e3 * lag:.1f}" if math.isfinite(lag) else "n/a"
+        dyn["input_lag_worst_ms"] = f"{1e3 * self.lag.worst_s:.1f}"
+        dyn_level = "ERROR" if recent else self.lag.level(lag)
+        dyn_msg = ("dynamics failed and resynchronised (last 5 s)" if recent
+                   else f"running {lag:.2f} s behind the crank input (this machine is too busy for the twin: "
+                        "its samples and alarms are that late)" if dyn_level == "WARN"
+                   else "running")
         arr = diag_array([diag_status("sim_node: crank input", level, message, values),
-                          diag_status("sim_node: dynamics", dyn_level,
-                                      "dynamics failed and resynchronised (last 5 s)" if dyn_level != "OK"
-                                      else "running",
-                                      dyn)], stamp=self.get_clock().now().to_msg())
+                          diag_status("sim_node: dynamics", dyn_level, dyn_msg, dyn)],
+                         stamp=self.get_clock().now().to_msg())
         self.pub_diag.publish(arr)
 
     def on_shutdown(self) -> None:
