@@ -854,7 +854,10 @@ def format_summary(s: dict) -> str:
         worst = (s.get("diagnostics_worst") or {}).get(name, "")
         if worst in ("WARN", "ERROR") or st["level"] in ("WARN", "ERROR"):
             fin = (s.get("diagnostics_final") or {}).get(name) or st
-            lines.append(f"{name}: worst {worst or st['level']}, last {fin['level']} ({fin['message'][:80]})")
+            wmsg = ((s.get("diagnostics_worst_status") or {}).get(name) or {}).get("message", "")
+            lines.append(f"{name}: worst {worst or st['level']}"
+                         + (f" ({wmsg[:100]})" if wmsg and wmsg != fin["message"] else "")
+                         + f", last {fin['level']} ({fin['message'][:80]})")
     x = s.get("extras") or {}
     lines += list(x.get("recording_lines") or [])
     if "live_events_found_offline" in x:
