@@ -720,8 +720,22 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     finally:
         # the producers first (the crank, then sim and monitor: their last blocks, events and diagnostics
         # at shutdown), the processes that record them (waits_for: the recorder) last, so they keep all
+        heard_last = False
+
+        def hear_last() -> None:   # the final diagnostics the producers publish as they stop (their counts)
+            if listener is not None and not interrupted:
+                try:
+                    listener.spin(0.5)
+                except Exception:  # noqa: BLE001 - best effort: the summary then has the last periodic counts
+                    pass
+
         for c in sorted(reversed(children), key=lambda c: bool(c.spec.waits_for)):
+            if c.spec.waits_for and not heard_last:
+                hear_last()
+                heard_last = True
             codes[c.spec.name] = c.stop()
+        if not heard_last:
+            hear_last()
         summary = _summary(ctx, listener, codes, time.monotonic() - t_start, interrupted)
         if listener is not None:
             listener.close()

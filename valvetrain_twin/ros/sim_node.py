@@ -250,6 +250,8 @@ class SimNode(Node):
         self._last_level = ""
         self.create_timer(max(self.block_delay, 0.02), self._flush_if_old)  # input stopped: the rest goes out
         self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
+        self._diag_period = 1.0 / diag_rate
+        self._diag_next = 0.0           # when the next diagnostics are due (monotonic) [s]
         self._publish_derived()
         if self.camshaft_file:
             c = self.conf
@@ -497,7 +499,10 @@ class SimNode(Node):
             if self._msgs_pending >= self.publish_every and (
                     batch or self.batch.pending_span(_I["time"]) >= self.block_delay):
                 self._flush()
-        if self._restarted or self.guard.level(time.monotonic()) != self._last_level:
+        now = time.monotonic()
+        # also when the timer is overdue: an executor busy with a backlog of crank messages runs its
+        # timers late, and the counts and the lag WARN must reach the demo and the bench anyway
+        if self._restarted or self.guard.level(now) != self._last_level or now > self._diag_next + 0.5 * self._diag_period:
             self._restarted = False
             self._publish_diagnostics()
 
@@ -611,6 +616,7 @@ class SimNode(Node):
         self.pub_derived.publish(json_msg(d))
 
     def _publish_diagnostics(self) -> None:
+        self._diag_next = time.monotonic() + self._diag_period
         level, message, values = self.guard.status(time.monotonic())
         self._last_level = level
         dyn = {"model": self.cfg["model"], "valve": self.cfg["valve"], "spacing_deg": self.cfg["spacing_deg"],
@@ -645,6 +651,10 @@ class SimNode(Node):
         if self._param_service is not None:
             self._param_service.destroy()
         self._flush()
+        try:        # the final counts (samples and blocks published) for whoever listens to the end
+            self._publish_diagnostics()
+        except Exception:  # noqa: BLE001 - the context may already be shutting down
+            pass
         bad = ", ".join(f"{k} {v}" for k, v in self.guard.counts.items() if v) or "none"
         self.get_logger().info(f"stopping: {self.samples_published} samples in {self.blocks_published} blocks; "
                                f"input faults: {bad}")
