@@ -63,6 +63,11 @@ class Sink:
         self.node.create_subscription(Float64MultiArray, topic, self._on_block, qos_profile("samples"))
         self.node.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
         self.node.create_subscription(String, "valvetrain/events", self._on_event, qos_profile("events"))
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from valvetrain_twin.contract import DIAGNOSTICS_TOPIC
+
+        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, qos_profile("diagnostics"))
         self.ex = make_executor()
         self.ex.add_node(self.node)
         self.reset(1.0)
@@ -76,6 +81,17 @@ class Sink:
         self._last_th = None
         self.spacing = spacing_deg * DEG
         self.lobes = 1
+        self.sim_lag_ms: list[float] = []   # sim_node's own input_lag_ms (its diagnostics): its lag, not the sink's
+
+    def _on_diag(self, m):
+        for st in m.status:
+            if st.name == "sim_node: dynamics":
+                for kv in st.values:
+                    if kv.key == "input_lag_ms":
+                        try:
+                            self.sim_lag_ms.append(float(kv.value))
+                        except ValueError:
+                            pass
 
     def _on_block(self, m):
         now = time.time()
@@ -132,7 +148,8 @@ class Sink:
         return {"blocks": len(b), "samples": n, "samples_per_s": n / span if span > 0 else float("nan"),
                 "mean_block": n / len(b), "lost_inside": self.lost_inside, "gaps": self.gaps,
                 "not_produced_at_end": tail, "lat_p50_ms": float(np.percentile(lat, 50)),
-                "lat_p99_ms": float(np.percentile(lat, 99)), "lat_max_ms": float(lat.max()), "floats": dict(self.floats)}
+                "lat_p99_ms": float(np.percentile(lat, 99)), "lat_max_ms": float(lat.max()), "floats": dict(self.floats),
+                "sim_lag_ms": list(self.sim_lag_ms)}
 
     def close(self):
         try:
@@ -232,6 +249,10 @@ def report(name: str, r: dict, args) -> float:
           f"at the end")
     print(f"  latency crank stamp -> block received: p50 {r['lat_p50_ms']:.2f} ms, p99 {r['lat_p99_ms']:.2f} ms, "
           f"max {r['lat_max_ms']:.2f} ms")
+    lag = r.get("sim_lag_ms") or []
+    print("  sim_node's own lag behind the crank (its diagnostics, max per second): "
+          + (f"median {np.median(lag):.1f} ms, max {max(lag):.1f} ms over {len(lag)} reports" if lag else "not reported")
+          + " (the latency above minus this: the way to this benchmark's subscriber)")
     print("  CPU [% of one core]: " + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()))
     print(f"  sim_node per lobe and sample: {per:.2f} us; float events: {r['floats'] or 'none'}")
     return per

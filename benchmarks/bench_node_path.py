@@ -65,7 +65,7 @@ def run(n_per_msg: int, spacing: float, model: str, profile: bool, engine_s: flo
         import pstats
 
         pr.disable()
-        pstats.Stats(pr).sort_stats("cumulative").print_stats(25)
+        pstats.Stats(pr).sort_stats(os.environ.get("VT_PROFILE_SORT", "cumulative")).print_stats(25)
     out = {"us_per_message": (c1 - c0) / n_msgs * 1e6, "pct_core": (c1 - c0) / engine_s * 100.0,
            "blocks": sim.blocks_published}
     for node in (sim, mon):
