@@ -394,6 +394,11 @@ def test_sim_node_frozen_catches_up_without_a_hole_restart_or_false_float(ros_en
         assert max(lg for _, lg in lags) > 0.7 * freeze_s, lags[-10:]
         assert any(lv == "WARN" and "behind the crank" in msg for t, (lv, msg, v) in dyn if t > t_cont), dyn[-5:]
         assert dyn[-1][1][0] == "OK" and lags[-1][1] < 0.5, dyn[-1]
+        # the monitor says how late its samples came (its alarms were that late), then live again
+        mon = [v for _, d in tw.diag for name, (lv, msg, v) in d.items() if name == "monitor_node: valvetrain monitor"]
+        lagged = [v["samples lag [ms]"] for v in mon if v.get("samples lag [ms]", "n/a") != "n/a"]
+        assert lagged and float(lagged[-1].split()[0]) < 500.0, lagged[-3:]
+        assert float(lagged[-1].rsplit("worst ", 1)[1].rstrip(")")) > 700.0 * freeze_s, lagged[-1]
         # every sample, in order, no hole across the freeze
         a = np.vstack([b for _, b in tw.blocks])
         d = np.diff(a[:, TH])

@@ -153,6 +153,11 @@ class StreamMonitor:
         return v if math.isfinite(v) and v > 0 else math.nan
 
     @property
+    def last_time(self) -> float:
+        """Stamp of the newest sample fed [s] (NaN before the first)."""
+        return float(self._last.get("time", math.nan))
+
+    @property
     def surge_hz(self) -> float:
         """Spring surge frequency in use [Hz] (NaN when unknown)."""
         return self.cycles.surge_rad_s / TWO_PI

@@ -52,6 +52,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ..config import config_roots
+from ..crank_input import InputLag
 from ..contract import CAMSHAFT_SAMPLES, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, MAX_BLOCK_SAMPLES, block_from_cdr, \
     crank_batch_from_cdr, joint_state_from_cdr, parse_crank_batch, string_from_cdr, unpack_camshaft_block
 from ..errors import ConfigError, TwinError
@@ -88,6 +89,8 @@ class MonitorNode(Node):
             else:
                 values[key] = declare(self, key, float(d), spec.description, lo=spec.lo, hi=spec.hi)
         self.period = float(declare(self, "diagnostics_period_s", *_np("diagnostics_period_s"), read_only=True))
+        #: how late the blocks reach the monitor (now − the last sample's stamp): its alarms are that late
+        self.lag = InputLag()
         self.hardware_id = str(declare(self, "hardware_id", NODE_PARAMS["hardware_id"][0],
                                        NODE_PARAMS["hardware_id"][3], read_only=True))
         self.max_logs = int(declare(self, "max_event_logs_per_s", *_np("max_event_logs_per_s"), read_only=True))
@@ -238,6 +241,7 @@ class MonitorNode(Node):
             self.bad_blocks += 1
             self._warn_once(f"block:{type(exc).__name__}", f"sample block rejected: {exc} (further ones counted)")
             return
+        self.lag.update(self.mon.last_time, self.get_clock().now().nanoseconds * 1e-9)
         if self.bench is not None:
             try:
                 if self.bench.feed(block, channels):
@@ -502,6 +506,9 @@ class MonitorNode(Node):
                                            else "n/a")
             values["crank input age [s]"] = f"{now - self._crank_wall:.2f}" if self._crank_wall is not None else "never"
         values["events published"] = str(self.events_published)
+        lag = self.lag.take_max()
+        values["samples lag [ms]"] = (f"{1e3 * lag:.1f} (now - the newest sample's stamp; "
+                                      f"worst {1e3 * self.lag.worst_s:.0f})" if math.isfinite(lag) else "n/a")
         if self.bad_blocks:
             values["rejected blocks"] = str(self.bad_blocks)
         status = diag_status(self.status_name, st.level, st.message, values, hardware_id=self.hardware_id)
