@@ -29,8 +29,9 @@
   <!-- rosdep key of rosdistro's python.yaml that installs rosbags by pip -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- no rosdep key in rosdistro's python.yaml (checked against ros/rosdistro rosdep/python.yaml): install
-       them by pip with the tested pins, `pip install -c constraints.txt rerun-sdk asammdf npTDMS dask
+       them by pip with the tested pins, `pip install -c constraints.txt mcap rerun-sdk asammdf npTDMS dask
        distributed xarray zarr optuna` (docs/usage.md, "The ROS way"):
+       mcap (reading MCAP bags record by record: recovery, chunk CRCs);
        rerun-sdk (Rerun views), asammdf (MDF4 bench files), npTDMS (TDMS bench files);
        dask, distributed, xarray, zarr, optuna (design studies) -->
 

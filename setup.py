@@ -42,6 +42,10 @@ setup(
         "matplotlib>=3.7",
         "numba>=0.58",
         "rosbags>=0.11,<0.12",
+        # bags: MCAP files read record by record (recovery of cut files, chunk CRCs) with its StreamReader;
+        # <1.7: record/bag.py uses mcap.stream_reader.breakup_chunk / get_chunk_data_stream (not in __all__).
+        # Its lz4 and zstandard dependencies decompress the chunks.
+        "mcap>=1.6,<1.7",
         "rerun-sdk>=0.39,<0.42",  # 0.41 on Python >= 3.11, 0.39 (last for 3.10) on 3.10
         "asammdf>=8.0,<9",  # bench data: ASAM MDF4 files (valvetrain-twin import)
         "npTDMS>=1.9,<2",   # bench data: NI TDMS files (1.14 on Python >= 3.11, 1.13 on 3.10)
@@ -56,7 +60,7 @@ setup(
         "ros": ROS_WHEELS,
         # colcon: the installed-layout test runs a real `colcon build` of this package
         # psutil: process RSS/CPU in the benchmarks and the load tests only (not at run time)
-        "test": ["pytest>=7", "hypothesis>=6.100", "psutil>=5.9", "mcap>=1.1", "mcap-ros2-support>=0.5",
+        "test": ["pytest>=7", "hypothesis>=6.100", "psutil>=5.9", "mcap-ros2-support>=0.5",
                  "colcon-core", "colcon-ros", "colcon-python-setup-py", "colcon-package-information",
                  "colcon-library-path", "colcon-recursive-crawl", "catkin-pkg",
                  "ruff",   # test/test_lint.py runs it with ruff.toml

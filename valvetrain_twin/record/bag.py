@@ -10,8 +10,9 @@ on ``close()`` and keeps up to 1 MiB of messages in an in-memory chunk. :class:`
 the pending chunk and flushes the file to the kernel every ``flush_period`` seconds (0.5 s by
 default; sqlite3: a COMMIT), so that after a hard kill of the process the file holds every message
 received up to at most ``flush_period`` (plus one write) before the kill. Such a bag has no summary,
-no footer and no ``metadata.yaml``; :class:`BagReader` then scans the MCAP records one by one
-(:func:`scan_mcap`, stopping at the first incomplete record) or reads the sqlite3 tables directly
+no footer and no ``metadata.yaml``; :class:`BagReader` then reads the MCAP records one by one
+(:func:`scan_mcap`: the ``mcap`` package's ``StreamReader``, stopping at the first incomplete record,
+a chunk that fails its CRC-32 named and skipped) or reads the sqlite3 tables directly
 (a ``.db3`` left with a ``-journal`` / ``-wal`` by a kill mid-transaction: from a temporary copy,
 where sqlite can roll it back, the bag's own files only read), and :func:`repair_bag` rewrites
 what was recovered into a clean bag. (``flush`` hands the bytes to the kernel: they survive the
@@ -49,7 +50,6 @@ BAG_VERSION = 9
 #: default folder of new recordings (relative to the working directory)
 DEFAULT_BAG_ROOT = Path("bags")
 _DISK_FULL = {errno.ENOSPC, errno.EFBIG, getattr(errno, "EDQUOT", -1)}
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
 _INFINITE = (9223372036, 854775807)  # rmw "infinite" duration as rosbag2 writes it
 
 
@@ -458,30 +458,13 @@ class _RecConn:
     qos: str
 
 
-def _u16(b, o): return struct.unpack_from("<H", b, o)[0], o + 2  # noqa: E704
-def _u32(b, o): return struct.unpack_from("<I", b, o)[0], o + 4  # noqa: E704
-def _u64(b, o): return struct.unpack_from("<Q", b, o)[0], o + 8  # noqa: E704
-
-
-def _str(b, o):
-    n, o = _u32(b, o)
-    return bytes(b[o:o + n]).decode("utf-8", "replace"), o + n
-
-
-def _decompress(data: bytes, compression: str, size: int) -> bytes:
-    if not compression:
-        return data
-    if compression == "zstd":
-        try:
-            from compression import zstd  # type: ignore  # Python >= 3.14
-        except ImportError:
-            from backports import zstd  # type: ignore
-        return zstd.decompress(data)
-    if compression == "lz4":
-        import lz4.frame  # type: ignore
-
-        return lz4.frame.decompress(data)
-    raise BagError(f"MCAP chunk compression {compression!r} is not supported")
+def _zstd_message(data: bytes) -> bytes:
+    """One zstd-compressed sqlite3 message (rosbags' per-message mode), with the zstd module rosbags uses."""
+    try:
+        from compression import zstd  # type: ignore  # Python >= 3.14
+    except ImportError:
+        from backports import zstd  # type: ignore
+    return zstd.decompress(data)
 
 
 @dataclass
@@ -497,37 +480,90 @@ class McapScan:
     bad_chunks: list[dict] = field(default_factory=list)
 
 
+def _read_mcap(path: str | os.PathLike, messages: bool) -> McapScan:
+    """Read an MCAP file's records in file order with the maintained ``mcap`` package's
+    :class:`mcap.stream_reader.StreamReader` (no summary needed); ``messages=False`` only checks the
+    chunks (decompressed and CRC-checked, their records not parsed). Stops at the footer, or at the
+    first incomplete or corrupt record, whose byte offset is ``truncated_at``.
+
+    Two things the reader does not do alone, wrapped here:
+
+    * a damaged chunk must be named and skipped, the rest of the file read (issue 11). With
+      ``emit_chunks=False`` the reader opens each chunk inside its ``records`` generator, and a CRC or
+      decompression error raised there ends that generator for good (a Python generator that raised
+      cannot be resumed). So the chunks are taken whole (``emit_chunks=True``) and opened here with the
+      same library functions (``breakup_chunk`` / ``get_chunk_data_stream``, ``validate_crc=True``).
+    * the byte offset of each record (for the damaged chunk's name and the cut's position): the reader
+      reads the open file sequentially, so its position after each record is the next record's start.
+
+    ``validate_crcs`` of the reader itself stays off: it would also CRC the whole data section, which
+    rosbags writes as 0 (not computed), for nothing.
+    """
+    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.records import Channel, Chunk, Footer, Message, Schema
+    from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk, get_chunk_data_stream
+
+    out = McapScan()
+
+    def take(r) -> None:
+        if isinstance(r, Message):
+            out.messages.append((r.channel_id, r.log_time, r.data))
+        elif isinstance(r, Channel):
+            name, _, msgdef = out.schemas.get(r.schema_id, ("", "", ""))
+            out.channels[r.id] = _RecConn(r.id, r.topic, name, msgdef, r.message_encoding,
+                                          r.metadata.get("offered_qos_profiles", ""))
+        elif isinstance(r, Schema):
+            out.schemas[r.id] = (r.name, r.encoding, bytes(r.data).decode("utf-8", "replace"))
+
+    with open(path, "rb") as fh:
+        records = StreamReader(fh, emit_chunks=True).records
+        pos = 8   # the first record (the header) starts after the 8-byte magic
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:   # only after the footer, which ends the loop below first
+                break
+            except (McapError, struct.error, ValueError) as exc:
+                # InvalidMagic, or fewer than 8 bytes: not an MCAP file. EndOfFile / struct.error: the
+                # file ends inside a record (a cut); RecordLengthLimitExceeded, UnicodeDecodeError (a
+                # ValueError): a corrupt record. Everything before it is kept.
+                if isinstance(exc, InvalidMagic) or fh.tell() < 8:
+                    raise BagError(f"{str(path)!r} is not an MCAP file (bad magic)") from exc
+                out.truncated_at = pos
+                break
+            if isinstance(rec, Chunk):
+                if rec.compression not in ("", "zstd", "lz4"):
+                    raise BagError(f"MCAP chunk compression {rec.compression!r} is not supported")
+                inner: list = []
+                why = ""
+                try:
+                    if messages:
+                        inner = breakup_chunk(rec, validate_crc=True)
+                    elif rec.uncompressed_crc:   # 0: not computed by the writer, nothing to check
+                        get_chunk_data_stream(rec, validate_crc=True)
+                except CRCValidationError:
+                    why = "fails its CRC"
+                except Exception as exc:  # noqa: BLE001 - whatever zstd / lz4 / the record parser raise
+                    why = f"is unreadable ({type(exc).__name__}: {exc})"
+                if why:   # a damaged chunk: named and skipped, the records after it are still read
+                    out.bad_chunks.append({"offset": pos, "t_from_ns": rec.message_start_time,
+                                           "t_to_ns": rec.message_end_time, "why": why})
+                for r in inner:
+                    take(r)
+            elif isinstance(rec, Footer):
+                out.complete = True
+                break
+            elif messages:
+                take(rec)
+            pos = fh.tell()
+    return out
+
+
 def check_mcap_chunks(path: str | os.PathLike) -> list[dict]:
     """The damaged chunks of a complete MCAP file (each: offset, message time range, why), checked by
     their CRC-32 (chunks written with CRC 0, as rosbags' own writer does, cannot be checked). Reads
     the top-level records only; a file that ends early is :func:`scan_mcap`'s case, not this one's."""
-    data = Path(path).read_bytes()
-    bad: list[dict] = []
-    o = len(_MCAP_MAGIC)
-    while o + 9 <= len(data):
-        op = data[o]
-        (ln,) = struct.unpack_from("<Q", data, o + 1)
-        body = o + 9
-        if body + ln > len(data) or op == 0x02:
-            break
-        if op == 0x06:
-            try:
-                t_from, t_to, usize, crc = struct.unpack_from("<QQQI", data, body)
-                p = body + 28
-                (n,) = struct.unpack_from("<I", data, p)
-                comp = data[p + 4:p + 4 + n].decode("utf-8")
-                p += 4 + n
-                (clen,) = struct.unpack_from("<Q", data, p)
-                if crc:
-                    inner = _decompress(bytes(data[p + 8:p + 8 + clen]), comp, usize)
-                    if zlib.crc32(inner) != crc:
-                        bad.append({"offset": o, "t_from_ns": t_from, "t_to_ns": t_to, "why": "fails its CRC"})
-            except (struct.error, UnicodeDecodeError, BagError, ValueError, OSError) as exc:
-                if isinstance(exc, BagError) and "not supported" in str(exc):
-                    raise
-                bad.append({"offset": o, "t_from_ns": 0, "t_to_ns": 0, "why": f"is unreadable ({exc})"})
-        o = body + ln
-    return bad
+    return _read_mcap(path, messages=False).bad_chunks
 
 
 def _bad_chunk_line(name: str, b: dict) -> str:
@@ -538,83 +574,13 @@ def _bad_chunk_line(name: str, b: dict) -> str:
 def scan_mcap(path: str | os.PathLike) -> McapScan:
     """Read an MCAP file record by record without its summary (a file cut by a crash or a copy).
 
-    Stops cleanly at the first incomplete or corrupt record: everything before it is returned.
-    Follows the MCAP spec (https://mcap.dev/spec): records are ``opcode u8, length u64, content``;
-    chunks (0x06) hold schema (0x03), channel (0x04) and message (0x05) records.
+    Stops cleanly at the first incomplete or corrupt record: everything before it is returned, and
+    ``truncated_at`` is its byte offset; a chunk that fails its CRC-32 or does not decompress is named
+    in ``bad_chunks`` and skipped, the records after it read. The records are read by the ``mcap``
+    package's ``StreamReader`` (https://mcap.dev/spec; its chunk decompression and CRC check), see
+    :func:`_read_mcap`.
     """
-    data = Path(path).read_bytes()
-    out = McapScan()
-    if not data.startswith(_MCAP_MAGIC):
-        raise BagError(f"{str(path)!r} is not an MCAP file (bad magic)")
-
-    def records(buf, start, end, top):
-        o = start
-        while o < end:
-            if o + 9 > end:
-                return o
-            op = buf[o]
-            (ln,) = struct.unpack_from("<Q", buf, o + 1)
-            body = o + 9
-            if body + ln > end:
-                return o
-            try:
-                if op == 0x03:
-                    sid, p = _u16(buf, body)
-                    name, p = _str(buf, p)
-                    enc, p = _str(buf, p)
-                    n, p = _u32(buf, p)
-                    out.schemas[sid] = (name, enc, bytes(buf[p:p + n]).decode("utf-8", "replace"))
-                elif op == 0x04:
-                    cid, p = _u16(buf, body)
-                    sid, p = _u16(buf, p)
-                    topic, p = _str(buf, p)
-                    menc, p = _str(buf, p)
-                    mlen, p = _u32(buf, p)
-                    meta, q = {}, p
-                    while q < p + mlen:
-                        k, q = _str(buf, q)
-                        v, q = _str(buf, q)
-                        meta[k] = v
-                    name, _, msgdef = out.schemas.get(sid, ("", "", ""))
-                    out.channels[cid] = _RecConn(cid, topic, name, msgdef, menc, meta.get("offered_qos_profiles", ""))
-                elif op == 0x05:
-                    cid, p = _u16(buf, body)
-                    _seq, p = _u32(buf, p)
-                    log_time, p = _u64(buf, p)
-                    out.messages.append((cid, log_time, bytes(buf[p + 8:body + ln])))
-                elif op == 0x06 and top:
-                    t_from, p = _u64(buf, body)
-                    t_to, p = _u64(buf, p)
-                    usize, p = _u64(buf, p)
-                    crc, p = _u32(buf, p)
-                    comp, p = _str(buf, p)
-                    clen, p = _u64(buf, p)
-                    try:
-                        inner = _decompress(bytes(buf[p:p + clen]), comp, usize)
-                    except (BagError, ValueError, OSError) as exc:
-                        if "not supported" in str(exc):
-                            raise
-                        inner, why = None, f"does not decompress ({exc})"
-                    else:
-                        why = "fails its CRC" if crc and zlib.crc32(inner) != crc else ""
-                    if why:   # a damaged chunk: named and skipped, the records after it are still read
-                        out.bad_chunks.append({"offset": o, "t_from_ns": t_from, "t_to_ns": t_to, "why": why})
-                    else:
-                        records(inner, 0, len(inner), False)
-                elif op == 0x02 and top:
-                    out.complete = True
-                    return None
-            except (struct.error, BagError, ValueError, EOFError, OSError) as exc:  # corrupt record
-                if isinstance(exc, BagError) and "not supported" in str(exc):
-                    raise
-                return o
-            o = body + ln
-        return None
-
-    stop = records(data, len(_MCAP_MAGIC), len(data), True)
-    if not out.complete:
-        out.truncated_at = stop if stop is not None else len(data)
-    return out
+    return _read_mcap(path, messages=True)
 
 
 class BagReader:
@@ -863,7 +829,7 @@ class BagReader:
                 continue
             data = bytes(data)
             if comp:
-                data = _decompress(data, "zstd", 0)
+                data = _zstd_message(data)
             out.append((name, typ, int(ts), data))
         return out
 
