@@ -1,6 +1,7 @@
 """Corruption is named, not silent (issue 11 §5): the recorder's MCAP chunks carry CRC-32 (checked by
-the independent `mcap` reader), and a bag with a damaged chunk is read with that chunk named and
-skipped and every other message kept."""
+the `mcap` reader, and here by the test's own struct code and zlib: record/bag.py reads the bags with
+that same `mcap` package since issue 12), and a bag with a damaged chunk is read with that chunk named
+and skipped and every other message kept."""
 
 from __future__ import annotations
 
