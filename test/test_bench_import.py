@@ -130,6 +130,64 @@ def test_tdms_encoder_with_jitter_and_a_missing_tooth(files, capsys):
     assert np.max(np.abs(s[:, C["time"]] - tt)) < 20e-6
 
 
+def test_mdf4_encoder_pulses_and_a_follower_accelerometer(files, capsys, tmp_path):
+    """The MDF4 file's own tooth and index pulses (jitter, a missing tooth) instead of its angle channel,
+    and the accelerometer mapped as a follower's: an extra column in m/s^2, beside the contract's 14."""
+    from valvetrain_twin.analysis.bag_analysis import load_bag
+    from valvetrain_twin.contract import unpack_block
+    from valvetrain_twin.record.bag import BagReader
+
+    d, rec, maps = files
+    m = yaml.safe_load(maps["tdms_encoder"].read_text())
+    m["format"] = "mdf4"
+    for k in ("teeth_channel", "index_channel"):
+        m["angle"]["encoder"][k] = m["angle"]["encoder"][k].split("/", 1)[1]
+    m["channels"] = {"valve_lift": {"channel": "Lift", "unit": "mm"}, "crank_speed": {"channel": "n_Mot", "unit": "rpm"},
+                     "follower_acceleration": {"channel": "Acc", "unit": "g"}}
+    mp = tmp_path / "m.yaml"
+    mp.write_text(yaml.safe_dump(m))
+    rc, out, err = _import(capsys, d / "run.mf4", mp, tmp_path / "b")
+    assert rc == 0, err
+    assert "missing tooth pulse(s) outside the wheel's gap bridged" in out and "follower_acceleration <- Acc" in out
+    s = load_bag(tmp_path / "b").samples
+    C = _ci()
+    th = s[:, C["cam_angle"]]
+    e = (s[:, C["valve_lift"]] - _truth_at(rec, th, "valve_lift")) * 1e3
+    assert np.sqrt(np.mean(e ** 2)) <= 0.004 and np.max(np.abs(e)) <= 0.015
+    assert np.isnan(s[:, C["valve_acceleration"]]).all()          # mapped to the follower, not the valve
+    with BagReader(tmp_path / "b") as r:
+        blk, chans = unpack_block(next(m for _t, _ty, _ts, m in r.messages(["valvetrain/samples"])))
+    assert chans[-1] == ("follower_acceleration", "m/s^2") and len(chans) == 15
+    a = blk[:, -1]
+    at = _truth_at(rec, blk[:, C["cam_angle"]], "valve_acceleration")
+    ratio = np.sqrt(np.mean(a ** 2) / np.mean(at ** 2))
+    assert 0.8 < ratio < 1.25 and np.corrcoef(a, at)[0, 1] > 0.9     # in m/s^2 (in g the ratio would be 0.1)
+
+
+def test_csv_with_text_cells_names_the_column_and_keeps_the_rest(files, capsys, tmp_path):
+    """A text cell in the first data row and another further down: the first row is not taken for a
+    row of units, each bad column is named with its first bad cell, the rest is imported."""
+    d, rec, maps = files
+    lines = (d / "run.csv").read_text().splitlines()
+    head, rows = lines[0], lines[1:]
+    r0 = rows[0].split(",")
+    r0[2] = "#N/A"                                   # Lift of the first data row
+    rows[0] = ",".join(r0)
+    r9 = rows[999].split(",")
+    r9[3] = "overflow"                               # Acc of data row 1000
+    rows[999] = ",".join(r9)
+    (tmp_path / "t.csv").write_text("\n".join([head] + rows) + "\n")
+    rc, out, err = _import(capsys, tmp_path / "t.csv", maps["csv_export"], tmp_path / "b")
+    assert rc == 0, err
+    assert "column 'Lift': 1 cell(s) not a number" in out and "data row 1, '#N/A'" in out
+    assert "column 'Acc': 1 cell(s) not a number" in out and "data row 1000, 'overflow'" in out
+    from valvetrain_twin.analysis.bag_analysis import load_bag
+
+    s = load_bag(tmp_path / "b").samples
+    C = _ci()
+    assert np.isfinite(s[:, C["valve_lift"]]).mean() > 0.99 and np.isfinite(s[:, C["valve_acceleration"]]).mean() > 0.99
+
+
 def test_60_minus_2_wheel_without_index_pulse(tmp_path, capsys):
     """A 60-2 crank wheel, no index channel: the first tooth after the gap is the reference (crank 0
     or 360: the file starts at crank 30 deg, so the first one is at 360), plus a dropped tooth."""
@@ -340,6 +398,11 @@ def test_angle_unwrap_and_edges_units():
     assert factor("angular_speed", "1/min") == pytest.approx(2 * math.pi / 60)
     assert factor("acceleration", "g") == pytest.approx(9.80665)
     assert factor("force", "kN") == 1e3 and factor("length", "furlong") is None
+    # lower case would make milli- and mega- one spelling: the case decides, another case is refused
+    assert factor("force", "mN") == pytest.approx(1e-3) and factor("force", "MN") == 1e6
+    assert factor("force", "mn") is None and factor("force", "Mn") is None
+    assert factor("pressure", "mPa") == pytest.approx(1e-3) and factor("pressure", "MPa") == 1e6
+    assert factor("pressure", "bar") == 1e5
 
 
 def test_live_bench_compare_matches_compare_cycle_by_cycle(files, capsys):

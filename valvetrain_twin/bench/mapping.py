@@ -52,7 +52,9 @@ ROLES: dict[str, str] = {
     "drive_torque": "torque",
 }
 #: roles that are no contract column: written after the contract's columns of a sample block (name, SI unit)
-EXTRA_ROLES: dict[str, tuple[str, str]] = {"cylinder_pressure": ("pressure", "Pa")}
+#: (a follower's accelerometer: the twin's contract has the valve's acceleration only; kept, not compared)
+EXTRA_ROLES: dict[str, tuple[str, str]] = {"cylinder_pressure": ("pressure", "Pa"),
+                                           "follower_acceleration": ("acceleration", "m/s^2")}
 #: spellings that stand for a role: crank_speed -> cam_speed (x 1/2), spring_force -> spring_force_seat
 ALIASES = {"crank_speed": "cam_speed", "spring_force": "spring_force_seat"}
 ALL_ROLES = tuple(ROLES) + tuple(EXTRA_ROLES) + tuple(ALIASES)

@@ -286,14 +286,14 @@ class _CsvFile(BenchFile):
             names.append(m.group("name") if m else h)
             units.append(m.group("unit").strip() if m else None)
         body = rows[1:]
-        if body and not _numeric_row(body[0], delim):
+        if body and _units_row(body[0], delim):
             units = [u.strip() or None for u in body[0]] + [None] * (len(names) - len(body[0]))
             body = body[1:]
         ncol = len(names)
         if body and len(body[-1]) < ncol:
             self.warnings.append(f"CSV: last line has {len(body[-1])} of {ncol} fields (cut short): dropped")
             body = body[:-1]
-        bad = 0
+        bad: dict[int, list] = {}          # column -> [count, first data row (1-based), first cell]
         data = np.full((len(body), ncol), np.nan)
         for i, r in enumerate(body):
             for j in range(min(ncol, len(r))):
@@ -303,9 +303,11 @@ class _CsvFile(BenchFile):
                 try:
                     data[i, j] = float(cell) if cell else np.nan
                 except ValueError:
-                    bad += 1
-        if bad:
-            self.warnings.append(f"CSV: {bad} cells are not numbers: read as NaN")
+                    b = bad.setdefault(j, [0, i + 1, r[j].strip()])
+                    b[0] += 1
+        for j, (cnt, row, cell) in bad.items():
+            self.warnings.append(f"CSV: column {names[j]!r}: {cnt} cell(s) not a number, read as NaN (first: "
+                                 f"data row {row}, {cell[:40]!r})")
         self._names, self._units, self._data = names, units, data
 
     @property
@@ -329,18 +331,18 @@ class _CsvFile(BenchFile):
         return self._units[self._col(name)]
 
 
-def _numeric_row(r, delim) -> bool:
-    for c in r:
-        c = c.strip()
-        if not c:
-            continue
-        if delim != ",":
-            c = c.replace(",", ".")
+def _units_row(r, delim) -> bool:
+    """A row of units under the header: more of its cells are text than numbers (``s, deg, mm, 1`` is
+    units; a data row with one text cell in it stays a data row, its cell read as NaN and warned of)."""
+    cells = [c.strip() for c in r if c.strip()]
+    num = 0
+    for c in cells:
         try:
-            float(c)
+            float(c.replace(",", ".") if delim != "," else c)
+            num += 1
         except ValueError:
-            return False
-    return True
+            pass
+    return len(cells) - num > num
 
 
 READERS = {"mdf4": _MdfFile, "tdms": _TdmsFile, "csv": _CsvFile}

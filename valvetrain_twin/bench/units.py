@@ -28,7 +28,7 @@ UNITS: dict[str, dict[str, float]] = {
     "velocity": {"m/s": 1.0, "mm/s": MM, "mm/ms": 1.0},
     "acceleration": {"m/s^2": 1.0, "m/s²": 1.0, "m/s2": 1.0, "m/s/s": 1.0, "mm/s^2": MM, "mm/s²": MM,
                      "g": G_ACC, "g0": G_ACC, "gn": G_ACC},
-    "force": {"n": 1.0, "kn": 1e3, "dan": 10.0, "mn": 1e6, "lbf": _LBF, "kgf": 9.80665},
+    "force": {"n": 1.0, "kn": 1e3, "dan": 10.0, "lbf": _LBF, "kgf": 9.80665},
     "torque": {"n*m": 1.0, "nm": 1.0, "n.m": 1.0, "n·m": 1.0, "knm": 1e3, "kn*m": 1e3},
     "pressure": {"pa": 1.0, "kpa": 1e3, "mpa": 1e6, "bar": BAR, "mbar": 100.0, "hpa": 100.0, "psi": _PSI},
     "time": {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "μs": 1e-6, "ns": 1e-9, "min": 60.0},
@@ -42,15 +42,28 @@ def norm_unit(unit) -> str:
     return u.strip().strip("[]").replace(" ", "").lower()
 
 
+#: spellings that lower case makes ambiguous (milli- or mega-): the exact spelling decides; any other
+#: case of them is refused (None) rather than guessed, except ``mpa`` / ``Mpa`` (MPa: nobody writes mPa
+#: for a cylinder pressure)
+CASED: dict[str, dict[str, dict[str, float]]] = {
+    "force": {"mn": {"mN": 1e-3, "MN": 1e6}},
+    "pressure": {"mpa": {"mPa": 1e-3, "MPa": 1e6, "Mpa": 1e6, "mpa": 1e6}},
+}
+
+
 def factor(quantity: str, unit) -> float | None:
     """Factor of ``unit`` to SI for ``quantity``, or None when the unit is not one of that quantity."""
-    return UNITS[quantity].get(norm_unit(unit))
+    key = norm_unit(unit)
+    cased = CASED.get(quantity, {}).get(key)
+    if cased is not None:
+        return cased.get(str(unit).strip().strip("[]").replace(" ", ""))
+    return UNITS[quantity].get(key)
 
 
 def known_units(quantity: str) -> str:
     """Comma-separated spellings accepted for ``quantity`` (for an error's hint)."""
     seen = []
-    for k in UNITS[quantity]:
-        if k and k not in seen:
+    for k in list(UNITS[quantity]) + [c for v in CASED.get(quantity, {}).values() for c in v]:
+        if k and k not in seen and k.lower() not in seen:
             seen.append(k)
     return ", ".join(seen[:14])
