@@ -253,6 +253,28 @@ def test_csv_import_and_analyze_and_compare_on_the_bag(files, capsys):
     assert (d / "cmp.png").stat().st_size > 10000
 
 
+def test_compare_plot_shows_the_last_complete_cycle_and_the_error_against_speed(files, capsys):
+    """The plot a person reads: the last cycle with all its samples (the bag ends mid-cycle), model −
+    measured on its own axis, the per-cycle error against the cycle's speed, phase and float in the title."""
+    from valvetrain_twin.bench.compare import compare_bench, compare_figure
+
+    d, rec, maps = files
+    if not (d / "mdf.bag").exists():
+        assert _import(capsys, d / "run.mf4", maps["mdf4_angle_channel"], d / "mdf.bag")[0] == 0
+    res = compare_bench(d / "mdf.bag", CFG)
+    s, _m = res["_rows"]
+    cyc = np.floor(s[:, _ci()["cam_angle"]] / (2 * math.pi) + 1e-9).astype(int)
+    ids, n = np.unique(cyc, return_counts=True)
+    assert n[-1] < 0.9 * 720 and n[-2] >= 0.9 * 720            # the last one is a part-cycle
+    fig = compare_figure(res)
+    title = fig.axes[0].get_title()
+    assert f"cycle {ids[-2]} (" in title and "phase" in title and "float onset" in title
+    bottom = [a for a in fig.axes if "RMS error" in a.get_ylabel()][0]
+    x = bottom.lines[0].get_xdata()
+    assert np.allclose(x, [p["speed_rpm"] for p in res["channels"]["valve_lift"]["per_cycle"]]) and "rpm" in bottom.get_xlabel()
+    assert any("model − meas. [µm]" in a.get_ylabel() for a in fig.axes)
+
+
 def test_compare_float_onset_measured_vs_predicted(tmp_path, capsys):
     """A heavy train (mass 1.3 kg) floats within a 2600 -> 3400 rpm ramp: both onsets found, close together."""
     from valvetrain_twin.bench import synthetic as sy

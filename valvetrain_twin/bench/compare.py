@@ -173,36 +173,58 @@ def compare_bench(bag_or_path, config: str, overrides=None, model: str | None = 
 
 
 def compare_figure(res: dict):
-    """Figure: measured vs model lift and acceleration over the last compared cycle, and the error per cycle."""
+    """Figure: measured vs model lift, acceleration and spring force over the last complete compared
+    cycle (≥ 90 % of its samples; else the fullest one), model − measured beside each on its right
+    axis, and the RMS error per cycle against the cycle's speed; phase and float onset in the title."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..units import cam_rad_s_to_engine_rpm
+
     s, m = res["_rows"]
     th = s[:, CI["cam_angle"]]
     cyc = np.floor(th / TWO_PI + 1e-9).astype(np.int64)
-    last = cyc == cyc.max()
-    if last.sum() < 0.5 * TWO_PI / math.radians(res["spacing_deg"]):
-        last = cyc == (cyc.max() - 1) if (cyc == cyc.max() - 1).any() else last
+    ids, counts = np.unique(cyc, return_counts=True)
+    full = ids[counts >= 0.9 * TWO_PI / math.radians(res["spacing_deg"])]
+    pick = int(full.max()) if full.size else int(ids[np.argmax(counts)])
+    last = cyc == pick
     chans = [c for c in ("valve_lift", "valve_acceleration", "spring_force_seat") if c in res["channels"]]
     fig, axes = plt.subplots(len(chans) + 1, 1, figsize=(9, 2.6 * (len(chans) + 1)), squeeze=False)
     ang = np.degrees(np.mod(th[last], TWO_PI))
+    factor = dict((n, f) for n, f, _ in COMPARED)
     for ax, ch in zip(axes[:, 0], chans):
-        k = dict((n, f) for n, f, _ in COMPARED)[ch]
+        k = factor[ch]
         unit = res["channels"][ch]["unit"]
         ax.plot(ang, s[last, CI[ch]] * k, ".", ms=2, label="measured")
         ax.plot(ang, m[last, CI[ch]] * k, "-", lw=1, label=f"model ({res['model']})")
         ax.set_ylabel(f"{ch} [{unit}]")
-        ax.legend(loc="upper right", fontsize=8)
-    axes[0, 0].set_title(f"{res['valve']} valve, cycle {int(cyc[last][0])}: measured vs model")
-    axes[-2, 0].set_xlabel("cam angle [deg]")
+        # the difference: invisible at the scale of the signal (µm on a 15 mm lift), so on its own axis
+        dk, du = (1e3, "µm") if ch == "valve_lift" else (1.0, unit)
+        ax2 = ax.twinx()
+        ax2.plot(ang, (m[last, CI[ch]] - s[last, CI[ch]]) * k * dk, "-", color="0.5", lw=0.6,
+                 label="model − measured (right axis)")
+        ax2.set_ylabel(f"model − meas. [{du}]", color="0.4")
+        ax.set_zorder(ax2.get_zorder() + 1)      # the signals over the difference
+        ax.patch.set_visible(False)
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = ax2.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=7)
+    ph = res.get("phase", {}).get("mean_cam_deg")
+    fl = res.get("float", {})
+    rpm = lambda v: f"{v:.0f} rpm" if v is not None else "none"  # noqa: E731
+    axes[0, 0].set_title(f"{res['valve']} valve, cycle {pick} ({cam_rad_s_to_engine_rpm(np.nanmean(s[last, CI['cam_speed']])):.0f}"
+                         f" rpm): measured vs model\nphase {'n/a' if ph is None else f'{ph:+.3f} cam deg'}; float "
+                         f"onset measured {rpm(fl.get('measured_onset_rpm'))}, predicted "
+                         f"{rpm(fl.get('predicted_onset_rpm'))}", fontsize=10)
+    axes[-2, 0].set_xlabel("cam angle [deg] (0 = firing TDC)")
     ax = axes[-1, 0]
     for ch in chans:
         pc = res["channels"][ch]["per_cycle"]
         rng = res["channels"][ch]["measured_range"] or 1.0
-        ax.plot([p["cycle"] for p in pc], [100 * p["rms"] / rng for p in pc], "o-", ms=3, label=ch)
-    ax.set_xlabel("cam cycle (see the JSON for its speed)")
+        ax.plot([p["speed_rpm"] for p in pc], [100 * p["rms"] / rng for p in pc], "o-", ms=3, label=ch)
+    ax.set_xlabel("engine speed of the cycle [rpm] (one point per cam cycle)")
     ax.set_ylabel("RMS error [% of range]")
     ax.legend(fontsize=8)
     fig.tight_layout()
