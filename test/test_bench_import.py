@@ -427,6 +427,31 @@ def test_angle_unwrap_and_edges_units():
     assert factor("pressure", "bar") == 1e5
 
 
+def test_the_importers_cdr_is_rosbags_byte_for_byte():
+    """import writes its blocks with its own Float64MultiArray encoder: the same bytes as rosbags'
+    serialize_cdr, for labels of every length mod 4 and blocks of 1..301 rows; and they decode back."""
+    from valvetrain_twin.bench.importer import f64_multiarray_cdr
+    from valvetrain_twin.contract import CHANNELS, block_from_cdr, channel_label
+    from valvetrain_twin.record.bag import typestore
+
+    ts = typestore()
+    T = ts.types
+    rng = np.random.default_rng(0)
+    for label in ("a", "ab", "abc", "abcd", "sample", channel_label(CHANNELS)):
+        for n, c in ((1, 1), (2, 3), (300, 14), (301, 15)):
+            data = rng.normal(size=(n, c))
+            data[0, 0] = np.nan
+            dims = [("sample", n, n * c), (label, c, c)]
+            ref = ts.serialize_cdr(T["std_msgs/msg/Float64MultiArray"](
+                layout=T["std_msgs/msg/MultiArrayLayout"](
+                    dim=[T["std_msgs/msg/MultiArrayDimension"](label=a, size=b, stride=d) for a, b, d in dims],
+                    data_offset=0), data=data.ravel()), "std_msgs/msg/Float64MultiArray")
+            assert f64_multiarray_cdr(dims, data) == bytes(ref), (label, n, c)
+    blk, chans = block_from_cdr(f64_multiarray_cdr([("sample", 5, 70), (channel_label(CHANNELS), 14, 14)],
+                                                   np.arange(70.0).reshape(5, 14)))
+    assert chans == list(CHANNELS) and np.array_equal(blk, np.arange(70.0).reshape(5, 14))
+
+
 def test_live_bench_compare_matches_compare_cycle_by_cycle(files, capsys):
     """monitor_node's bench-mode core, fed the imported bag's blocks, gives compare's per-cycle lift
     deviation (the same model run and pairing; from the second reported cycle on, where both leave out

@@ -138,12 +138,26 @@ def measured_angle(bf: BenchFile, m: BenchMapping, tf: float):
     return t, theta, name, warns
 
 
-def _msg_block(T, block, label):
-    n, c = block.shape
-    layout = T["std_msgs/msg/MultiArrayLayout"](
-        dim=[T["std_msgs/msg/MultiArrayDimension"](label="sample", size=n, stride=n * c),
-             T["std_msgs/msg/MultiArrayDimension"](label=label, size=c, stride=c)], data_offset=0)
-    return T["std_msgs/msg/Float64MultiArray"](layout=layout, data=np.ascontiguousarray(block, dtype=np.float64).ravel())
+def f64_multiarray_cdr(dims, data: np.ndarray) -> bytes:
+    """The CDR bytes (little endian, as rosbags' ``serialize_cdr``) of a ``std_msgs/Float64MultiArray``
+    with layout ``dims`` = [(label, size, stride), ...], ``data_offset`` 0 and ``data`` (float64):
+    OMG CDR, XCDR1 — a 4-byte encapsulation header, then every primitive aligned to its size counted
+    from the end of that header; a string is u32 length (with its NUL), the bytes, the NUL. Written
+    here because rosbags' generic serialiser costs 4 times more than the data copy for a 300 x 14
+    block, and import writes one a block (test_bench_import: byte for byte equal to rosbags')."""
+    out = bytearray(b"\x00\x01\x00\x00")
+    out += len(dims).to_bytes(4, "little")
+    for label, size, stride in dims:
+        b = str(label).encode("utf-8") + b"\x00"
+        out += len(b).to_bytes(4, "little") + b
+        out += bytes(-(len(out) - 4) % 4)
+        out += int(size).to_bytes(4, "little") + int(stride).to_bytes(4, "little")
+    out += (0).to_bytes(4, "little")                         # data_offset
+    v = np.ascontiguousarray(data, dtype="<f8").ravel()
+    out += v.size.to_bytes(4, "little")
+    out += bytes(-(len(out) - 4) % 8)
+    out += v.tobytes()
+    return bytes(out)
 
 
 def import_bench(file, mapping, out, *, config: str | None = None, overrides=None, spacing_deg: float | None = None,
@@ -253,25 +267,24 @@ def import_bench(file, mapping, out, *, config: str | None = None, overrides=Non
         w.write_msg("valvetrain/derived", t0_ns, T["std_msgs/msg/String"](data=json.dumps(derived, default=str)))
         ci = 0
         last_ns = t0_ns
-        for a, b in bounds:
-            blk = np.full((b - a, len(cols)), np.nan)
+        crank_label = channel_label(CRANK_READING_CHANNELS)
+        nc = len(cols)
+        # the crank points up to each block's end, all at once (was a search a block in a strided column)
+        t_ends = S[CI["time"]][np.array([b - 1 for _a, b in bounds], dtype=np.int64)]
+        cjs = np.searchsorted(np.ascontiguousarray(crank[:, 0]), t_ends, side="right")
+        for (a, b), t_end, cj in zip(bounds, t_ends.tolist(), cjs.tolist()):
+            blk = np.full((b - a, nc), np.nan)
             for j, arr in S.items():
                 blk[:, j] = arr[a:b]
-            t_end = float(blk[-1, CI["time"]])
             ns = max(last_ns, int(round(t_end * 1e9)))
-            cj = int(np.searchsorted(crank[:, 0], t_end, side="right"))
             while ci < cj:
                 c1 = min(cj, ci + MAX_CRANK_BATCH)
                 part = crank[ci:c1]
-                lay = T["std_msgs/msg/MultiArrayLayout"](
-                    dim=[T["std_msgs/msg/MultiArrayDimension"](label="reading", size=len(part), stride=len(part) * 3),
-                         T["std_msgs/msg/MultiArrayDimension"](label=channel_label(CRANK_READING_CHANNELS), size=3,
-                                                               stride=3)], data_offset=0)
-                w.write_msg("crank_readings", ns, T["std_msgs/msg/Float64MultiArray"](
-                    layout=lay, data=np.ascontiguousarray(part).ravel()))
+                w.write("crank_readings", ns, f64_multiarray_cdr(
+                    [("reading", len(part), len(part) * 3), (crank_label, 3, 3)], part))
                 n_crank += len(part)
                 ci = c1
-            w.write_msg("valvetrain/samples", ns, _msg_block(T, blk, label))
+            w.write("valvetrain/samples", ns, f64_multiarray_cdr([("sample", b - a, (b - a) * nc), (label, nc, nc)], blk))
             last_ns = ns
     timings["write"] = _time.perf_counter() - t_w
     w_rpm = S[CI["cam_speed"]] * 2 * 60 / (2 * math.pi)
