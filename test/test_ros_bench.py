@@ -140,3 +140,62 @@ def test_replay_of_an_imported_bench_bag_into_a_live_bench_monitor(ros_env, repo
         level, msg, values = seen[-1]
         assert level == "OK", msg
         assert float(values["last cycle lift max [mm]"]) < 0.02
+
+
+@pytest.mark.slow                      # 20-35 s here: three ROS processes and a replay at half speed
+def test_sim_node_beside_a_bench_in_its_own_namespace(ros_env, repo, tmp_path, bench_bag, bench_blocks):
+    """sim_node beside the bench (docs/bench_data.md): the bench (here `replay` of the imported bag)
+    publishes its measured blocks and crank readings on the twin's topics; a sim_node in the namespace
+    /model, its crank input remapped to the bench's /crank_readings, runs the twin on the bench's own
+    crank and publishes /model/valvetrain/samples; the bench monitor sees only the measured blocks."""
+    import numpy as np
+    import rclpy  # noqa: F401 - the harness of _bench_monitor
+    from std_msgs.msg import Float64MultiArray
+
+    from valvetrain_twin.contract import CHANNEL_INDEX, unpack_block
+    from valvetrain_twin.ros.common import qos_profile, spin_until
+
+    log_path = tmp_path / "monitor_beside.log"
+    sim_log = open(tmp_path / "sim.log", "w")  # noqa: SIM115
+    sim = subprocess.Popen([sys.executable, "-m", "valvetrain_twin.ros.sim_node", "--ros-args", "-r", "__ns:=/model",
+                            "-r", "crank_readings:=/crank_readings", "-r", "crank_angle:=/crank_angle",
+                            "-p", f"config_file:={repo / 'config' / 'paper_fig2b.yaml'}", "-p", "valve:=paper"],
+                           env=ros_env, stdout=sim_log, stderr=subprocess.STDOUT, cwd=str(repo))
+    try:
+        with _bench_monitor(ros_env, repo, log_path, 0.05) as (node, ex, seen):
+            model = []
+            node.create_subscription(Float64MultiArray, "/model/valvetrain/samples",
+                                     lambda m: model.append(unpack_block(m)[0]), qos_profile("samples"))
+            assert spin_until(ex, lambda: bool(seen), timeout=60.0, period=0.02), log_path.read_text()
+            # the bench's crank must reach sim_node from its first reading: wait for it (replay waits for one
+            # subscriber, which the monitor already is)
+            assert spin_until(ex, lambda: node.count_subscribers("/crank_readings") >= 1 and
+                              node.count_publishers("/model/valvetrain/samples") >= 1, timeout=60.0, period=0.05), \
+                (tmp_path / "sim.log").read_text()[-1500:]
+            rep = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "replay", str(bench_bag), "--rate", "0.5",
+                                  "--wait-subscribers", "1", "--topics", "valvetrain/samples", "crank_readings"],
+                                 env=ros_env, capture_output=True, text=True, timeout=120, cwd=str(repo))
+            assert rep.returncode == 0, rep.stdout + rep.stderr
+            want = len(bench_blocks) // 12 - 2
+            ok = spin_until(ex, lambda: bool(seen and int(seen[-1][2]["cycles compared"]) >= want and model
+                                             and "last cycle lift max [mm]" in seen[-1][2]), timeout=30.0, period=0.02)
+            assert ok, f"cycles {seen[-1][2]['cycles compared']} of {want}; {len(model)} model blocks; sim_node: " + \
+                (tmp_path / "sim.log").read_text()[-1500:]
+            level, msg, values = seen[-1]
+            assert level == "OK" and float(values["last cycle lift max [mm]"]) < 0.02, msg
+            m = np.vstack(model)
+            lift = m[:, CHANNEL_INDEX["valve_lift"]]
+            assert np.nanmax(lift) == pytest.approx(15e-3, rel=0.02)     # the paper cam's 15 mm, on the bench's crank
+            # ... and in phase with the bench: the measured lift at the twin's cam angles (after its first cycle)
+            meas = np.vstack(bench_blocks)
+            th_m, th = meas[:, CHANNEL_INDEX["cam_angle"]], m[:, CHANNEL_INDEX["cam_angle"]]
+            sel = (th > th[0] + 2 * math.pi) & (th < th_m[-1])
+            d = np.interp(th[sel], th_m, meas[:, CHANNEL_INDEX["valve_lift"]]) - lift[sel]
+            assert sel.sum() > 500 and np.sqrt(np.mean(d ** 2)) < 0.05e-3, (sel.sum(), np.sqrt(np.mean(d ** 2)))
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        try:
+            sim.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+        sim_log.close()
