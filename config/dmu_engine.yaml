@@ -9,7 +9,8 @@
 # of the cylinder; gas-exchange TDC at crank 360 deg. Cam lift is at the cam follower; valve lift =
 # rocker_ratio * cam lift - lash. `_cam_deg` keys are camshaft degrees, `_crank_deg` crankshaft degrees.
 #
-# Sections: `engine:` and `events:` (cam layer); `valvetrains:` (dynamics layer) follows below.
+# Sections: `engine:` and `events:` (cam layer); `valvetrains:` (dynamics layer) follows below;
+# `cylinder:` (the whole-cycle gas force, read by a valvetrain whose `gas.model` is `cycle`) at the end.
 
 engine:
   name: "QSK19-R class DMU railcar engine (representative)"
@@ -144,6 +145,9 @@ valvetrains:
                                                #   face friction, head flexure, oil/carbon film): e ≈ 0.5 assumed
                                                #   (3000 gave e = 0.54 / 0.66: 1dof bounces up to 4.7 µm at overspeed)
     gas:
+      model: blowdown                          # the assumed pulse below; `cycle`: the whole-cycle pressure of the
+                                               #   `cylinder:` section (docs/gas_force.md; about 1 % on the quasi-static
+                                               #   separation speed, float-speed's qs_separation_gas_speed_rpm)
       pressure_at_opening_bar: 6.0             # assumed: cylinder pressure at EVO, full load, turbocharged
       back_pressure_bar: 2.5                   # assumed: exhaust manifold before the turbine
       blowdown_crank_deg: 25.0                 # assumed: e-folding crank angle of the blowdown
@@ -200,3 +204,28 @@ valvetrains:
     seat:
       stiffness_n_per_mm: 2.0e+5                # assumed
       damping_n_s_per_m: 3500.0                # assumed: restitution ≈ 0.5 (see exhaust)
+
+cylinder:
+  # The whole-cycle cylinder pressure (docs/gas_force.md) at the rated full-load point, read by a valvetrain
+  # whose gas.model is cycle (the shipped ones use blowdown). Bore, stroke and speed come from `engine:`.
+  # Checks (`valvetrain-twin float-speed --set valvetrains.exhaust.gas.model=cycle --json`): IMEP 20.0 bar
+  # (567 kW at 2100 rpm is 17.1 bar BMEP, + ~2-3 bar friction), heat release 11.3 kJ per cycle,
+  # 9.2 bar at EVO.
+  connecting_rod_mm: 300.0        # assumed: l/(S/2) = 3.8 (heavy-duty diesels 3.5-4, Heywood §2.2)
+  compression_ratio: 15.5         # assumed: typical of a turbocharged heavy-duty diesel (15-17)
+  polytropic_index: 1.35          # assumed: closed-phase polytrope with heat loss (Heywood: 1.3-1.35)
+  gamma: 1.35                     # assumed: gas exchange (burned gas ~1.3, air 1.4)
+  intake_pressure_bar: 2.8        # assumed: boost at rated full load (absolute)
+  intake_temperature_k: 330.0     # assumed: after the charge-air cooler
+  exhaust_pressure_bar: 2.5       # assumed: before the turbine (as the blowdown model's back_pressure_bar)
+  exhaust_temperature_k: 800.0    # assumed: exhaust manifold
+  peak_pressure_bar: 160.0        # assumed: peak firing pressure of this class at rated load (150-190 bar)
+  combustion_start_crank_deg: -10.0   # assumed: start of heat release 10 deg before firing TDC
+  combustion_duration_crank_deg: 60.0 # assumed: diesel burn duration (with a = 5: 99.3 % burned)
+  wiebe_a: 5.0                    # assumed (Heywood §9.2.4)
+  wiebe_m: 1.0                    # assumed
+  discharge_coefficient: 0.6      # assumed: C_D of the curtain area (Heywood §6.3.2)
+  exhaust_valves: 2               # assumed: four valves per cylinder (the valvetrain models one of them)
+  exhaust_valve_diameter_mm: 46.0 # assumed: inner seat of the 50 mm exhaust head
+  intake_valves: 2                # assumed
+  intake_valve_diameter_mm: 50.0  # assumed: inner seat of the 54 mm intake head

@@ -42,6 +42,7 @@ def cam_rad_s_to_engine_rpm(omega_cam):
 #: config key suffix -> its unit as written in the YAML (longest suffix first; the config's own naming,
 #: docs/usage.md): what sim_node's parameter descriptors and a study's factors show
 UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_j_per_kg_k", "J/(kg·K)"), ("_k", "K"),
     ("_n_m_s_per_rad", "N·m·s/rad"), ("_n_m_per_rad", "N·m/rad"), ("_n_s_per_m", "N·s/m"),
     ("_n_per_mm", "N/mm"), ("_kg_m2", "kg·m²"), ("_crank_deg", "deg crank"), ("_cam_deg", "deg cam"),
     ("_kg", "kg"), ("_deg", "deg"), ("_mm", "mm"), ("_bar", "bar (absolute)"), ("_gpa", "GPa"),

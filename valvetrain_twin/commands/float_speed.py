@@ -49,9 +49,15 @@ def run(args) -> int:
                                    args.processes, Progress("float-speed"))
     out = {"config": str(path), "valve": vt.name, "model": args.model,
            "qs_separation_speed_rpm": d["qs_separation_speed_rpm"],
+           "qs_separation_gas_speed_rpm": d["qs_separation_gas_speed_rpm"],
            "dynamic_separation_speed_rpm": dyn, "searched_rpm": [lo, hi],
            "m_rv_kg": d["m_rv_kg"], "k_r_n_m": d["k_r_n_m"], "k_rv_n_m": d["k_rv_n_m"],
            "omega_n_rad_s": d["omega_n_rad_s"], "f_n_hz": d["f_n_hz"], "surge_hz": d["surge_hz"]}
+    for k in ("gas_model", "gas_force_max_n", "gas_force_at_opening_n", "gas_force_open_min_n",
+              "gas_force_open_max_n", "cylinder_pressure_at_evo_bar", "cylinder_peak_pressure_bar",
+              "cylinder_imep_bar", "cylinder_heat_release_j"):
+        if k in d:
+            out[k] = d[k]
     for k in ("rated_speed_rpm", "overspeed_rpm"):
         if k in vt.engine:
             out[k] = vt.engine[k]
@@ -62,6 +68,9 @@ def run(args) -> int:
     print(f"  m_rv {d['m_rv_kg']:.3f} kg, k_r {d['k_r_n_m'] / 1e3:.0f} N/mm, k_rv {d['k_rv_n_m'] / 1e3:.1f} N/mm, "
           f"f_n {d['f_n_hz']:.0f} Hz, surge {d['surge_hz']:.0f} Hz")
     print(f"  quasi-static separation speed: {d['qs_separation_speed_rpm']:.0f} rpm (engine)")
+    if vt.gas is not None:
+        print(f"  quasi-static separation speed with the gas force ({d['gas_model']}): "
+              f"{d['qs_separation_gas_speed_rpm']:.0f} rpm (engine)")
     if dyn is None:
         print(f"  dynamic separation speed ({args.model}): none between {lo:g} and {hi:g} rpm")
     else:

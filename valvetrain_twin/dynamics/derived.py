@@ -41,16 +41,56 @@ def helical_surge_hz(rate: float, mass: float) -> float:
     return 0.5 * math.sqrt(rate / mass)
 
 
-def qs_separation_omega(event, m_rv: float, k_rv: float, preload: float, n: int = 14400) -> float:
-    """Lowest cam speed [rad/s] at which the rigid train leaves the cam (inf if it never does)."""
+def qs_separation_omega(event, m_rv: float, k_rv: float, preload: float, n: int = 14400, gas=None,
+                        n_valves: int = 1) -> float:
+    """Lowest cam speed [rad/s] at which the rigid train leaves the cam (inf if it never does).
+
+    ``gas`` (a :class:`.params.Gas` or :class:`.cylinder.CycleGas`, per valve, positive closing) adds
+    ``n_valves`` × its force to the holding force; None leaves it out (the figure without gas, unchanged).
+    """
     th = np.arange(n) * (2.0 * math.pi / n)
     k = event.valve(th)
     x, xdd = k.lift, k.acceleration
+    if gas is None:
+        m = (x > 0.0) & (xdd < 0.0)
+        if not m.any():
+            return math.inf
+        w2 = (preload + k_rv * x[m]) / (m_rv * (-xdd[m]))
+        return float(math.sqrt(w2.min()))
+    hold = preload + k_rv * x + n_valves * np.asarray(gas.force(th, event.open_angle), dtype=float)
+    if (hold[x > 0.0] <= 0.0).any():
+        return 0.0
     m = (x > 0.0) & (xdd < 0.0)
     if not m.any():
         return math.inf
-    w2 = (preload + k_rv * x[m]) / (m_rv * (-xdd[m]))
+    w2 = hold[m] / (m_rv * (-xdd[m]))
     return float(math.sqrt(w2.min()))
+
+
+def gas_quantities(vt: Valvetrain, n: int = 14400) -> dict:
+    """Figures of the valvetrain's gas force (empty without one): per-valve force range [N] over the
+    cycle and while the valve is open, at EVO, and for the whole-cycle model the cylinder at EVO,
+    its peak and IMEP [bar]."""
+    gas = vt.gas
+    if gas is None:
+        return {}
+    th = np.arange(n) * (2.0 * math.pi / n)
+    f = np.asarray(gas.force(th, vt.event.open_angle), dtype=float)
+    lift = np.asarray(vt.event.valve(th).lift)
+    evo = vt.gas_open_angle
+    d = {"gas_model": getattr(gas, "model", "blowdown"),
+         "gas_force_max_n": float(f.max()), "gas_force_min_n": float(f.min()),
+         "gas_force_open_max_n": float(f[lift > 0].max()) if (lift > 0).any() else math.nan,
+         "gas_force_open_min_n": float(f[lift > 0].min()) if (lift > 0).any() else math.nan,
+         "gas_force_at_opening_n": float(gas.force(evo, vt.event.open_angle))}
+    if hasattr(gas, "table"):
+        tab = gas.table
+        d["cylinder_pressure_at_opening_bar"] = float(tab.at(2.0 * evo)) / 1e5
+        d["cylinder_pressure_at_evo_bar"] = tab.evo_pressure / 1e5
+        d["cylinder_peak_pressure_bar"] = float(tab.pressure.max()) / 1e5
+        d["cylinder_imep_bar"] = tab.imep / 1e5
+        d["cylinder_heat_release_j"] = tab.heat_release
+    return d
 
 
 _CACHE: dict = {}
@@ -75,6 +115,9 @@ def _derived(vt: Valvetrain) -> dict:
     r = reduced_1dof_numbers(vt)
     Om = omega_n(r["m_rv"], r["k_r"], r["k_rv"])
     w_sep = qs_separation_omega(vt.event, r["m_rv"], r["k_rv"], r["preload"])
+    # the same with the gas force (equal to w_sep without a gas section)
+    w_gas = w_sep if vt.gas is None else qs_separation_omega(vt.event, r["m_rv"], r["k_rv"], r["preload"],
+                                                            gas=vt.gas, n_valves=r["n_valves"])
     d = {
         "m_rv_kg": r["m_rv"],
         "k_r_n_m": r["k_r"],
@@ -88,6 +131,8 @@ def _derived(vt: Valvetrain) -> dict:
         "lash_m": vt.lash,
         "qs_separation_cam_rad_s": w_sep,
         "qs_separation_speed_rpm": cam_rad_s_to_engine_rpm(w_sep) if math.isfinite(w_sep) else math.inf,
+        "qs_separation_gas_cam_rad_s": w_gas,
+        "qs_separation_gas_speed_rpm": cam_rad_s_to_engine_rpm(w_gas) if math.isfinite(w_gas) else math.inf,
         "reduced_input": vt.is_reduced,
     }
     if vt.is_reduced:
@@ -122,6 +167,7 @@ def _derived(vt: Valvetrain) -> dict:
             d["pushrod_euler_load_n"] = pr.euler_load
             d["pushrod_static_load_n"] = static
             d["pushrod_buckling_margin_static"] = pr.euler_load / static
+    d.update(gas_quantities(vt))
     for key in ("rated_speed_rpm", "idle_speed_rpm", "overspeed_rpm"):
         if key in vt.engine:
             w = engine_rpm_to_cam_rad_s(vt.engine[key])

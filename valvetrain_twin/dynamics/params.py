@@ -163,6 +163,7 @@ class Gas:
     rise_crank: float               # rad crank, smooth rise ahead of the opening (expansion stroke)
     head_area: float                # m²
     open_delay: float = 0.0         # rad cam, from the event start (ramp start) to EVO (valve off its seat)
+    model: str = "blowdown"         # the gas model (``valvetrains.<valve>.gas.model``)
 
     def force(self, theta, event_start: float) -> np.ndarray:
         """Gas force [N] (≥ 0, closing direction) at cam angles ``theta`` [rad].
@@ -291,9 +292,12 @@ class Valvetrain:
         return float(np.mod(self.event.open_angle + self.gas.open_delay, 2.0 * math.pi))
 
     def replace(self, **kw) -> "Valvetrain":
-        """A copy with fields replaced; a new ``event`` re-anchors the gas force at its EVO."""
+        """A copy with fields replaced; a new ``event`` re-anchors the gas force at its EVO (and a
+        whole-cycle gas force recomputes its cylinder table with the new lift)."""
         gas = kw.get("gas", self.gas)
         if "event" in kw and gas is not None:
+            if hasattr(gas, "with_event"):
+                gas = gas.with_event(kw["event"])
             kw["gas"] = replace(gas, open_delay=evo_delay(kw["event"]))
         return replace(self, **kw)
 
@@ -455,25 +459,103 @@ def load_valvetrain(config: Mapping, valve: str = "exhaust", event=None) -> Valv
                "hertz_geometry": hgeo}
     train = schema.TRAIN.load(get_section(sec, "train", path, required=False), f"{path}.train")
     seat = schema.SEAT.load(get_section(sec, "seat", path), f"{path}.seat")
+    cylinder = load_cylinder(config)        # checked whenever present
     gas = None
     if sec.get("gas") is not None:
-        pg = f"{path}.gas"
-        g = get_section(sec, "gas", path)
-        G = schema.GAS
-        G.check_keys(g, pg)
-        back = G.read(g, "back_pressure_bar", pg)
-        gas = Gas(
-            pressure_at_opening=G.read(g, "pressure_at_opening_bar", pg),
-            back_pressure=back,
-            blowdown_crank=G.read(g, "blowdown_crank_deg", pg),
-            rise_crank=G.read(g, "rise_crank_deg", pg),
-            head_area=math.pi / 4.0 * G.read(g, "head_diameter_mm", pg) ** 2,
-            open_delay=evo_delay(event),
-        )
+        gas = _gas(config, sec, path, valve, event, cylinder)
     return Valvetrain(name=valve, event=event, camshaft=cam, rocker=rocker, springs=springs, gas=gas,
                       engine=engine, source=V.read(sec, "source", path), tappet=tappet, pushrod=pushrod,
                       crosshead=crosshead, checks=checks,
                       **follower, **valve_part, **top, **contact, **train, **seat)
+
+
+def _gas(config: Mapping, sec: Mapping, path: str, valve: str, event, cylinder):
+    """``valvetrains.<valve>.gas``: the blow-down pulse (:class:`Gas`) or the whole-cycle force
+    (:class:`~.cylinder.CycleGas`, its cylinder table computed here so that a bad cycle fails at load)."""
+    pg = f"{path}.gas"
+    g = get_section(sec, "gas", path)
+    G = schema.GAS
+    G.check_keys(g, pg)
+    model = G.read(g, "model", pg)
+    head_area = math.pi / 4.0 * G.read(g, "head_diameter_mm", pg) ** 2
+    if model == "blowdown":
+        return Gas(
+            pressure_at_opening=G.read(g, "pressure_at_opening_bar", pg),
+            back_pressure=G.read(g, "back_pressure_bar", pg),
+            blowdown_crank=G.read(g, "blowdown_crank_deg", pg),
+            rise_crank=G.read(g, "rise_crank_deg", pg),
+            head_area=head_area,
+            open_delay=evo_delay(event),
+        )
+    from .cylinder import CycleGas
+
+    port = G.read(g, "port", pg)
+    if port is None:
+        if valve not in ("exhaust", "intake"):
+            raise ConfigError(f"{pg}.port: required for the cycle gas model of the valvetrain {valve!r} "
+                              f"(its name says no manifold)", "give port: exhaust or port: intake",
+                              path=f"{pg}.port")
+        port = valve
+    if cylinder is None:
+        raise ConfigError(f"{pg}.model = cycle needs the cylinder section (bore, rod, compression ratio, "
+                          f"boost, peak pressure, valve diameters)", "add a cylinder: section (docs/gas_force.md) "
+                          "or use model: blowdown", path="cylinder")
+    other = "intake" if port == "exhaust" else "exhaust"
+    evs = config.get("events") if isinstance(config.get("events"), Mapping) else {}
+    if other not in evs:
+        raise ConfigError(f"{pg}.model = cycle needs events.{other} (the other valve's lift drives the "
+                          f"cylinder's gas exchange)", f"add events.{other} or use model: blowdown",
+                          path=f"events.{other}")
+    ev_other = load_event(config, other)
+    ex, inn = (event, ev_other) if port == "exhaust" else (ev_other, event)
+    gas = CycleGas(cylinder=cylinder, port=port, head_area=head_area, exhaust_event=ex, intake_event=inn,
+                   open_delay=evo_delay(event))
+    gas.table        # noqa: B018 - computed (and cached) now: a cycle that cannot run fails at load
+    return gas
+
+
+def load_cylinder(config: Mapping):
+    """The ``cylinder:`` section as a :class:`~.cylinder.Cylinder` (SI), or None when absent; bore,
+    stroke and speed default to ``engine.bore_mm``, ``engine.stroke_mm``, ``engine.rated_speed_rpm``."""
+    if config.get("cylinder") is None:
+        return None
+    from ..units import RPM
+    from .cylinder import Cylinder
+
+    C = schema.CYLINDER
+    c = get_section(config, "cylinder", "")
+    C.check_keys(c, "cylinder")
+    eng = config.get("engine") if isinstance(config.get("engine"), Mapping) else {}
+    vals = {}
+    for key, ekey in (("bore_mm", "bore_mm"), ("stroke_mm", "stroke_mm"), ("speed_rpm", "rated_speed_rpm")):
+        if key in c:
+            vals[key] = C.read(c, key, "cylinder")
+        elif ekey in eng:          # the engine's value, checked against the cylinder key's limits
+            vals[key] = C.read({key: eng[ekey]}, key, "cylinder")
+        else:
+            raise ConfigError(f"cylinder.{key}: required value is missing (and engine.{ekey} is not given)",
+                              f"give cylinder.{key} or engine.{ekey}", path=f"cylinder.{key}")
+    bore, stroke = vals["bore_mm"], vals["stroke_mm"]
+    rod = C.read(c, "connecting_rod_mm", "cylinder")
+    if rod <= 0.5 * stroke:
+        raise ConfigError(f"cylinder.connecting_rod_mm = {rod / MM:g} mm is not longer than the crank radius "
+                          f"{0.5 * stroke / MM:g} mm", "give the rod length centre to centre",
+                          path="cylinder.connecting_rod_mm")
+
+    def r(key):
+        return C.read(c, key, "cylinder")
+
+    return Cylinder(bore=bore, stroke=stroke, rod=rod, compression_ratio=r("compression_ratio"),
+                    polytropic_index=r("polytropic_index"), gamma=r("gamma"),
+                    gas_constant=r("gas_constant_j_per_kg_k"), intake_pressure=r("intake_pressure_bar"),
+                    intake_temperature=r("intake_temperature_k"), exhaust_pressure=r("exhaust_pressure_bar"),
+                    exhaust_temperature=r("exhaust_temperature_k"), peak_pressure=r("peak_pressure_bar"),
+                    combustion_start=r("combustion_start_crank_deg"),
+                    combustion_duration=r("combustion_duration_crank_deg"), wiebe_a=r("wiebe_a"),
+                    wiebe_m=r("wiebe_m"), discharge_coefficient=r("discharge_coefficient"),
+                    intake_valves=r("intake_valves"), intake_valve_diameter=r("intake_valve_diameter_mm"),
+                    exhaust_valves=r("exhaust_valves"), exhaust_valve_diameter=r("exhaust_valve_diameter_mm"),
+                    speed=vals["speed_rpm"] * RPM)
 
 
 def _cam_in_block(sec: Mapping, path: str) -> tuple[Tappet | None, Pushrod | None, Crosshead | None]:

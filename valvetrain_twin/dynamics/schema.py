@@ -130,18 +130,81 @@ SEAT = Section("seat", "valvetrains.<valve>.seat", (
     _damp(attr="seat_damping", what="seat damping"),
 ), description="Valve seat.")
 
+#: gas-force models of ``valvetrains.<valve>.gas.model``
+GAS_MODELS = ("blowdown", "cycle")
+_BLOWDOWN = "model is blowdown"
+
 GAS = Section("gas", "valvetrains.<valve>.gas", (
+    Field("model", kind="choice", choices=GAS_MODELS, default="blowdown",
+          description="blowdown: the assumed pulse around EVO below (raised-cosine rise, exponential decay; "
+                      "the exhaust valve only); cycle: the whole-cycle cylinder pressure of the `cylinder` "
+                      "section (docs/gas_force.md), exhaust or intake valve"),
+    Field("port", kind="choice", choices=("exhaust", "intake"), default=None,
+          description="cycle model: the manifold the valve opens into (not given: the valvetrain's name when "
+                      "it is exhaust or intake)"),
     Field("pressure_at_opening_bar", "bar", lo_key="back_pressure_bar", hi=300.0, scale=BAR,
-          attr="pressure_at_opening", description="cylinder pressure (absolute) at EVO, the valve leaving its seat"),
+          attr="pressure_at_opening", when=_BLOWDOWN,
+          description="blowdown: cylinder pressure (absolute) at EVO, the valve leaving its seat (the cycle "
+                      "model does not read it)"),
     Field("back_pressure_bar", "bar", lo=0.0, hi=50.0, default=1.0, scale=BAR, attr="back_pressure",
-          description="exhaust port pressure (absolute)"),
+          description="blowdown: exhaust port pressure (absolute); the cycle model uses "
+                      "cylinder.exhaust_pressure_bar / intake_pressure_bar"),
     Field("blowdown_crank_deg", "deg", lo=0.0, lo_open=True, hi=360.0, default=25.0, scale=DEG, attr="blowdown_crank",
-          description="crank angle e-folding of the blowdown after EVO"),
+          description="blowdown: crank angle e-folding of the blowdown after EVO"),
     Field("rise_crank_deg", "deg", lo=0.0, lo_open=True, hi=360.0, default=90.0, scale=DEG, attr="rise_crank",
-          description="crank angle of the smooth pressure rise ahead of EVO"),
+          description="blowdown: crank angle of the smooth pressure rise ahead of EVO"),
     Field("head_diameter_mm", "mm", lo=0.0, lo_open=True, hi=300.0, scale=MM,
           description="valve head diameter (the gas acts on its area)"),
-), description="Exhaust gas force on the valve head (optional): F = (p_cyl − p_back)·A_head.", optional=True)
+), description="Gas force on the valve head (optional): F = (p_cyl − p_port)·A_head, positive closing "
+               "(toward the seat).", optional=True)
+
+CYLINDER = Section("cylinder", "cylinder", (
+    Field("bore_mm", "mm", lo=1.0, hi=2000.0, scale=MM, default=Derived("engine.bore_mm"),
+          description="cylinder bore B"),
+    Field("stroke_mm", "mm", lo=1.0, hi=4000.0, scale=MM, default=Derived("engine.stroke_mm"),
+          description="piston stroke S (crank radius S/2)"),
+    Field("connecting_rod_mm", "mm", lo=1.0, hi=10000.0, scale=MM,
+          description="connecting rod length l, centre to centre (must exceed S/2; l/(S/2) is 3-4 for "
+                      "heavy-duty diesels, Heywood §2.2)"),
+    Field("compression_ratio", "", lo=1.0, lo_open=True, hi=40.0, description="compression ratio r_c"),
+    Field("polytropic_index", "", lo=1.0, lo_open=True, hi=1.7, default=1.35,
+          description="n of the closed phase, p·V^n = const motored (1.3-1.35 with heat loss, Heywood §9.2)"),
+    Field("gamma", "", lo=1.0, lo_open=True, hi=1.7, default=1.35,
+          description="ratio of specific heats of the gas exchange (the isentropic discharge)"),
+    Field("gas_constant_j_per_kg_k", "J/(kg*K)", lo=100.0, hi=1000.0, default=287.0,
+          description="specific gas constant R (air and burned gas ~287)"),
+    Field("intake_pressure_bar", "bar", lo=0.0, lo_open=True, hi=20.0, scale=BAR,
+          description="intake manifold pressure (absolute, boost) at the load point"),
+    Field("intake_temperature_k", "K", lo=150.0, hi=1000.0, default=320.0,
+          description="intake manifold temperature (after the charge-air cooler)"),
+    Field("exhaust_pressure_bar", "bar", lo=0.0, lo_open=True, hi=20.0, scale=BAR,
+          description="exhaust manifold pressure (absolute, before the turbine)"),
+    Field("exhaust_temperature_k", "K", lo=150.0, hi=2000.0, default=800.0,
+          description="exhaust manifold temperature (gas flowing back into the cylinder)"),
+    Field("peak_pressure_bar", "bar", lo=0.0, lo_open=True, hi=400.0, scale=BAR,
+          description="peak cylinder pressure of the cycle; the Wiebe heat release is scaled to reach it "
+                      "(must exceed the motored peak)"),
+    Field("combustion_start_crank_deg", "deg", lo=-90.0, hi=90.0, scale=DEG,
+          description="start of the heat release, crank deg from firing TDC (negative: before TDC)"),
+    Field("combustion_duration_crank_deg", "deg", lo=0.0, lo_open=True, hi=180.0, scale=DEG,
+          description="Wiebe burn duration (the closed phase must contain start + duration)"),
+    Field("wiebe_a", "", lo=0.0, lo_open=True, hi=20.0, default=5.0,
+          description="Wiebe efficiency parameter a (x_b = 1 - e^-a at the end; Heywood eq 9.23)"),
+    Field("wiebe_m", "", lo=0.0, hi=10.0, default=1.0, description="Wiebe form factor m"),
+    Field("discharge_coefficient", "", lo=0.0, lo_open=True, hi=1.0, default=0.6,
+          description="C_D of the valve curtain area π·d·L (Heywood §6.3.2: 0.6-0.7 at low lift)"),
+    Field("exhaust_valves", "", lo=1, hi=4, default=2, kind="int", description="exhaust valves of the cylinder"),
+    Field("exhaust_valve_diameter_mm", "mm", lo=0.0, lo_open=True, hi=300.0, scale=MM,
+          description="exhaust valve (inner seat) diameter d of the curtain area"),
+    Field("intake_valves", "", lo=1, hi=4, default=2, kind="int", description="intake valves of the cylinder"),
+    Field("intake_valve_diameter_mm", "mm", lo=0.0, lo_open=True, hi=300.0, scale=MM,
+          description="intake valve (inner seat) diameter d of the curtain area"),
+    Field("speed_rpm", "rpm", lo=0.0, lo_open=True, hi=MAX_RPM, default=Derived("engine.rated_speed_rpm"),
+          description="engine speed of the load point (the blow-down's time scale); the table is used at "
+                      "every speed"),
+), description="Cylinder of the whole-cycle gas force (`gas.model: cycle`, docs/gas_force.md): one load point, "
+               "read by every valvetrain whose gas model is cycle; checked whenever present. The lifts are "
+               "those of `events.exhaust` and `events.intake`.", optional=True)
 
 #: follower types of a cam-in-block tappet (and of the Hertz design check)
 FOLLOWER_TYPES = ("roller", "flat")
@@ -275,5 +338,5 @@ with one line naming the YAML path, the value and the limit. sim_node's typed pa
 
 def reference() -> str:
     """docs/config_schema.md: every section of a config's ``engine:``, ``events:`` and ``valvetrains:``."""
-    return markdown((ENGINE, cam_schema.EVENT, cam_schema.TABLE_EVENT, VALVETRAIN, REDUCED),
+    return markdown((ENGINE, cam_schema.EVENT, cam_schema.TABLE_EVENT, VALVETRAIN, REDUCED, CYLINDER),
                     title="Config schema reference", intro=INTRO)
