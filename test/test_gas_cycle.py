@@ -130,15 +130,18 @@ def test_blowdown_against_solve_ivp_mass_and_isentrope(cfg, cyl, fired):
     const; the mass discharged (the table's flow integrated in time) is the mass the cylinder lost."""
     tab = fired
     ex = load_event(cfg, "exhaust")
-    g, R, w = cyl.gamma, cyl.gas_constant, cyl.speed
+    g, w = cyl.gamma, cyl.speed
     n = tab.crank.size
     h = CYCLE / n
     k0 = int(round(tab.evo / h))
     k1 = k0 + 1000                                     # 100 crank deg: intake still shut, p > p_exhaust
     assert tab.flow_intake[k0:k1 + 1].max() == 0.0 and tab.pressure[k0:k1 + 1].min() > 1.05 * cyl.exhaust_pressure
 
+    fine = np.linspace(tab.evo - 0.01, tab.evo + math.radians(101), 240001)     # the lift, sampled finely
+    fine_lift = np.clip(ex.valve(fine / 2.0).lift, 0.0, None)
+
     def area(ph):
-        lift = max(float(ex.valve(ph / 2.0).lift), 0.0)
+        lift = float(np.interp(ph, fine, fine_lift))
         d = cyl.exhaust_valve_diameter
         return cyl.discharge_coefficient * cyl.exhaust_valves * min(math.pi * d * lift, math.pi * d * d / 4)
 
@@ -152,7 +155,7 @@ def test_blowdown_against_solve_ivp_mass_and_isentrope(cfg, cyl, fired):
 
     phi = tab.crank[k0:k1 + 1]
     sol = solve_ivp(rhs, (phi[0], phi[-1]), [tab.mass[k0], tab.pressure[k0]], method="DOP853", rtol=1e-11,
-                    atol=[1e-15, 1e-6], t_eval=phi, max_step=math.radians(0.05))
+                    atol=[1e-15, 1e-6], t_eval=phi, max_step=math.radians(0.5))
     assert sol.status == 0
     assert np.max(np.abs(sol.y[0] / tab.mass[k0:k1 + 1] - 1)) < 1e-6
     assert np.max(np.abs(sol.y[1] / tab.pressure[k0:k1 + 1] - 1)) < 1e-6
@@ -308,3 +311,38 @@ def test_cycle_config_errors(cfg, cycle_cfg):
     with pytest.raises(ConfigError) as ei:
         load_valvetrain(c, "exhaust")
     assert ei.value.path == "valvetrains.exhaust.gas.pressure_at_opening_bar"
+
+
+def test_cylinder_schema_limits_and_defaults(cfg):
+    """Every cylinder key: described, with a lower limit, its default within its limits; a shipped value
+    just outside a limit is refused by load_cylinder with its YAML path; engine keys fill the defaults."""
+    from valvetrain_twin.dynamics import schema as dyn_schema
+    from valvetrain_twin.schema import REQUIRED, Derived
+
+    sec = dyn_schema.CYLINDER
+    for f in sec.fields():
+        assert f.description and (f.lo is not None), f.key
+        if f.default is not REQUIRED and f.default is not None and not isinstance(f.default, Derived):
+            f.check(f.default, f.key)
+    n = 0
+    for key, value in cfg["cylinder"].items():
+        f = sec.field(key)
+        for bad in ((f.lo if f.lo_open else f.lo - 1e-3 * max(abs(f.lo), 1.0)),
+                    (f.hi if f.hi_open else f.hi + 1e-3 * max(abs(f.hi), 1.0))):
+            c = copy.deepcopy(cfg)
+            c["cylinder"][key] = int(math.floor(bad) if bad < value else math.ceil(bad)) if f.kind == "int" else bad
+            with pytest.raises(ConfigError) as ei:
+                load_cylinder(c)
+            assert ei.value.path == f"cylinder.{key}", key
+            n += 1
+    assert n >= 30
+    cy = load_cylinder(cfg)
+    assert cy.bore == pytest.approx(cfg["engine"]["bore_mm"] * 1e-3, rel=1e-15)
+    assert cy.speed == pytest.approx(cfg["engine"]["rated_speed_rpm"] * math.pi / 30, rel=1e-15)
+    assert cy.exhaust_valve_diameter == pytest.approx(cfg["cylinder"]["exhaust_valve_diameter_mm"] * 1e-3, rel=1e-15)
+    c = copy.deepcopy(cfg)
+    del c["engine"]["bore_mm"]
+    with pytest.raises(ConfigError) as ei:
+        load_cylinder(c)
+    assert ei.value.path == "cylinder.bore_mm"
+    assert load_cylinder({"engine": {}}) is None
