@@ -336,6 +336,13 @@ def test_cylinder_schema_limits_and_defaults(cfg):
             assert ei.value.path == f"cylinder.{key}", key
             n += 1
     assert n >= 30
+    for key in cfg["cylinder"]:                      # not a finite number: refused, naming the key
+        for bad in (math.nan, math.inf, "12 mm"):
+            c = copy.deepcopy(cfg)
+            c["cylinder"][key] = bad
+            with pytest.raises(ConfigError) as ei:
+                load_cylinder(c)
+            assert ei.value.path == f"cylinder.{key}" and f"cylinder.{key}" in str(ei.value)
     cy = load_cylinder(cfg)
     assert cy.bore == pytest.approx(cfg["engine"]["bore_mm"] * 1e-3, rel=1e-15)
     assert cy.speed == pytest.approx(cfg["engine"]["rated_speed_rpm"] * math.pi / 30, rel=1e-15)

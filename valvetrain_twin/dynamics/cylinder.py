@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -168,12 +168,16 @@ class CycleTable:
     imep: float                     # indicated mean effective pressure ∮p dV / V_d, Pa (gross + pumping)
     passes: int
 
+    _xp: np.ndarray = field(init=False, repr=False, compare=False)
+    _fp: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "_xp", np.append(self.crank, CYCLE))      # the periodic table, closed
+        object.__setattr__(self, "_fp", np.append(self.pressure, self.pressure[0]))
+
     def at(self, crank):
         """Cylinder pressure [Pa] at crank angles ``crank`` [rad] (periodic, linear between nodes)."""
-        c = np.mod(np.asarray(crank, dtype=float), CYCLE)
-        xp = np.append(self.crank, CYCLE)
-        fp = np.append(self.pressure, self.pressure[0])
-        return np.interp(c, xp, fp)
+        return np.interp(np.mod(np.asarray(crank, dtype=float), CYCLE), self._xp, self._fp)
 
     @property
     def evo_pressure(self) -> float:
@@ -376,10 +380,12 @@ class CycleGas:
     intake_event: object
     open_delay: float = 0.0         # rad cam
     model: str = "cycle"
+    table: CycleTable = field(init=False, repr=False, compare=False)
 
-    @property
-    def table(self) -> CycleTable:
-        return cached_cycle(self.cylinder, self.exhaust_event, self.intake_event)
+    def __post_init__(self):
+        # computed (or taken from the cache) once per object: force() is called per solver step by the
+        # tight references
+        object.__setattr__(self, "table", cached_cycle(self.cylinder, self.exhaust_event, self.intake_event))
 
     @property
     def port_pressure(self) -> float:

@@ -508,10 +508,9 @@ def _gas(config: Mapping, sec: Mapping, path: str, valve: str, event, cylinder):
                           path=f"events.{other}")
     ev_other = load_event(config, other)
     ex, inn = (event, ev_other) if port == "exhaust" else (ev_other, event)
-    gas = CycleGas(cylinder=cylinder, port=port, head_area=head_area, exhaust_event=ex, intake_event=inn,
-                   open_delay=evo_delay(event))
-    gas.table        # noqa: B018 - computed (and cached) now: a cycle that cannot run fails at load
-    return gas
+    # the cylinder table is computed (or taken from the cache) here: a cycle that cannot run fails at load
+    return CycleGas(cylinder=cylinder, port=port, head_area=head_area, exhaust_event=ex, intake_event=inn,
+                    open_delay=evo_delay(event))
 
 
 def load_cylinder(config: Mapping):
