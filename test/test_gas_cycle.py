@@ -353,3 +353,27 @@ def test_cylinder_schema_limits_and_defaults(cfg):
         load_cylinder(c)
     assert ei.value.path == "cylinder.bore_mm"
     assert load_cylinder({"engine": {}}) is None
+
+
+@pytest.mark.slow   # ~4 min on the loaded 2-core machine (the reference reads the cam and the table per RHS call)
+def test_1dof_with_the_cycle_gas_against_tight_solve_ivp(cycle_cfg):
+    """The whole-cycle force through the stepper's tables and kernels (linear between the 0.25 cam deg
+    nodes) against solve_ivp of the same model reading the 0.1 crank deg table directly (DOP853, rtol
+    1e-10), over one cam revolution: firing TDC (the seated valve pressed into its seat), EVO against
+    1315 N, the blow-down."""
+    from valvetrain_twin.contract import CHANNEL_INDEX as C
+    from valvetrain_twin.dynamics import Stepper
+    from valvetrain_twin.dynamics.reference import reference_solution
+    from valvetrain_twin.units import engine_rpm_to_cam_rad_s
+
+    vt = load_valvetrain(cycle_cfg, "exhaust")
+    w = engine_rpm_to_cam_rad_s(2100.0)
+    st = Stepper(vt, "1dof", 0.25, speed_quantum=0)
+    st.reset(0.0, w, 0.0)
+    z0, m0 = st.state, st._mode
+    b = st.advance(2 * math.pi, w)
+    lift, vel, modes, _, nsw = reference_solution(vt, st.model, w, z0, m0, 0.0, b[:, C["cam_angle"]])
+    peak = lift.max()
+    err = np.abs(b[:, C["valve_lift"]] - lift).max()
+    assert peak > 10e-3 and lift.min() < -100e-6         # pressed > 0.1 mm into the linear seat at firing
+    assert err < 5e-5 * peak, err

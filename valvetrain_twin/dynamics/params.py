@@ -501,7 +501,8 @@ def _gas(config: Mapping, sec: Mapping, path: str, valve: str, event, cylinder):
                           f"boost, peak pressure, valve diameters)", "add a cylinder: section (docs/gas_force.md) "
                           "or use model: blowdown", path="cylinder")
     other = "intake" if port == "exhaust" else "exhaust"
-    evs = config.get("events") if isinstance(config.get("events"), Mapping) else {}
+    evs_raw = config.get("events")
+    evs: Mapping = evs_raw if isinstance(evs_raw, Mapping) else {}
     if other not in evs:
         raise ConfigError(f"{pg}.model = cycle needs events.{other} (the other valve's lift drives the "
                           f"cylinder's gas exchange)", f"add events.{other} or use model: blowdown",
@@ -524,7 +525,8 @@ def load_cylinder(config: Mapping):
     C = schema.CYLINDER
     c = get_section(config, "cylinder", "")
     C.check_keys(c, "cylinder")
-    eng = config.get("engine") if isinstance(config.get("engine"), Mapping) else {}
+    eng_raw = config.get("engine")
+    eng: Mapping = eng_raw if isinstance(eng_raw, Mapping) else {}
     vals = {}
     for key, ekey in (("bore_mm", "bore_mm"), ("stroke_mm", "stroke_mm"), ("speed_rpm", "rated_speed_rpm")):
         if key in c:
