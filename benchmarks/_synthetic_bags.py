@@ -157,3 +157,127 @@ def write_synthetic_bag(path, messages=None, **writer_kw):
         for topic, t, m in msgs:
             w.write_msg(topic, t, m)
     return w
+
+
+# ----------------------------------------------------------------------------- camshaft bags (issue 16 §2)
+
+#: a 3-lobe camshaft on the shipped engine (as test/test_ros_camshaft.py's): c5_exhaust's spring weakened
+#: (preload 150 N instead of 550 N: its quasi-static separation speed falls far below 2100 rpm)
+CAMSHAFT_YAML = """\
+base_config: {base}
+camshaft:
+  model: 1dof
+  drive: {{position_mm: 0.0}}
+  shaft: {{shear_modulus_gpa: 80.0, density_kg_m3: 7850.0, diameter_mm: 60.0, damping_ratio: 0.02}}
+  lobe_defaults: {{inertia_kg_m2: 3.5e-4}}
+  lobes:
+    c1_exhaust: {{cylinder: 1, valvetrain: exhaust, position_mm: 110.0}}
+    c1_intake:  {{cylinder: 1, valvetrain: intake,  position_mm: 190.0}}
+    c5_exhaust: {{cylinder: 5, valvetrain: exhaust, position_mm: 930.0{weak}}}
+"""
+WEAK_SPRING = (", overrides: {springs: [{rate_n_per_mm: 29.0, preload_n: 150.0, free_length_mm: 85.0, "
+               "solid_length_mm: 41.0, mass_kg: 0.114}]}")
+
+
+def camshaft_file(folder, weak: bool = True):
+    """Write the 3-lobe camshaft file (:data:`CAMSHAFT_YAML`, ``weak``: c5_exhaust's spring weakened) to
+    ``folder``; returns its path."""
+    from pathlib import Path
+
+    base = Path(__file__).resolve().parent.parent / "config" / "dmu_engine.yaml"
+    p = Path(folder) / "cam3.yaml"
+    p.write_text(CAMSHAFT_YAML.format(base=base, weak=WEAK_SPRING if weak else ""))
+    return p
+
+
+def camshaft_block_msg(block: np.ndarray, lobes):
+    """``std_msgs/msg/Float64MultiArray`` (rosbags object) of a ``camshaft/samples`` block (L x N x C),
+    the layout of ``ros.common.pack_camshaft_block``."""
+    from valvetrain_twin.contract import CAMSHAFT_CHANNELS
+
+    T = typestore().types
+    L, n, c = block.shape
+    D = T["std_msgs/msg/MultiArrayDimension"]
+    layout = T["std_msgs/msg/MultiArrayLayout"](
+        dim=[D(label=",".join(lobes), size=L, stride=L * n * c), D(label="sample", size=n, stride=n * c),
+             D(label=channel_label(CAMSHAFT_CHANNELS), size=c, stride=c)], data_offset=0)
+    return T["std_msgs/msg/Float64MultiArray"](layout=layout, data=np.ascontiguousarray(block, np.float64).ravel())
+
+
+def camshaft_messages(cam_file, rpm_start: float = 1200.0, rpm_end: float | None = None, duration: float = 1.0,
+                      spacing_deg: float = 1.0, block_deg: float = 10.0, crank_rate_hz: float = 500.0,
+                      t0: float = 1.7e9, live_monitor: bool = True, speed_quantum: float = 5e-3, hold_s: float = 0.0):
+    """``(topic, t_ns, rosbags message)`` of a run of sim_node's camshaft mode, without ROS: the camshaft of
+    ``cam_file`` through sim_node's own ``CamshaftStepper`` (settled start at ``rpm_start``, then the drive
+    speed ramping linearly in time to ``rpm_end`` over ``duration`` s, then held there ``hold_s`` s), one ``camshaft/samples`` block per ``block_deg`` drive
+    degrees, ``valvetrain/derived`` as sim_node's, ``crank_angle`` at ``crank_rate_hz``, and (``live_monitor``)
+    the events monitor_node ``camshaft_mode`` would publish (a StreamMonitor per lobe, tagged)."""
+    from valvetrain_twin.live_camshaft import CamshaftConfig, CamshaftStepper, lobe_major
+
+    cc = CamshaftConfig(str(cam_file), spacing_deg=spacing_deg)
+    st = CamshaftStepper(cc.camshaft, speed_quantum=speed_quantum)
+    names = st.lobe_names
+    derived = cc.derived()
+    rpm_end = rpm_start if rpm_end is None else rpm_end
+    w0, w1 = engine_rpm_to_cam_rad_s(rpm_start), engine_rpm_to_cam_rad_s(rpm_end)
+    st.reset_settled(0.0, w0, t0)
+    out = [("valvetrain/derived", int(t0 * 1e9), string_msg(derived))]
+    mons = {}
+    if live_monitor:
+        from valvetrain_twin.monitor import StreamMonitor, cam_orders_from_derived
+
+        for info in derived["lobes"]:
+            m = StreamMonitor(clock=None)
+            m.set_derived(info)
+            m.set_cam_orders(*cam_orders_from_derived(info))
+            mons[info["lobe"]] = (m, info)
+    a = 0.5 * (w1 - w0) / duration
+    total = w0 * duration + a * duration * duration
+    th_prev, t_prev = 0.0, 0.0
+    next_crank = t0
+    k = 0
+    from valvetrain_twin.contract import CAMSHAFT_CHANNELS
+
+    end = total + w1 * hold_s
+
+    def at(tt):       # drive angle [rad] and speed [rad/s] at run time tt [s]
+        if tt <= duration:
+            return w0 * tt + a * tt * tt, w0 + 2 * a * tt
+        return total + w1 * (tt - duration), w1
+
+    while th_prev < end - 1e-9:
+        k += 1
+        th = min(end, k * block_deg * DEG)
+        if th <= total:
+            t = th / w0 if abs(a) < 1e-12 else (-w0 + math.sqrt(w0 * w0 + 4 * a * th)) / (2 * a)
+        else:
+            t = duration + (th - total) / w1
+        w = at(t)[1]
+        while next_crank <= t0 + t:
+            thc, wc = at(next_crank - t0)
+            out.append(("crank_angle", int(next_crank * 1e9),
+                        joint_state_msg(next_crank, [CRANK_JOINT], [2 * thc], [2 * wc])))
+            next_crank += 1.0 / crank_rate_hz
+        rows = st.advance(th, w, t0 + t)
+        th_prev, t_prev = th, t
+        if rows.shape[0] == 0:
+            continue
+        blk = lobe_major(rows, len(names))
+        t_ns = int((t0 + t) * 1e9) + 1000
+        out.append(("camshaft/samples", t_ns, camshaft_block_msg(blk, names)))
+        for j, name in enumerate(names):
+            if name not in mons:
+                continue
+            m, info = mons[name]
+            for e in m.feed(blk[j], CAMSHAFT_CHANNELS):
+                d = e.to_dict()
+                d.update(lobe=name, cylinder=info.get("cylinder"), valvetrain=info.get("valvetrain"))
+                d["summary"] = f"{name}: {d['summary']}"
+                out.append(("valvetrain/events", t_ns + 1, string_msg(d)))
+    for name, (m, info) in mons.items():
+        for e in m.finish():
+            d = e.to_dict()
+            d.update(lobe=name, cylinder=info.get("cylinder"), valvetrain=info.get("valvetrain"))
+            out.append(("valvetrain/events", int((t0 + t_prev) * 1e9) + 2000, string_msg(d)))
+    out.sort(key=lambda r: r[1])
+    return out

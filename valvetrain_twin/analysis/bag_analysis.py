@@ -26,8 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..contract import (CHANNEL_INDEX, CHANNEL_NAMES, CHANNELS, CRANK_TOPICS, DIAGNOSTICS_TOPIC, TOPICS,
-                        parse_channel_label, parse_crank_batch)
+from ..contract import (CAMSHAFT_CHANNELS, CAMSHAFT_SAMPLES, CHANNEL_INDEX, CHANNEL_NAMES, CHANNELS, CRANK_TOPICS,
+                        DIAGNOSTICS_TOPIC, TOPICS, parse_channel_label, parse_crank_batch)
 from ..errors import BagError
 from ..units import cam_rad_s_to_engine_rpm
 
@@ -67,10 +67,28 @@ class BagData:
     status_values: dict[str, tuple[float, dict]] = field(default_factory=dict)
     #: ``custom_data`` of the bag's metadata (the recorder's ``recorder_stats``)
     custom_data: dict[str, str] = field(default_factory=dict)
+    #: the ``camshaft/samples`` of sim_node's camshaft mode, when the bag holds them (None: not)
+    camshaft: "CamshaftSamples | None" = None
 
     def block_arrays(self):
         for a, b in self.blocks:
             yield self.samples[a:b]
+
+
+@dataclass
+class CamshaftSamples:
+    """The ``camshaft/samples`` blocks of a bag: ``samples`` (L, N, len(CAMSHAFT_CHANNELS)) in contract
+    column order (NaN for channels the bag does not carry), lobe j's rows in cam-angle order; ``blocks``:
+    row ranges of the recorded messages (the same for every lobe)."""
+
+    lobes: list[str]
+    samples: np.ndarray
+    blocks: list[tuple[int, int]]
+    channels_present: list[str]
+
+
+#: column of each camshaft channel in :attr:`CamshaftSamples.samples`
+CAM_CI = {n: i for i, (n, _u) in enumerate(CAMSHAFT_CHANNELS)}
 
 
 def load_bag(path: str | Path) -> BagData:
@@ -92,7 +110,7 @@ def load_bag(path: str | Path) -> BagData:
                     role[tname] = t.name
                 break
     found = set(role.values())
-    if "valvetrain/samples" not in found:
+    if "valvetrain/samples" not in found and CAMSHAFT_SAMPLES not in found:
         warnings.append(f"topic 'valvetrain/samples' ({want['valvetrain/samples'].type}) is missing from the bag")
     if not found & set(CRANK_TOPICS):
         warnings.append("no crank readings in the bag (topic 'crank_angle', sensor_msgs/msg/JointState, or "
@@ -115,6 +133,11 @@ def load_bag(path: str | Path) -> BagData:
     n = 0
     layouts_bad = 0
     colmaps: dict[str, list[tuple[int, int]]] = {}
+    cam_rows: list[np.ndarray] = []
+    cam_blocks: list[tuple[int, int]] = []
+    cam_lobes: list[str] | None = None
+    cam_present: set[str] = set()
+    cam_bad, cam_n = 0, 0
     start_ns = None
     for topic, _typ, t_ns, msg in reader.messages(list(role)):
         start_ns = t_ns if start_ns is None else start_ns
@@ -147,6 +170,34 @@ def load_bag(path: str | Path) -> BagData:
             rows.append(b)
             blocks.append((n, n + nn))
             n += nn
+        elif r == CAMSHAFT_SAMPLES:
+            dims = list(msg.layout.dim)
+            if len(dims) != 3:
+                cam_bad += 1
+                continue
+            L, nn, c = int(dims[0].size), int(dims[1].size), int(dims[2].size)
+            names_l = [x.strip() for x in dims[0].label.split(",") if x.strip()]
+            label = dims[2].label
+            chans = [x for x, _ in parse_channel_label(label)]
+            data = np.asarray(msg.data, dtype=np.float64)
+            off = int(msg.layout.data_offset)
+            if len(names_l) != L or len(chans) != c or data.size < off + L * nn * c:
+                cam_bad += 1
+                continue
+            if cam_lobes is None:
+                cam_lobes = names_l
+            if names_l != cam_lobes:   # the same camshaft throughout (sim_node cannot change it at runtime)
+                cam_bad += 1
+                continue
+            a = data[off:off + L * nn * c].reshape(L, nn, c)
+            cm = [(j, CAM_CI[nm]) for j, nm in enumerate(chans) if nm in CAM_CI]
+            cam_present.update(nm for nm in chans if nm in CAM_CI)
+            b = np.full((L, nn, len(CAMSHAFT_CHANNELS)), np.nan)
+            for j, k in cm:
+                b[:, :, k] = a[:, :, j]
+            cam_rows.append(b)
+            cam_blocks.append((cam_n, cam_n + nn))
+            cam_n += nn
         elif r == "valvetrain/derived":
             try:
                 derived = json.loads(msg.data)
@@ -192,6 +243,18 @@ def load_bag(path: str | Path) -> BagData:
     warnings.extend(w for w in reader.warnings if w not in warnings)
     if layouts_bad:
         warnings.append(f"{layouts_bad} sample blocks with a layout that does not match their data: skipped")
+    if cam_bad:
+        warnings.append(f"{cam_bad} camshaft blocks with a layout that does not match their data (or other lobes "
+                        "than the first block's): skipped")
+    cams = None
+    if cam_rows and cam_lobes is not None:
+        cams = CamshaftSamples(cam_lobes, np.concatenate(cam_rows, axis=1), cam_blocks,
+                               [n for n, _u in CAMSHAFT_CHANNELS if n in cam_present])
+        th = cams.samples[0, :, CAM_CI["cam_angle"]]
+        back = np.flatnonzero(np.diff(th) <= 0)
+        if back.size:
+            warnings.append(f"{back.size} steps back or repeats in cam angle of the camshaft blocks (replayed / "
+                            "restarted stream); the monitors treat them as discontinuities")
     samples = np.vstack(rows) if rows else np.zeros((0, len(CHANNELS)))
     if samples.size:
         th = samples[:, CI["cam_angle"]]
@@ -202,7 +265,7 @@ def load_bag(path: str | Path) -> BagData:
     reader.close()
     return BagData(Path(path), samples, blocks, derived, live, diags,
                    np.array(crank, dtype=float).reshape(-1, 3), topics, sorted(present), warnings,
-                   reader.recovered, start_ns or 0, mparams, status_values, dict(reader.custom_data))
+                   reader.recovered, start_ns or 0, mparams, status_values, dict(reader.custom_data), cams)
 
 
 # --------------------------------------------------------------------------- per-cycle arrays
@@ -344,13 +407,16 @@ def _cam_orders_of(mp: dict | None) -> tuple[list[float] | None, str]:
     return (list(map(float, amps)), str(co.get("source", "?"))) if amps else (None, "")
 
 
-def monitor_setup(bag: BagData, config=None) -> dict:
+def monitor_setup(bag: BagData, config=None, orders_cache: dict | None = None, recorded_orders: bool = True) -> dict:
     """How :func:`run_monitor` configures the monitor before the first block: ``source`` 'recorded'
     (the live monitor's ``valvetrain/monitor_params`` recorded before the first sample block, the
     last one winning), 'override' (``config`` given, e.g. ``--monitor-params``) or 'defaults'; the
     thresholds in edge units; the cam-order amplitudes and where they come from (recorded, else
     computed from the bag's derived quantities, else unknown = orders unweighted); ``later``: the
-    recorded messages to apply at their block index (runtime changes of the live monitor)."""
+    recorded messages to apply at their block index (runtime changes of the live monitor).
+    ``recorded_orders`` False: the recorded cam orders are not used (a camshaft lobe's are its own
+    valvetrain's, from its derived quantities); ``orders_cache``: (config, valve, overrides) -> the
+    computed orders, shared between calls (the lobes of a camshaft share few valvetrains)."""
     from ..monitor import MonitorConfig
 
     early = [mp for i, mp in bag.monitor_params if i <= 0]
@@ -364,14 +430,21 @@ def monitor_setup(bag: BagData, config=None) -> dict:
         src, cfg = "defaults", MonitorConfig()
     amps: Any = None
     co_src = ""
-    for mp in (early or ([rec] if rec else [])):
+    for mp in (early or ([rec] if rec else [])) if recorded_orders else ():
         a, s_ = _cam_orders_of(mp)
         if a is not None:
             amps, co_src = a, f"recorded ({s_})"
     if amps is None:
         from ..monitor import cam_orders_from_derived
 
-        spec, why = cam_orders_from_derived(bag.derived) if bag.derived else (None, "no derived quantities")
+        d = bag.derived or {}
+        key = (str(d.get("config_file")), str(d.get("valve")), str(d.get("overrides")))
+        if orders_cache is not None and key in orders_cache:
+            spec, why = orders_cache[key]
+        else:
+            spec, why = cam_orders_from_derived(bag.derived) if bag.derived else (None, "no derived quantities")
+            if orders_cache is not None:
+                orders_cache[key] = (spec, why)
         amps = None if spec is None else [float(x) for x in spec]
         co_src = (f"from the bag's derived quantities ({why})" if spec is not None
                   else f"unknown ({why}): orders unweighted")
@@ -379,15 +452,16 @@ def monitor_setup(bag: BagData, config=None) -> dict:
             "cam_orders": amps, "cam_orders_source": co_src}
 
 
-def run_monitor(bag: BagData, config=None) -> tuple[list, Any]:
+def run_monitor(bag: BagData, config=None, setup: dict | None = None) -> tuple[list, Any]:
     """Feed the bag's blocks to a fresh StreamMonitor (the live monitor's code), in recorded order.
 
     Configuration (:func:`monitor_setup`): ``config`` when given, else the live monitor's recorded
     ``valvetrain/monitor_params`` (a later message applied from the block recorded after it, as the
-    live node applied a runtime change), else the defaults."""
+    live node applied a runtime change), else the defaults. ``setup``: a :func:`monitor_setup` result to
+    use instead."""
     from ..monitor import StreamMonitor
 
-    setup = monitor_setup(bag, config)
+    setup = setup or monitor_setup(bag, config)
     mon = StreamMonitor(setup["config"], derived=bag.derived or None, clock=None)
     mon.set_cam_orders(setup["cam_orders"], setup["cam_orders_source"])
     later = list(setup["later"])
@@ -695,13 +769,31 @@ class Analysis:
     status: Any
     harmonics: dict
     summary: dict
+    #: a camshaft bag (``summary["mode"] == "camshaft"``): each lobe's own analysis, by lobe name
+    lobes: dict = field(default_factory=dict)
 
 
 def analyze_bag(path: str | Path, monitor_config=None, model_config: str | None = None,
                 model_overrides=None, model: str | None = None) -> Analysis:
     """Analyse a bag (see module docstring). ``monitor_config``: a MonitorConfig (defaults when None).
-    ``model_config``: a twin config file -> run the model on the bag's speed trace (``model_compare``)."""
+    ``model_config``: a twin config file -> run the model on the bag's speed trace (``model_compare``).
+    The single valve (``valvetrain/samples``); a bag of sim_node's camshaft mode (``camshaft/samples``) is
+    analysed per lobe by :func:`valvetrain_twin.analysis.recording.analyze_bag` (``valvetrain-twin analyze``)."""
     bag = load_bag(path)
+    if bag.camshaft is not None:
+        bag.warnings.append(f"the bag holds {CAMSHAFT_SAMPLES}: the camshaft is analysed per lobe by "
+                            "analysis.recording.analyze_bag (`valvetrain-twin analyze`), not here"
+                            if bag.samples.shape[0] == 0 else
+                            f"the bag holds both valvetrain/samples and {CAMSHAFT_SAMPLES}: only the single valve "
+                            "(valvetrain/samples) is analysed")
+    return analyze_data(bag, monitor_config, model_config, model_overrides, model)
+
+
+def analyze_data(bag: BagData, monitor_config=None, model_config: str | None = None, model_overrides=None,
+                 model: str | None = None, *, with_completeness: bool = True, setup: dict | None = None) -> Analysis:
+    """The analysis of :func:`analyze_bag` on loaded data (one valve: ``bag.samples``). ``with_completeness``
+    False: no completeness check (a camshaft lobe: the stream is checked once for all lobes);
+    ``setup``: the monitor's :func:`monitor_setup` (default: from ``bag`` and ``monitor_config``)."""
     s = bag.samples
     summary: dict[str, Any] = {
         "bag": str(bag.path), "recovered": bag.recovered, "warnings": bag.warnings,
@@ -720,8 +812,8 @@ def analyze_bag(path: str | Path, monitor_config=None, model_config: str | None 
     th, w, t = s[:, CI["cam_angle"]], s[:, CI["cam_speed"]], s[:, CI["time"]]
     cyc = per_cycle(s)
     peaks = cycle_peaks(cyc)
-    events, status = run_monitor(bag, monitor_config)
-    setup = monitor_setup(bag, monitor_config)
+    setup = setup or monitor_setup(bag, monitor_config)
+    events, status = run_monitor(bag, monitor_config, setup)
     ev = [e.to_dict() for e in events]
     harm = harmonic_orders(cyc)
     with np.errstate(invalid="ignore"):
@@ -738,7 +830,7 @@ def analyze_bag(path: str | Path, monitor_config=None, model_config: str | None 
         "status": status.to_dict() if hasattr(status, "to_dict") else None,
         "live_events": bag.live_events,
         "live_vs_offline": compare_events(bag.live_events, ev, tol_rad=cyc.spacing * 1.000001),
-        "completeness": completeness(bag, cyc.spacing),
+        "completeness": completeness(bag, cyc.spacing) if with_completeness else None,
         "monitor": {"source": setup["source"], "params": setup["params"], "runtime_changes": setup["runtime_changes"],
                     "cam_orders_source": setup["cam_orders_source"],
                     "cam_orders_relative": (None if not setup["cam_orders"] else

@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from ..monitor.events import EVENT_TYPES
-from .bag_analysis import Analysis, summary_text
+from .bag_analysis import Analysis
+from .recording import summary_text
 
 #: shading colour of an event kind in cycles.png (a kind without one: SHADE_OTHER)
 SHADE_COLORS = {"float": "red", "bounce": "orange"}
@@ -236,6 +237,64 @@ def plot_harmonics(a: Analysis, path: Path) -> Path:
     return _save(harmonics_figure(a), path)
 
 
+def camshaft_figure(a: Analysis):
+    """camshaft.png of a camshaft bag: per lobe the median cycle of the valve lift and of the contact force
+    against its own cam angle (0 = its cylinder's firing TDC), lobes with a float event dashed; the shaft
+    twist at every lobe and the drive torque on the shaft over the last drive revolution."""
+    from .bag_analysis import CAM_CI
+
+    plt = _mpl()
+    fig, axes = plt.subplots(4, 1, figsize=(10, 12))
+    floats = set((a.summary.get("lobes_with_events") or {}).get("float") or [])
+    cs = a.bag.camshaft
+    for j, (name, sub) in enumerate(a.lobes.items()):
+        c = sub.cycles
+        if c is None:
+            continue
+        deg = np.degrees(c.angle)
+        ls = "--" if name in floats else "-"
+        lab = name + (" (float)" if name in floats else "")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            axes[0].plot(deg, np.nanmedian(c.data["valve_lift"], axis=0) * 1e3, ls=ls, lw=1.0, label=lab, color=f"C{j % 10}")
+            axes[1].plot(deg, np.nanmedian(c.data["contact_force"], axis=0), ls=ls, lw=1.0, color=f"C{j % 10}")
+    axes[0].set_ylabel("valve lift [mm]\n(median cycle)")
+    axes[1].set_ylabel("contact force [N]\n(median cycle)")
+    axes[1].axhline(0.0, color="0.3", lw=0.6)
+    axes[1].set_xlabel("cam angle of the lobe's cylinder [deg] (0 = its firing TDC)")
+    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    if cs is not None and cs.samples.shape[1] > 1:
+        names = cs.lobes
+        infos = {d.get("lobe"): d for d in ((a.bag.derived or {}).get("lobes") or []) if isinstance(d, dict)}
+        off0 = math.radians(float((infos.get(names[0]) or {}).get("offset_cam_deg") or 0.0))
+        th = cs.samples[0, :, CAM_CI["cam_angle"]] + off0
+        sel = np.flatnonzero(th > th[-1] - 2 * math.pi + 1e-9)
+        x = np.degrees(np.mod(th[sel], 2 * math.pi))
+        o = np.argsort(x, kind="stable")
+        sel, x = sel[o], x[o]
+        for j, name in enumerate(names):
+            axes[2].plot(x, np.degrees(cs.samples[j, sel, CAM_CI["shaft_twist"]]), lw=1.0, color=f"C{j % 10}", label=name)
+        axes[3].plot(x, cs.samples[0, sel, CAM_CI["shaft_drive_torque"]], color="k", lw=1.2, label="drive torque on the shaft")
+        dt = a.summary.get("drive_torque") or {}
+        if "last_rev_mean_n_m" in dt:
+            axes[3].axhline(dt["last_rev_mean_n_m"], color="C3", ls="--", lw=1.0,
+                            label=f"its mean over the revolution {dt['last_rev_mean_n_m']:.2f} N·m")
+        axes[2].legend(fontsize=7, ncol=3, loc="upper right")
+        axes[3].legend(fontsize=8, loc="upper right")
+    axes[2].set_ylabel("shaft twist at the lobe [deg]")
+    axes[3].set_ylabel("drive torque [N·m]")
+    axes[3].set_xlabel("drive angle, the last revolution [cam deg] (0 = cylinder 1's firing TDC)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"camshaft, {len(a.lobes)} lobes")
+    fig.tight_layout()
+    return fig
+
+
+def plot_camshaft(a: Analysis, path: Path) -> Path:
+    return _save(camshaft_figure(a), path)
+
+
 def write_report(a: Analysis, out: Path, plots: bool = True, rrd: bool = True, config=None,
                  rrd_full: bool = False) -> dict[str, Path]:
     """Write summary.txt, summary.json, the PNGs and analysis.rrd to ``out``; returns name -> path.
@@ -244,10 +303,18 @@ def write_report(a: Analysis, out: Path, plots: bool = True, rrd: bool = True, c
     files = {"summary.txt": out / "summary.txt", "summary.json": out / "summary.json"}
     files["summary.txt"].write_text(summary_text(a) + "\n", encoding="utf-8")
     write_json(a, files["summary.json"])
-    if plots and a.cycles is not None:
+    if plots and a.cycles is not None and a.summary.get("mode") != "camshaft":
         files["cycles.png"] = plot_cycles(a, out / "cycles.png")
         files["peaks.png"] = plot_peaks(a, out / "peaks.png")
         files["harmonics.png"] = plot_harmonics(a, out / "harmonics.png")
+    if a.summary.get("mode") == "camshaft":
+        if plots and a.lobes:
+            files["camshaft.png"] = plot_camshaft(a, out / "camshaft.png")
+        if rrd and a.bag.camshaft is not None and a.bag.camshaft.samples.shape[1] > 1:
+            from ..record.rerun_camshaft import log_camshaft_analysis
+
+            files["analysis.rrd"] = log_camshaft_analysis(a, out / "analysis.rrd", full_resolution=rrd_full)
+        return files
     if rrd and a.bag.samples.shape[0]:
         from ..record.rerun_log import log_analysis
 

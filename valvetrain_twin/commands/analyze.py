@@ -60,7 +60,7 @@ def _monitor_config(path):
 
 
 def run(args) -> int:
-    from ..analysis.bag_analysis import analyze_bag, summary_text
+    from ..analysis.recording import analyze_bag, summary_text
     from ..analysis.report import _clean, write_report
     from ..config import load_config
 

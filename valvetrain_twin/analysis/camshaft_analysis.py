@@ -1,0 +1,248 @@
+"""Offline analysis of a bag of sim_node's camshaft mode (``camshaft/samples``, every lobe in one stream).
+
+:func:`analyze_camshaft` runs the single valve's pipeline (:func:`~.bag_analysis.analyze_data`: per-cycle
+folding, the live monitor's :class:`~valvetrain_twin.monitor.StreamMonitor` with its float, bounce and
+resonance detectors, peaks per cycle, separation speed, cam-harmonic orders, live against offline events)
+on **each lobe's** slice of the stream, with the lobe's own derived quantities (Ω, surge, cam spectrum of
+its valvetrain, from ``valvetrain/derived``'s ``lobes``) — what ``monitor_node camshaft_mode:=true`` does
+live. Per lobe channel conventions are the contract's (docs/interfaces.md): ``cam_angle`` is the lobe's
+own untwisted cam angle (0 = its cylinder's firing TDC), ``drive_torque`` its load torque T_j on the
+shaft [N·m]; ``shaft_twist`` φ_j [rad] and ``shaft_drive_torque`` (the torque the drive delivers to the
+whole shaft, the same in every lobe's rows) [N·m] are summarised once for the shaft.
+
+The completeness of the recording is checked once, on the drive's angle (lobe 0's cam angle + its
+phase), against the publishers' counts. ``--model`` re-simulation is single-valve only (see
+:data:`MODEL_NOTE`). ROS-free (numpy).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from typing import Any
+
+import numpy as np
+
+from ..contract import CHANNEL_NAMES, N_CHANNELS
+from ..units import cam_rad_s_to_engine_rpm
+from .bag_analysis import (CAM_CI, TWO_PI, Analysis, BagData, analyze_data, completeness, live_verdicts,
+                           monitor_setup)
+
+#: the one line ``analyze --model`` gives for a camshaft bag
+MODEL_NOTE = ("--model: re-simulating the recorded speed trace is single-valve only; this camshaft bag is "
+              "analysed without it (`valvetrain-twin simulate --camshaft` runs the coupled model)")
+#: keys of a lobe's analysis summary that belong to the whole bag (kept once, at the top)
+_BAG_KEYS = ("bag", "recovered", "warnings", "topics", "completeness", "live_diagnostics", "channels_present")
+_NAME = re.compile(r"^c(\d+)_(.+)$")
+
+
+def lobe_identity(name: str, info: dict | None) -> dict:
+    """Cylinder and valvetrain of lobe ``name``: from its ``valvetrain/derived`` entry, else from a name of
+    the shipped form ``c<cylinder>_<valvetrain>`` (``c5_exhaust``), else unknown (None)."""
+    info = info or {}
+    m = _NAME.match(name)
+    cyl = info.get("cylinder", int(m.group(1)) if m else None)
+    vt = info.get("valvetrain") or info.get("valve") or (m.group(2) if m else None)
+    return {"lobe": name, "cylinder": None if cyl is None else int(cyl), "valvetrain": vt,
+            "model": info.get("model"), "position_mm": info.get("position_mm"),
+            "offset_cam_deg": info.get("offset_cam_deg")}
+
+
+def lobe_label(ident: dict) -> str:
+    """``c5_exhaust (cylinder 5, exhaust)``."""
+    parts = [f"cylinder {ident['cylinder']}" if ident.get("cylinder") is not None else None, ident.get("valvetrain")]
+    parts = [p for p in parts if p]
+    return ident["lobe"] + (f" ({', '.join(parts)})" if parts else "")
+
+
+def _lobe_infos(derived: dict, names: list[str]) -> dict[str, dict]:
+    lobes = derived.get("lobes") if isinstance(derived, dict) and isinstance(derived.get("lobes"), list) else []
+    by = {d["lobe"]: d for d in lobes if isinstance(d, dict) and isinstance(d.get("lobe"), str)}
+    return {n: by.get(n, {}) for n in names}
+
+
+def _drive_torque_summary(cs, lobe_samples: np.ndarray, th_drive: np.ndarray) -> dict:
+    """Peak, minimum, mean and RMS of the shaft's drive torque [N·m], its mean power [kW] (T·ω), and the
+    mean over the last whole drive revolution beside the sum of the lobes' mean load torques over it
+    (equal in a periodic steady state: the shaft's inertia and damping torques average out over a period;
+    while the speed changes they differ by the shaft's J·θ̈_d)."""
+    T = cs.samples[0, :, CAM_CI["shaft_drive_torque"]]
+    w = cs.samples[0, :, CAM_CI["cam_speed"]]
+    ok = np.isfinite(T)
+    if not ok.any():
+        return {"available": False}
+    out: dict[str, Any] = {"available": True, "peak_n_m": float(np.nanmax(T)), "min_n_m": float(np.nanmin(T)),
+                           "mean_n_m": float(np.nanmean(T)), "rms_n_m": float(np.sqrt(np.nanmean(T[ok] ** 2))),
+                           "peak_abs_n_m": float(np.nanmax(np.abs(T)))}
+    with np.errstate(invalid="ignore"):
+        out["mean_power_kw"] = float(np.nanmean(T * w)) * 1e-3
+    if th_drive.size > 1 and th_drive[-1] - th_drive[0] >= TWO_PI:
+        sel = th_drive > th_drive[-1] - TWO_PI + 1e-9        # the last revolution: one sample a bin
+        load = lobe_samples[:, sel, CAM_CI["drive_torque"]]
+        out["last_rev_mean_n_m"] = float(np.nanmean(T[sel]))
+        out["last_rev_sum_lobe_mean_load_n_m"] = float(np.nansum(np.nanmean(load, axis=1)))
+        with np.errstate(invalid="ignore"):
+            out["last_rev_speed_rpm"] = float(cam_rad_s_to_engine_rpm(np.nanmean(w[sel])))
+    return out
+
+
+def analyze_camshaft(bag: BagData, monitor_config=None, model_config: str | None = None) -> Analysis:
+    """Per lobe analysis of ``bag.camshaft`` (module docstring). ``Analysis.summary`` has ``mode``
+    'camshaft', the whole-bag keys of the single valve (speed, cycles, completeness, the events of every
+    lobe tagged with ``lobe``/``cylinder``/``valvetrain``), ``lobe_summaries`` (per lobe: identity, the
+    single-valve summary of its slice) and ``drive_torque`` / ``twist``; ``Analysis.lobes`` the per lobe
+    :class:`~.bag_analysis.Analysis` (for the plots and the Rerun view)."""
+    cs = bag.camshaft
+    assert cs is not None, "analyze_camshaft: the bag has no camshaft/samples"
+    names = cs.lobes
+    infos = _lobe_infos(bag.derived, names)
+    warnings = list(bag.warnings)
+    if model_config:
+        warnings.insert(0, MODEL_NOTE)
+    n = cs.samples.shape[1]
+    summary: dict[str, Any] = {
+        "mode": "camshaft", "bag": str(bag.path), "recovered": bag.recovered, "warnings": warnings,
+        "topics": {k: {"type": t, "messages": c} for k, (t, c) in bag.topics.items()},
+        "samples": int(n), "blocks": len(cs.blocks), "lobes": list(names), "channels_present": cs.channels_present,
+        "derived": bag.derived,
+    }
+    if model_config:
+        summary["model_comparison"] = {"skipped": True, "text": MODEL_NOTE}
+    if n < 2:
+        summary["note"] = "fewer than 2 samples per lobe: only the recorded events are reported"
+        summary["live_events"] = bag.live_events
+        return Analysis(bag, None, [], [], None, {}, summary)
+    cache: dict = {}
+    lobes: dict[str, Analysis] = {}
+    lobe_sum: dict[str, dict] = {}
+    events: list[dict] = []
+    for j, name in enumerate(names):
+        ident = lobe_identity(name, infos[name])
+        s = cs.samples[j, :, :N_CHANNELS]         # a view: no copy of the stream per lobe
+        lb = dataclasses.replace(
+            bag, samples=s, blocks=list(cs.blocks), derived=infos[name] or {},
+            live_events=[e for e in bag.live_events if isinstance(e, dict) and e.get("lobe") == name],
+            channels_present=[c for c in CHANNEL_NAMES if c in cs.channels_present], warnings=[], camshaft=None)
+        setup = monitor_setup(lb, monitor_config, orders_cache=cache, recorded_orders=False)
+        sub = analyze_data(lb, monitor_config, with_completeness=False, setup=setup)
+        lobes[name] = sub
+        tw = cs.samples[j, :, CAM_CI["shaft_twist"]]
+        load = cs.samples[j, :, CAM_CI["drive_torque"]]
+        entry = {**ident, **{k: v for k, v in sub.summary.items() if k not in _BAG_KEYS},
+                 "max_twist_deg": float(np.degrees(np.nanmax(np.abs(tw)))) if np.isfinite(tw).any() else None,
+                 "peak_load_torque_n_m": float(np.nanmax(load)) if np.isfinite(load).any() else None}
+        lobe_sum[name] = entry
+        for e in sub.summary.get("events", []):
+            events.append({**e, "lobe": name, "cylinder": ident["cylinder"], "valvetrain": ident["valvetrain"],
+                           "summary": f"{name}: {e.get('summary', '')}"})
+    # the whole stream: lobe 0 on the drive's angle (restart events carry the drive angle)
+    off0 = math.radians(float(infos[names[0]].get("offset_cam_deg") or 0.0))
+    drive = np.ascontiguousarray(cs.samples[0, :, :N_CHANNELS])
+    drive[:, CAM_CI["cam_angle"]] += off0
+    first = lobes[names[0]]
+    spacing = first.cycles.spacing if first.cycles is not None else None
+    comp = completeness(dataclasses.replace(bag, samples=drive, blocks=list(cs.blocks), camshaft=None), spacing)
+    th_d = drive[:, CAM_CI["cam_angle"]]
+    t = drive[:, CAM_CI["time"]]
+    with np.errstate(invalid="ignore"):
+        rpm = cam_rad_s_to_engine_rpm(drive[:, CAM_CI["cam_speed"]])
+    levels = {name: (a.status.level if a.status is not None else "STALE") for name, a in lobes.items()}
+    rank = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
+    worst = max(levels.values(), key=lambda lv: rank.get(lv, 3)) if levels else "STALE"
+    tw = cs.samples[:, :, CAM_CI["shaft_twist"]]
+    summary.update({
+        "spacing_deg": math.degrees(spacing) if spacing else None,
+        "cam_angle_deg": [math.degrees(float(th_d[0])), math.degrees(float(th_d[-1]))],
+        "time_s": [float(t[0]), float(t[-1])], "duration_s": float(t[-1] - t[0]),
+        "speed_rpm": {"min": float(np.nanmin(rpm)), "max": float(np.nanmax(rpm)), "mean": float(np.nanmean(rpm))},
+        "cycles": first.summary.get("cycles"), "complete_cycles": first.summary.get("complete_cycles"),
+        "events": events,
+        "event_counts": {k: sum(1 for e in events if e["kind"] == k) for k in sorted({e["kind"] for e in events})},
+        "lobes_with_events": {k: sorted({e["lobe"] for e in events if e["kind"] == k})
+                              for k in sorted({e["kind"] for e in events})},
+        "status": {"level": worst, "lobes": levels,
+                   "message": ("every lobe OK" if worst == "OK" else
+                               "; ".join(f"{n_}: {lv}" for n_, lv in levels.items() if lv != "OK"))},
+        "live_events": bag.live_events,
+        "completeness": comp,
+        "monitor": (first.summary.get("monitor") or {}) | {"cam_orders_source": "per lobe (its valvetrain)"},
+        "live_diagnostics": live_verdicts(bag.diagnostics),
+        "drive_torque": _drive_torque_summary(cs, cs.samples, th_d),
+        "twist": {"max_deg": float(np.degrees(np.nanmax(np.abs(tw)))) if np.isfinite(tw).any() else None,
+                  "max_lobe": names[int(np.nanargmax(np.nanmax(np.abs(tw), axis=1)))] if np.isfinite(tw).any() else None},
+        "lobe_summaries": lobe_sum,
+    })
+    a = Analysis(bag, first.cycles, first.peaks, [e for x in lobes.values() for e in x.events], None,
+                 first.harmonics, summary)
+    a.lobes = lobes
+    return a
+
+
+def camshaft_summary_text(a: Analysis) -> str:
+    """The human summary of a camshaft bag (printed by ``analyze`` and written to summary.txt): the
+    stream, the drive torque, then one paragraph per lobe named with its cylinder and valvetrain."""
+    from .findings import findings_lines
+
+    s = a.summary
+    L = [f"bag: {s['bag']}" + (" (recovered: not closed cleanly)" if s["recovered"] else "")]
+    for w in s["warnings"][:8]:
+        L.append(f"warning: {w}")
+    if len(s["warnings"]) > 8:
+        L.append(f"... {len(s['warnings']) - 8} more warnings in summary.json")
+    d = s.get("derived") or {}
+    L.append(f"camshaft: {len(s['lobes'])} lobes on one stream (camshaft/samples)"
+             + (f", {d['camshaft_config']}" if d.get("camshaft_config") else "")
+             + (f", shaft modes {', '.join(f'{f:.0f}' for f in d['shaft_eigenfrequencies_hz'][:3])} Hz"
+                if d.get("shaft_eigenfrequencies_hz") else ""))
+    if "speed_rpm" not in s:
+        L.append(f"samples: {s['samples']:,} per lobe; {s.get('note', '')}")
+        return "\n".join(L)
+    sp = s["speed_rpm"]
+    L.append(f"samples: {s['samples']:,} per lobe in {s['blocks']:,} blocks, spacing {s['spacing_deg']:.3g} cam°, "
+             f"{s['cycles']} cycles ({s['complete_cycles']} complete), {s['duration_s']:.1f} s, "
+             f"{sp['min']:.0f}–{sp['max']:.0f} rpm")
+    L += (s.get("completeness") or {}).get("lines") or []
+    dt = s.get("drive_torque") or {}
+    if dt.get("available"):
+        L.append(f"drive torque on the shaft: peak {dt['peak_n_m']:.1f} N·m, min {dt['min_n_m']:.1f} N·m, "
+                 f"mean {dt['mean_n_m']:.2f} N·m (rms {dt['rms_n_m']:.1f} N·m, mean power {dt['mean_power_kw']:.2f} kW)"
+                 + (f"; over the last revolution ({dt['last_rev_speed_rpm']:.0f} rpm) mean {dt['last_rev_mean_n_m']:.2f} "
+                    f"N·m, the lobes' mean load torques sum to {dt['last_rev_sum_lobe_mean_load_n_m']:.2f} N·m"
+                    if "last_rev_mean_n_m" in dt else ""))
+    tw = s.get("twist") or {}
+    if tw.get("max_deg") is not None:
+        L.append(f"shaft twist: largest {tw['max_deg']:.4f}° (at {tw['max_lobe']})")
+    m = s.get("monitor") or {}
+    src = {"recorded": "the live monitor's recorded settings", "override": "--monitor-params",
+           "defaults": "the default thresholds"}.get(m.get("source"), str(m.get("source")))
+    L.append(f"per lobe (offline monitor on each lobe's slice with {src}, the lobe's own Ω, surge and cam spectrum):")
+    for name, e in s["lobe_summaries"].items():
+        n_ev = len(e.get("events") or [])
+        pk = [p for p in e.get("peaks_per_cycle") or [] if p["complete"]]
+        head = f"  {lobe_label(e)}: {((e.get('status') or {}).get('level')) or '?'}"
+        if pk:
+            mins = [p["min_contact_force_open_n"] for p in pk if p["min_contact_force_open_n"] is not None]
+            head += (f"; max lift {max(p['max_lift_mm'] or 0 for p in pk):.2f} mm"
+                     + (f", min contact force while open {min(mins):.0f} N" if mins else ""))
+        if e.get("max_twist_deg") is not None:
+            head += f", max twist {e['max_twist_deg']:.4f}°"
+        if e.get("peak_load_torque_n_m") is not None:
+            head += f", peak load torque {e['peak_load_torque_n_m']:.1f} N·m"
+        L.append(head)
+        sep = e.get("separation") or {}
+        if sep.get("crossed"):
+            L.append(f"      separation (float) speed crossed: ~{sep['separation_speed_rpm']:.0f} rpm")
+        elif sep.get("float_seen"):
+            L.append(f"      float at every recorded speed (from {sep['first_float_rpm']:.0f} rpm)")
+        if n_ev:
+            L += ["      " + x for x in findings_lines(e["events"], e.get("derived"), m.get("params"), sp["max"])]
+        c = e.get("live_vs_offline") or {}
+        if c.get("live"):
+            L.append(f"      live monitor: {c['live']} events recorded, {c['matched']} found again offline, "
+                     f"{c['offline_only']} offline only")
+    counts = s.get("lobes_with_events") or {}
+    L.append("events: " + ("; ".join(f"{k} in {', '.join(v)}" for k, v in counts.items()) if counts else "none in any lobe"))
+    st = s.get("status") or {}
+    L.append(f"offline verdict at the end: {st.get('level')} ({st.get('message')})")
+    return "\n".join(L)
