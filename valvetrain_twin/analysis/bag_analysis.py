@@ -189,12 +189,12 @@ def load_bag(path: str | Path) -> BagData:
             if names_l != cam_lobes:   # the same camshaft throughout (sim_node cannot change it at runtime)
                 cam_bad += 1
                 continue
-            a = data[off:off + L * nn * c].reshape(L, nn, c)
+            a3 = data[off:off + L * nn * c].reshape(L, nn, c)
             cm = [(j, CAM_CI[nm]) for j, nm in enumerate(chans) if nm in CAM_CI]
             cam_present.update(nm for nm in chans if nm in CAM_CI)
             b = np.full((L, nn, len(CAMSHAFT_CHANNELS)), np.nan)
             for j, k in cm:
-                b[:, :, k] = a[:, :, j]
+                b[:, :, k] = a3[:, :, j]
             cam_rows.append(b)
             cam_blocks.append((cam_n, cam_n + nn))
             cam_n += nn

@@ -51,14 +51,15 @@ def lobe_identity(name: str, info: dict | None) -> dict:
 
 def lobe_label(ident: dict) -> str:
     """``c5_exhaust (cylinder 5, exhaust)``."""
-    parts = [f"cylinder {ident['cylinder']}" if ident.get("cylinder") is not None else None, ident.get("valvetrain")]
-    parts = [p for p in parts if p]
+    raw = [f"cylinder {ident['cylinder']}" if ident.get("cylinder") is not None else None, ident.get("valvetrain")]
+    parts = [str(p) for p in raw if p]
     return ident["lobe"] + (f" ({', '.join(parts)})" if parts else "")
 
 
 def _lobe_infos(derived: dict, names: list[str]) -> dict[str, dict]:
-    lobes = derived.get("lobes") if isinstance(derived, dict) and isinstance(derived.get("lobes"), list) else []
-    by = {d["lobe"]: d for d in lobes if isinstance(d, dict) and isinstance(d.get("lobe"), str)}
+    lobes = derived.get("lobes") if isinstance(derived, dict) else None
+    by = {d["lobe"]: d for d in (lobes if isinstance(lobes, list) else [])
+          if isinstance(d, dict) and isinstance(d.get("lobe"), str)}
     return {n: by.get(n, {}) for n in names}
 
 
@@ -215,7 +216,7 @@ def camshaft_summary_text(a: Analysis) -> str:
         L.append(f"shaft twist: largest {tw['max_deg']:.4f}° (at {tw['max_lobe']})")
     m = s.get("monitor") or {}
     src = {"recorded": "the live monitor's recorded settings", "override": "--monitor-params",
-           "defaults": "the default thresholds"}.get(m.get("source"), str(m.get("source")))
+           "defaults": "the default thresholds"}.get(str(m.get("source")), str(m.get("source")))
     L.append(f"per lobe (offline monitor on each lobe's slice with {src}, the lobe's own Ω, surge and cam spectrum):")
     for name, e in s["lobe_summaries"].items():
         n_ev = len(e.get("events") or [])
