@@ -106,6 +106,24 @@ def test_camshaft_summary_text_names_every_lobe(cam_analysis):
     assert line.split(": ", 1)[1].startswith("ERROR")
 
 
+def test_camshaft_figure_reads(cam_analysis):
+    """camshaft.png: a line per lobe in the lift / contact force panels, the twist per lobe and the drive
+    torque over the last revolution; every axis labelled, every line in a legend (figure_checks)."""
+    from valvetrain_twin.analysis.figure_checks import figure_problems
+    from valvetrain_twin.analysis.report import _mpl, camshaft_figure
+
+    fig = camshaft_figure(cam_analysis)
+    try:
+        assert figure_problems(fig) == []
+        ax = fig.axes
+        assert [len(a.get_lines()) for a in ax[:3]] == [3, 4, 3]      # + the zero line of the contact force
+        x, y = ax[3].get_lines()[0].get_data()
+        assert np.all(np.diff(x) > 0) and x[0] >= 0 and x[-1] < 360           # one drive revolution, in order
+        assert y.max() == pytest.approx(np.max(cam_analysis.bag.camshaft.samples[0, -len(x):, CAM_CI["shaft_drive_torque"]]))
+    finally:
+        _mpl().close(fig)
+
+
 def test_camshaft_rrd_every_lobe_moves(cam_bag, cam_analysis, tmp_path):
     """The .rrd of a camshaft bag verifies; it holds, for every lobe, the lift / twist / contact force / load
     torque series and the 3D lobe, follower and valve; the valve's 3D translation is −(its recorded lift)

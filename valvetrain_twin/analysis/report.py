@@ -257,11 +257,13 @@ def camshaft_figure(a: Analysis):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             axes[0].plot(deg, np.nanmedian(c.data["valve_lift"], axis=0) * 1e3, ls=ls, lw=1.0, label=lab, color=f"C{j % 10}")
-            axes[1].plot(deg, np.nanmedian(c.data["contact_force"], axis=0), ls=ls, lw=1.0, color=f"C{j % 10}")
+            axes[1].plot(deg, np.nanmedian(c.data["contact_force"], axis=0), ls=ls, lw=1.0, label=lab,
+                         color=f"C{j % 10}")
     axes[0].set_ylabel("valve lift [mm]\n(median cycle)")
     axes[1].set_ylabel("contact force [N]\n(median cycle)")
-    axes[1].axhline(0.0, color="0.3", lw=0.6)
-    axes[1].set_xlabel("cam angle of the lobe's cylinder [deg] (0 = its firing TDC)")
+    axes[1].axhline(0.0, color="0.3", lw=0.6, gid="reference")
+    for ax in axes[:2]:
+        ax.set_xlabel("cam angle of the lobe's cylinder [deg] (0 = its firing TDC)")
     axes[0].legend(fontsize=7, ncol=3, loc="upper right")
     if cs is not None and cs.samples.shape[1] > 1:
         names = cs.lobes
@@ -282,6 +284,7 @@ def camshaft_figure(a: Analysis):
         axes[2].legend(fontsize=7, ncol=3, loc="upper right")
         axes[3].legend(fontsize=8, loc="upper right")
     axes[2].set_ylabel("shaft twist at the lobe [deg]")
+    axes[2].set_xlabel("drive angle, the last revolution [cam deg] (0 = cylinder 1's firing TDC)")
     axes[3].set_ylabel("drive torque [N·m]")
     axes[3].set_xlabel("drive angle, the last revolution [cam deg] (0 = cylinder 1's firing TDC)")
     for ax in axes:

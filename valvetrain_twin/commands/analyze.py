@@ -18,12 +18,14 @@ def register(sub) -> argparse.ArgumentParser:
                                    "publishers' own counts in its diagnostics: crank stamp gaps, cam-angle holes "
                                    "of the sample blocks, events), fold the samples per cam cycle, run the live "
                                    "monitor's code over it and write summary.txt, summary.json, cycles.png, "
-                                   "peaks.png, harmonics.png and analysis.rrd to --out.")
+                                   "peaks.png, harmonics.png and analysis.rrd to --out. A bag of sim_node's camshaft "
+                                   "mode (camshaft/samples) is analysed per lobe, with the drive torque and twist "
+                                   "of the shaft, camshaft.png and a Rerun view of the whole camshaft.")
     p.add_argument("bag", metavar="BAG", help="bag folder (metadata.yaml + .mcap/.db3) or one .mcap/.db3 file")
     p.add_argument("--out", metavar="DIR", help="output folder (default: <BAG>_analysis)")
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout instead of the text")
     p.add_argument("--model", metavar="CONFIG", help="run the model of CONFIG on the bag's speed trace and "
-                                                      "report the differences against the recorded lift/acceleration")
+                                                      "report the differences against the recorded lift/acceleration (single valve only)")
     p.add_argument("--model-kind", metavar="NAME", help="dynamics model for --model (1dof, 2dof, ohc; default: config's)")
     p.add_argument("--monitor-params", metavar="FILE",
                    help="monitor thresholds: a YAML mapping of monitor parameters or a ROS params file "
