@@ -57,6 +57,7 @@ sys.path.insert(0, str(REPO))
 
 from valvetrain_twin.studies import generate, parse_study, run_study  # noqa: E402
 from valvetrain_twin.studies.evaluate import evaluate  # noqa: E402
+from valvetrain_twin.studies.runner import local_cluster  # noqa: E402
 
 
 def make_study(n: int, model: str, batch: int, step: float, seed: int = 1):
@@ -144,12 +145,13 @@ def _external_cluster(workers: int = 2):
     exe = Path(sys.executable).parent / "dask"
     cli = [str(exe)] if exe.exists() else [shutil.which("dask") or "dask"]
     logdir = Path(tempfile.mkdtemp(prefix="bench_explore_dask_"))
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")   # as the study's own workers
     procs = [subprocess.Popen(cli + ["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                              stdout=open(logdir / "scheduler.log", "w"), stderr=subprocess.STDOUT)]
+                              stdout=open(logdir / "scheduler.log", "w"), stderr=subprocess.STDOUT, env=env)]
     for k in range(workers):
         procs.append(subprocess.Popen(cli + ["worker", addr, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
                                              "--no-dashboard", "--name", f"w{k}"],
-                                      stdout=open(logdir / f"worker{k}.log", "w"), stderr=subprocess.STDOUT))
+                                      stdout=open(logdir / f"worker{k}.log", "w"), stderr=subprocess.STDOUT, env=env))
     return procs, addr
 
 
@@ -164,7 +166,7 @@ def main() -> int:
     ap.add_argument("--cost-only", action="store_true", help="only the cost-growth runs (no Dask)")
     ap.add_argument("--no-external", action="store_true", help="skip the external dask scheduler mode")
     args = ap.parse_args()
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
     tmp = Path(tempfile.mkdtemp(prefix="bench_explore_"))
@@ -179,8 +181,7 @@ def main() -> int:
 
         pool = ProcessPoolExecutor(2)
         for k in (() if args.cost_only else (1, 2)):
-            cl = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None,
-                              silence_logs=logging.ERROR)
+            cl = local_cluster(k)       # as run_study makes it (the workers' profiler off)
             clusters[k] = (cl, Client(cl))
         ext_procs: list = []
         if not args.cost_only and not args.no_external:

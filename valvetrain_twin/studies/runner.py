@@ -34,7 +34,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
     """A ``distributed.Client``: on ``scheduler`` when given, else on a new LocalCluster of ``workers`` processes."""
     import logging
 
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     from ..dynamics.batch import cpu_count
 
@@ -55,14 +55,32 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
     warnings.filterwarnings("ignore", message=r"Port \d+ is already in use", category=UserWarning)
     for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker"):
         logging.getLogger(name).setLevel(logging.ERROR)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    cluster = local_cluster(n)
     client = Client(cluster)
     try:
         yield client
     finally:
         client.close()
         cluster.close()
+
+
+#: Dask's statistical profiler in every worker samples all thread stacks every 10 ms: measured here it
+#: made a design's evaluation ~20-30 % dearer in CPU (a 1dof design 150-180 ms without it, 204-212 with
+#: it, 154 in a plain process; benchmarks/bench_explore.py). The study's workers leave it off; for your
+#: own `dask worker` processes set DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False.
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
+def local_cluster(n: int):
+    """A LocalCluster of ``n`` single-threaded worker processes for a study (:data:`WORKER_CONFIG`)."""
+    import logging
+
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(WORKER_CONFIG):
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                            silence_logs=logging.ERROR)
 
 
 def pending_batches(out: Path, st, designs: list[dict], resume: bool) -> tuple[list[tuple[int, int]], int]:
