@@ -172,14 +172,7 @@ class Camshaft:
     def _cam(self, theta: np.ndarray, sel=None):
         """(x, x') [m, m/rad] of the lobes ``sel`` (all) at cam angles ``theta`` (L, n): cubic Hermite in
         angle of the node tables (exact at the nodes)."""
-        v = self.vidx if sel is None else self.vidx[sel]
-        s = theta / self.dtheta
-        i = np.floor(s)
-        f = s - i
-        i = i.astype(np.int64) % self.ngrid
-        i1 = i + 1
-        i1[i1 == self.ngrid] = 0
-        vv = v[:, None] if theta.ndim == 2 else v
+        vv, i, i1, f = self._grid(theta, sel)
         T = self.tabs
         x0, x1 = T[vv, 0, i], T[vv, 0, i1]
         p0, p1 = T[vv, 1, i], T[vv, 1, i1]
@@ -194,6 +187,13 @@ class Camshaft:
         return h00 * x0 + h10 * p0 + h01 * x1 + h11 * p1, h00 * p0 + h10 * a0 + h01 * p1 + h11 * a1
 
     def _gas(self, theta: np.ndarray, sel=None):
+        """Gas force [N] of the lobes ``sel`` (all) at cam angles ``theta``: linear between the nodes."""
+        vv, i, i1, f = self._grid(theta, sel)
+        T = self.tabs
+        return (1.0 - f) * T[vv, 3, i] + f * T[vv, 3, i1]
+
+    def _grid(self, theta: np.ndarray, sel=None):
+        """(valvetrain rows, node index, next node index (wrapped), fraction) of cam angles ``theta``."""
         v = self.vidx if sel is None else self.vidx[sel]
         s = theta / self.dtheta
         i = np.floor(s)
@@ -201,9 +201,7 @@ class Camshaft:
         i = i.astype(np.int64) % self.ngrid
         i1 = i + 1
         i1[i1 == self.ngrid] = 0
-        vv = v[:, None] if theta.ndim == 2 else v
-        T = self.tabs
-        return (1.0 - f) * T[vv, 3, i] + f * T[vv, 3, i1]
+        return (v[:, None] if theta.ndim == 2 else v), i, i1, f
 
     def _table(self, nodes: np.ndarray, phi: np.ndarray, phid: np.ndarray, omega: float) -> np.ndarray:
         """(L, 4, n) cam input rows [x, x'(1 − φ̇/ω), gas, kinematic lift] at drive-angle nodes."""
