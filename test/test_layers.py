@@ -81,18 +81,11 @@ ALLOWED: dict[str, set[str]] = {
 }
 ROS_PACKAGES = {"ros"}   # import rclpy at module level; everything else must import without it
 
-#: module-level import cycles inside one package, known and left for later (dynamics: integrator imports
-#: warmup's cache-dir set-up before numba, and warm_up() builds a Stepper when called; studies: lazy imports
-#: between study, evaluate, optimize and designs). A new cycle fails test_no_new_module_cycles; remove an
+#: module-level import cycles inside one package, known and left for later (studies: lazy imports between
+#: study, evaluate, optimize and designs; the dynamics cycles through warmup are gone since the cache-dir
+#: set-up the kernel modules import before numba lives in dynamics/cachedir.py). A new cycle fails test_no_new_module_cycles; remove an
 #: entry when its cycle is gone. (The dynamics package __init__ is out of it since its kernels load lazily.)
 KNOWN_MODULE_CYCLES: list[set[str]] = [
-    {"valvetrain_twin.dynamics.integrator", "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},
-    # the same cycle through the whole-cycle gas force (issue 16): params -> cylinder -> cylinder_kernels ->
-    # warmup (ensure_cache_dir) -> params (warm_up loads a valvetrain). It goes when cylinder_kernels takes
-    # ensure_cache_dir from a module of its own that imports no valvetrain (the cache-dir split of warmup)
-    {"valvetrain_twin.dynamics.cylinder", "valvetrain_twin.dynamics.cylinder_kernels",
-     "valvetrain_twin.dynamics.derived", "valvetrain_twin.dynamics.integrator", "valvetrain_twin.dynamics.models",
-     "valvetrain_twin.dynamics.params", "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},
     {"valvetrain_twin.studies.designs", "valvetrain_twin.studies.evaluate", "valvetrain_twin.studies.optimize",
      "valvetrain_twin.studies.study"},
 ]

@@ -9,9 +9,9 @@ import math
 
 import numpy as np
 
-from .warmup import ensure_cache_dir
+from .cachedir import ensure_cache_dir
 
-ensure_cache_dir()     # before numba (warmup.py): a read-only package caches its kernels in a per-user dir
+ensure_cache_dir()     # before numba (cachedir.py): a read-only package caches its kernels in a per-user dir
 
 from numba import njit  # noqa: E402
 

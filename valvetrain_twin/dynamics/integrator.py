@@ -26,9 +26,9 @@ import math
 
 import numpy as np
 
-from .warmup import ensure_cache_dir
+from .cachedir import ensure_cache_dir
 
-ensure_cache_dir()     # before numba: a read-only package caches its kernels in a per-user dir (warmup.py)
+ensure_cache_dir()     # before numba: a read-only package caches its kernels in a per-user dir (cachedir.py)
 
 from numba import njit  # noqa: E402
 
