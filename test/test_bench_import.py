@@ -266,13 +266,18 @@ def test_compare_plot_shows_the_last_complete_cycle_and_the_error_against_speed(
     cyc = np.floor(s[:, _ci()["cam_angle"]] / (2 * math.pi) + 1e-9).astype(int)
     ids, n = np.unique(cyc, return_counts=True)
     assert n[-1] < 0.9 * 720 and n[-2] >= 0.9 * 720            # the last one is a part-cycle
+    import matplotlib.pyplot as plt
+
     fig = compare_figure(res)
-    title = fig.axes[0].get_title()
-    assert f"cycle {ids[-2]} (" in title and "phase" in title and "float onset" in title
-    bottom = [a for a in fig.axes if "RMS error" in a.get_ylabel()][0]
-    x = bottom.lines[0].get_xdata()
-    assert np.allclose(x, [p["speed_rpm"] for p in res["channels"]["valve_lift"]["per_cycle"]]) and "rpm" in bottom.get_xlabel()
-    assert any("model − meas. [µm]" in a.get_ylabel() for a in fig.axes)
+    try:
+        title = fig.axes[0].get_title()
+        assert f"cycle {ids[-2]} (" in title and "phase" in title and "float onset" in title
+        bottom = [a for a in fig.axes if "RMS error" in a.get_ylabel()][0]
+        x = bottom.lines[0].get_xdata()
+        assert np.allclose(x, [p["speed_rpm"] for p in res["channels"]["valve_lift"]["per_cycle"]]) and "rpm" in bottom.get_xlabel()
+        assert any("model − meas. [µm]" in a.get_ylabel() for a in fig.axes)
+    finally:
+        plt.close(fig)     # an open figure would leak into later tests of the session
 
 
 def test_compare_float_onset_measured_vs_predicted(tmp_path, capsys):

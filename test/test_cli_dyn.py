@@ -104,10 +104,11 @@ def test_save_figure_writes_or_names_the_option(tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    before = set(plt.get_fignums())    # figures other tests of the session may hold
     fig = plt.figure()
     p = save_figure(fig, tmp_path / "a.png", "--plot")
-    assert p.read_bytes()[:4] == b"\x89PNG" and not plt.get_fignums()
+    assert p.read_bytes()[:4] == b"\x89PNG" and set(plt.get_fignums()) == before
     fig = plt.figure()
     with pytest.raises(InputError, match=r"--plot '.*/no/a.png': cannot write the file"):
         save_figure(fig, tmp_path / "no" / "a.png", "--plot")
-    assert not plt.get_fignums()   # closed on failure too
+    assert set(plt.get_fignums()) == before   # closed on failure too

@@ -391,14 +391,16 @@ def test_sim_node_frozen_catches_up_without_a_hole_restart_or_false_float(ros_en
         # sim_node measured and reported its own lag: behind by about the freeze, WARN, then back to OK
         dyn = [(t, d["sim_node: dynamics"]) for t, d in tw.diag if "sim_node: dynamics" in d]
         lags = [(t, float(v["input_lag_ms"]) * 1e-3) for t, (lv, msg, v) in dyn if v.get("input_lag_ms") not in (None, "n/a")]
-        assert max(lg for _, lg in lags) > 0.7 * freeze_s, lags[-10:]
+        # behind by the freeze, or by the crank's history (2000 readings = 2 s) when the freeze was longer:
+        # the readings older than that were overwritten in DDS
+        assert max(lg for _, lg in lags) > 0.7 * min(freeze_s, 2.0), lags[-10:]
         assert any(lv == "WARN" and "behind the crank" in msg for t, (lv, msg, v) in dyn if t > t_cont), dyn[-5:]
         assert dyn[-1][1][0] == "OK" and lags[-1][1] < 0.5, dyn[-1]
         # the monitor says how late its samples came (its alarms were that late), then live again
         mon = [v for _, d in tw.diag for name, (lv, msg, v) in d.items() if name == "monitor_node: valvetrain monitor"]
         lagged = [v["samples lag [ms]"] for v in mon if v.get("samples lag [ms]", "n/a") != "n/a"]
         assert lagged and float(lagged[-1].split()[0]) < 500.0, lagged[-3:]
-        assert float(lagged[-1].rsplit("worst ", 1)[1].rstrip(")")) > 700.0 * freeze_s, lagged[-1]
+        assert float(lagged[-1].rsplit("worst ", 1)[1].rstrip(")")) > 700.0 * min(freeze_s, 2.0), lagged[-1]
         # every sample, in order, no hole across the freeze
         a = np.vstack([b for _, b in tw.blocks])
         d = np.diff(a[:, TH])
