@@ -352,15 +352,9 @@ class CamshaftRerun:
                                            rr.TimeColumn("cam_deg", sequence=np.rint(np.degrees(th[sel])).astype(np.int64))],
                                   columns=rr.Scalars.columns(scalars=np.asarray(mark, float)[:, None]))
 
-    def log_status(self, t: float, level: str, message: str) -> None:
-        rr = self.rr
-        self.rec.send_columns("events/status", indexes=[rr.TimeColumn("time", duration=[t - (self._t0 or t)])],
-                              columns=rr.TextLog.columns(text=[message],
-                                                         level=[{"OK": "INFO", "STALE": "WARN"}.get(level, level)]))
-
-    def flush(self) -> None:
-        self._send_buffer()
-        self.rec.flush()
+    # a status line and a flush: the single valve's own (the same recording fields)
+    log_status = TwinRerun.log_status
+    flush = TwinRerun.flush
 
     def close(self) -> None:
         """Flush and disconnect (the .rrd gets its footer)."""
