@@ -43,6 +43,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..contract import CHANNELS, QOS, channel_label, parse_channel_label, unpack_block  # noqa: F401 - re-exported
 from ..errors import ConfigError, InputError, TwinError
+from .ticks import create_tick, run_due, soft_ticks, ticks_of  # noqa: F401 - create_tick re-exported
 
 __all__ = [
     "qos_profile", "pack_block", "unpack_block", "stamp_to_sec", "sec_to_stamp", "diag_status",
@@ -439,7 +440,9 @@ def spin_until(executor, stop: Callable[[], bool] | Shutdown | None = None, time
     rclpy context shuts down. Returns True when stopped by ``stop``/context, False on timeout.
 
     This is the only loop the nodes use: with the EventsExecutor it is the ``spin_once`` path that
-    runs callbacks (its ``spin()`` spins without running them in rclpy 9.1.2).
+    runs callbacks (its ``spin()`` spins without running them in rclpy 9.1.2). It also runs the
+    nodes' ticks (:mod:`valvetrain_twin.ros.ticks`: periodic callbacks without rclpy timers) between
+    the ``spin_once`` calls, and waits no longer than the next tick.
     """
     if isinstance(stop, Shutdown):
         flag = stop
@@ -447,15 +450,20 @@ def spin_until(executor, stop: Callable[[], bool] | Shutdown | None = None, time
     end = None if timeout is None else time.monotonic() + timeout
     from rclpy.executors import ExternalShutdownException
 
+    ticks = ticks_of(executor)
     while True:
         if stop is not None and stop():
             return True
         if not rclpy.ok(context=context):
             return True
-        if end is not None and time.monotonic() >= end:
+        now = time.monotonic()
+        if end is not None and now >= end:
             return False
+        wait = period if end is None else max(0.0, min(period, end - now))
+        if ticks:
+            wait = max(0.0, min(wait, run_due(ticks, now) - now))
         try:
-            executor.spin_once(timeout_sec=period if end is None else max(0.0, min(period, end - time.monotonic())))
+            executor.spin_once(timeout_sec=wait)
         except (ExternalShutdownException, KeyboardInterrupt):
             return True
 
@@ -527,12 +535,13 @@ def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: 
     code = 0
     try:
         try:
-            nodes = list(factory())
+            with soft_ticks():          # the nodes' periodic callbacks run by spin_until, not rclpy timers
+                nodes = list(factory())
+                create_tick(nodes[0], TRIM_PERIOD_S, trim_heap)
         except TwinError as exc:
             print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
             return 2
         nodes[0].get_logger().info(dds_exposure())
-        nodes[0].create_timer(TRIM_PERIOD_S, trim_heap)
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)

@@ -59,6 +59,7 @@ from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
 from .common import declare, diag_array, diag_status, json_msg, parse_json_msg, qos_profile, run_node
+from .ticks import create_tick
 
 #: node parameters that are not MonitorConfig fields
 NODE_PARAMS = {
@@ -152,7 +153,7 @@ class MonitorNode(Node):
         self._log_window = time.monotonic()
         self._logged_in_window = 0
         self._unlogged = 0
-        self.create_timer(TICK_S, self._tick)
+        create_tick(self, TICK_S, self._tick)
         self.get_logger().info(
             f"monitoring {CAMSHAFT_SAMPLES + ' (every lobe)' if self.camshaft else 'valvetrain/samples'}: float <= {cfg.float_force_threshold:g} N over >= "
             f"{math.degrees(cfg.float_min_span):g} cam deg ({cfg.float_source}), resonance band "

@@ -14,7 +14,7 @@ rclpy's own, on the node. For each call the helper thread
    reason;
 2. runs the node's ``prepare(params)`` in a worker thread and waits for it at most ``timeout_s``
    (the node's executor keeps running every callback meanwhile);
-3. hands the prepared result to the node's executor (a 10 ms timer): there, when the node's
+3. hands the prepared result to the node's executor (a tick of its loop, poked awake; a 10 ms timer elsewhere): there, when the node's
    ``param_generation`` did not change during the check (else the check runs again),
    ``node.take_prepared(params, result)`` and ``node.set_parameters_atomically(params)`` swap it in;
 4. sends the reply as soon as that returned.
@@ -47,13 +47,16 @@ from rclpy.parameter_service import ParameterService
 from rclpy.qos import qos_profile_parameters
 
 from ..errors import TwinError
+from .ticks import create_tick, soft_ticks_on
 
 __all__ = ["OffExecutorParameterService", "ReadOnlyParameterService"]
 
 #: the interpreter's GIL switch interval while a check runs in the worker [s] (default 0.005)
 SWITCH_INTERVAL_S = 0.0005
-#: period of the node's timer that takes a checked change on its executor [s]
+#: period of the node's timer that takes a checked change on its executor [s] (an rclpy timer)
 APPLY_TICK_S = 0.01
+#: the same as a tick of the node's loop (``ros/ticks.py``), poked awake when a change is ready [s]
+APPLY_POKED_TICK_S = 0.5
 
 
 def _refused(reason: str) -> SetParametersResult:
@@ -100,8 +103,8 @@ class OffExecutorParameterService:
         self.checks: deque = deque(maxlen=100)
         self._jobs: deque = deque()
         # the node's executor takes the checked changes at its next tick (the EventsExecutor of rclpy 9 has
-        # no guard conditions; a tick with nothing to do costs a few µs)
-        node.create_timer(APPLY_TICK_S, self._on_executor)
+        # no guard conditions): a tick of the node's loop, poked when a change is ready, or a 10 ms timer
+        self._tick = create_tick(node, APPLY_POKED_TICK_S if soft_ticks_on() else APPLY_TICK_S, self._on_executor)
         fq = node.get_fully_qualified_name()
         self._helper = rclpy.create_node(f"{node.get_name()}_param_service", namespace=node.get_namespace(),
                                          context=node.context, start_parameter_services=False,
@@ -120,7 +123,7 @@ class OffExecutorParameterService:
     def _spin(self) -> None:
         while not self._stop.is_set() and self._node.context.ok():
             try:
-                self._executor.spin_once(timeout_sec=0.1)
+                self._executor.spin_once(timeout_sec=0.5)   # a request wakes it; the timeout: how soon it sees a stop
             except Exception:  # noqa: BLE001 - context shut down / executor gone: the node is stopping
                 if self._stop.is_set() or not self._node.context.ok():
                     return
@@ -190,6 +193,7 @@ class OffExecutorParameterService:
         """Run the set on the node's executor and wait for its result (None: the generation changed)."""
         job = {"params": params, "value": value, "gen": gen, "done": threading.Event(), "result": None}
         self._jobs.append(job)
+        self._tick.poke()
         if not job["done"].wait(self.timeout_s + 30.0):
             return _refused("the node did not take the change (its executor is not running)")
         return job["result"]

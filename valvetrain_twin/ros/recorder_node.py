@@ -49,6 +49,7 @@ from ..contract import RECORD_DEPTH, TOPIC_BY_NAME, TOPICS
 from ..errors import BagError, TwinError
 from ..record.bag import COMPRESSIONS, STORAGES, BagWriter, contract_qos, default_bag_path
 from .common import declare, qos_profile, run_node
+from .ticks import create_tick
 
 
 def msg_class(msgtype: str):
@@ -173,7 +174,7 @@ class Recorder(Node):
         self._t0 = time.monotonic()
         self._thread = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self._thread.start()
-        self.create_timer(min(0.25, flush_s / 2), self._tick)
+        create_tick(self, min(0.25, flush_s / 2), self._tick)
         self.get_logger().info(f"recording {len(self._subs) + len(self._direct)} topics to {self.writer.path} "
                                f"({storage}, compression {compression})"
                                + (f"; {', '.join(self._direct)} in process" if self._direct else ""))

@@ -21,6 +21,7 @@ from ..contract import TOPICS
 from ..errors import BagError, TwinError
 from ..record.bag import BagReader
 from .common import qos_profile, run_node
+from .ticks import create_tick
 from .recorder_node import msg_class
 
 
@@ -66,7 +67,7 @@ class Replay(Node):
         self.count = 0
         self.done = self._next is None
         self.exit_code = 0
-        self.create_timer(0.001, self._tick)
+        create_tick(self, 0.001, self._tick)
         from ..record.bag_meta import replay_plan
 
         counts = {n: int(getattr(ti, "count", 0) or 0) for n, ti in self.reader.topics.items()}

@@ -85,6 +85,7 @@ from .. import vt_params
 from .common import declare, diag_array, diag_status, json_msg, pack_block, pack_camshaft_block, qos_profile, \
     run_node, sec_to_stamp, stamp_to_sec
 from .param_service import OffExecutorParameterService
+from .ticks import create_tick
 
 SPACING_DEG = SPACING_RANGE_DEG   # the Stepper's output spacing range [cam deg]
 _I = CHANNEL_INDEX
@@ -248,8 +249,8 @@ class SimNode(Node):
         self.blocks_published = 0
         self._logged: set[str] = set()
         self._last_level = ""
-        self.create_timer(max(self.block_delay, 0.02), self._flush_if_old)  # input stopped: the rest goes out
-        self.create_timer(1.0 / diag_rate, self._publish_diagnostics)
+        create_tick(self, max(self.block_delay, 0.02), self._flush_if_old)  # input stopped: the rest goes out
+        create_tick(self, 1.0 / diag_rate, self._publish_diagnostics)
         self._diag_period = 1.0 / diag_rate
         self._diag_next = 0.0           # when the next diagnostics are due (monotonic) [s]
         self._publish_derived()
