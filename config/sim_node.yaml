@@ -36,5 +36,6 @@ sim_node:
     warn_hold_s: 10.0               # the input's WARN lasts this long after its last fault, then OK with the counts [s]
     # allowed_config_roots: ["/srv/bench/configs"]   # folders a runtime config_file may be in (besides config/, cwd)
     publish_joint_states: true
-    joint_states_rate_hz: 50.0      # valvetrain/joint_states at most this often [Hz] (display; every sample is in the blocks)
+    joint_states_rate_hz: 20.0      # valvetrain/joint_states at most this often [Hz] (display; every sample is in the blocks;
+                                    # each DDS message costs ~0.2-0.3 ms of CPU here, 4x that on a slow bench PC)
     diagnostics_rate_hz: 1.0

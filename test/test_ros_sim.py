@@ -69,10 +69,10 @@ def test_every_sample_in_order_and_latched_derived(ros_env):
     assert d["model"] == "1dof" and d["spacing_deg"] == 0.5 and d["f_n_hz"] > 0
     assert [c["name"] for c in d["channels"]][:2] == ["time", "cam_angle"]
     assert js and js[-1][1][0] == ["camshaft", "valve"]
-    # joint_states is a display topic, throttled to joint_states_rate_hz (50 Hz) while blocks come at ~200 Hz
+    # joint_states is a display topic, throttled to joint_states_rate_hz (20 Hz) while blocks come at ~200 Hz
     # (sim_node published them between the first crank stamp, wall time at time_scale 1, and the last receipt)
     window = max(t for t, _ in js) - cr[0][1][0]
-    assert len(js) < len(blocks) and len(js) <= 50.0 * window + 2, (len(js), len(blocks), window)
+    assert len(js) < len(blocks) and len(js) <= 20.0 * window + 2, (len(js), len(blocks), window)
     assert diag[-1][1]["sim_node: crank input"][0] in ("OK", "STALE")
 
 

@@ -196,6 +196,18 @@ def stamp_to_sec(stamp) -> float:
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
+def clock_now_s(node) -> float:
+    """The node's clock now [s]: ``time.time()`` while it is system time (what rclpy's ROS clock reads
+    without ``use_sim_time``), its ``now()`` while ``/clock`` drives it. A message path reads it once a
+    message: rclpy's ``Clock.now()`` builds a Time object each call (~10 µs, 1.5 % of twin_node's samples)."""
+    clock = node.get_clock()
+    try:
+        sim = clock.ros_time_is_active
+    except AttributeError:          # a steady or system clock: not ROS time
+        sim = False
+    return clock.now().nanoseconds * 1e-9 if sim else time.time()
+
+
 def sec_to_stamp(t: float, stamp=None):
     """Seconds -> ``builtin_interfaces/Time`` (``stamp`` reused when given). Negative t clamps to 0."""
     from builtin_interfaces.msg import Time

@@ -58,7 +58,7 @@ from ..contract import CAMSHAFT_SAMPLES, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPI
 from ..errors import ConfigError, TwinError
 from ..monitor import PARAMS, MonitorConfig, StreamMonitor
 from ..units import rad_s_to_rpm
-from .common import declare, diag_array, diag_status, json_msg, parse_json_msg, qos_profile, run_node
+from .common import clock_now_s, declare, diag_array, diag_status, json_msg, parse_json_msg, qos_profile, run_node
 from .ticks import create_tick
 
 #: node parameters that are not MonitorConfig fields
@@ -242,7 +242,7 @@ class MonitorNode(Node):
             self.bad_blocks += 1
             self._warn_once(f"block:{type(exc).__name__}", f"sample block rejected: {exc} (further ones counted)")
             return
-        self.lag.update(self.mon.last_time, self.get_clock().now().nanoseconds * 1e-9)
+        self.lag.update(self.mon.last_time, clock_now_s(self))
         if self.bench is not None:
             try:
                 if self.bench.feed(block, channels):

@@ -82,7 +82,7 @@ from ..live_sim import TRACK_TAU_S, LiveSim
 from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from .. import vt_params
-from .common import declare, diag_array, diag_status, json_msg, pack_block, pack_camshaft_block, qos_profile, \
+from .common import clock_now_s, declare, diag_array, diag_status, json_msg, pack_block, pack_camshaft_block, qos_profile, \
     run_node, sec_to_stamp, stamp_to_sec
 from .param_service import OffExecutorParameterService
 from .ticks import create_tick
@@ -168,7 +168,7 @@ class SimNode(Node):
         self._last_stamp = math.nan
         self.publish_js = declare(self, "publish_joint_states", True, "publish valvetrain/joint_states",
                                   read_only=True)
-        js_rate = declare(self, "joint_states_rate_hz", 50.0, "largest rate of valvetrain/joint_states [Hz, wall]: "
+        js_rate = declare(self, "joint_states_rate_hz", 20.0, "largest rate of valvetrain/joint_states [Hz, wall]: "
                           "the last sample of the newest block (a display topic; every sample is in the blocks)",
                           lo=0.1, hi=10000.0, read_only=True)
         self._js_period = 1.0 / js_rate
@@ -493,7 +493,7 @@ class SimNode(Node):
         """Once per message: the pending samples go out once they span ``block_max_delay_s`` of sample
         time (a batch, or a slow encoder's reading, at once: waiting for the next message would only add
         its period to the latency); diagnostics at once when the input's level changed."""
-        self.lag.update(self._last_stamp, self.get_clock().now().nanoseconds * 1e-9)
+        self.lag.update(self._last_stamp, clock_now_s(self))
         self._feed_sinks()
         if self.batch.pending:
             self._msgs_pending += 1
