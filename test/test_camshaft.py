@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -351,3 +352,47 @@ def test_drive_acceleration_loads_the_chain_by_its_inertia(vts, fast):
     assert np.abs(b.twist - ref).max() < 1e-9 * np.abs(ref).max()     # measured 3e-17 rad
     # and the drive delivers the torque that accelerates the shaft: mean over the run ≈ ΣJ·α (measured 0.5 %)
     assert b.drive_torque.mean() == pytest.approx(ch.J.sum() * alpha, rel=0.03)
+
+
+def test_live_ripple_reuses_tables_lists_and_chain_steps(monkeypatch):
+    """Live, the firing-order ripple moves the drive speed across a few dozen speed bins every revolution:
+    once every bin was visited, a second pass over the same ripple builds no typed table lists and no
+    chain step (expm) again, and gives the same samples as a fresh camshaft (the caches change no result)."""
+    from valvetrain_twin import crank_profile as cp
+    from valvetrain_twin.live_camshaft import CamshaftConfig, CamshaftStepper
+    from valvetrain_twin.live_sim import LiveSim
+
+    path = str(Path(__file__).resolve().parents[1] / "config" / "camshaft" / "dmu_qsk19.yaml")
+    sig = cp.CrankSignal(cp.constant(2100.0), [3.0, 6.0], [0.15, 0.05], cp.Imperfections(), seed=0)
+    period = 60.0 / 2100.0 * 2.0               # one cam revolution [s]: the ripple's whole pattern
+
+    def run(live, i0, n):
+        out = []
+        for i in range(i0, i0 + n):
+            s = sig.sample(i * 1e-3)
+            r = live.feed(1.7e9 + s.time, s.angle, s.speed)
+            assert not r.error, r.error
+            out.extend(r.blocks)
+        return np.concatenate(out)
+
+    st = CamshaftStepper(CamshaftConfig(path, [], 1.0, 0).camshaft)
+    live = LiveSim(st)
+    n_rev = int(round(period * 1000))
+    run(live, 0, 3 * n_rev)                     # restart + every bin of the ripple visited
+    cam = st.cam
+    lists_before = len(cam._fl_cache)
+    calls = []
+    real = scipy.linalg.expm
+    monkeypatch.setattr(scipy.linalg, "expm", lambda M: calls.append(1) or real(M))
+    second = run(live, 3 * n_rev, 2 * n_rev)
+    assert lists_before > 3                     # the ripple visits several bins (else this tests nothing)
+    assert len(cam._fl_cache) == lists_before   # no list built again
+    assert calls == []                          # no chain step built again
+    # the same samples as a camshaft that never had a cache: the cached lists and steps are the right ones
+    monkeypatch.setattr(scipy.linalg, "expm", real)
+    st2 = CamshaftStepper(CamshaftConfig(path, [], 1.0, 0).camshaft)
+    live2 = LiveSim(st2)
+    run(live2, 0, 3 * n_rev)
+    st2.cam._fl_cache.clear()
+    st2.cam.chain._steps.clear()
+    np.testing.assert_array_equal(run(live2, 3 * n_rev, 2 * n_rev), second)

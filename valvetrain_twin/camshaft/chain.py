@@ -31,6 +31,9 @@ import scipy.linalg
 
 from ..errors import ConfigError
 
+#: step lengths whose (Φ, Γ0, Γ1) a chain keeps (live: one per speed bin the crank ripple visits)
+STEP_CACHE = 256
+
 
 @dataclass
 class TorsionChain:
@@ -114,8 +117,8 @@ class TorsionChain:
         Ga = E[:m, m:m + n]          # response to a constant T over the step
         Gb = E[:m, m + n:]           # response to a ramp T·τ/h
         out = (np.ascontiguousarray(Phi), np.ascontiguousarray(Ga - Gb), np.ascontiguousarray(Gb))
-        if len(self._steps) > 64:
-            self._steps.clear()
+        while len(self._steps) >= STEP_CACHE:     # oldest first (dicts keep insertion order)
+            del self._steps[next(iter(self._steps))]
         self._steps[key] = out
         return out
 

@@ -28,6 +28,7 @@ docs/camshaft.md against a monolithic solve_ivp of the coupled equations).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +42,8 @@ from . import kernels
 from .chain import TorsionChain
 
 TWO_PI = 2.0 * math.pi
+#: speed bins whose typed table lists a Camshaft keeps (live: the ripple visits a few dozen)
+FAST_LISTS_CACHE = 256
 
 
 @dataclass
@@ -289,8 +292,8 @@ class Camshaft:
         blocks, thetas, tw, twd, tq = [], [], [], [], []
         h = self.spacing / om
         chain = self.chain
-        if chain is not None:
-            Phi, G0, G1 = chain.step_matrices(h)
+        if chain is not None:   # at the lobes' quantised speed, as the kernel path (_advance_fast)
+            Phi, G0, G1 = chain.step_matrices(self.spacing / self.steppers[0]._tables_for(om)[1])
         ns = self.n_sub
         tabs, vidx, offs, ratio, lash = self.tabs, self.vidx, self.offsets, self.ratio, self.lash
         cf = C["contact_force"]
@@ -349,18 +352,31 @@ class Camshaft:
 
 
     def _fast_lists(self, om: float):
-        """numba typed lists of every lobe's propagator tables at speed ω (kept while ω is unchanged) and
-        of its speed-independent arrays."""
+        """numba typed lists of every lobe's propagator tables at speed ω and of its speed-independent
+        arrays, and ω_q, the quantised speed the tables are for [rad/s].
+
+        The lists are kept per set of tables (an LRU of ``FAST_LISTS_CACHE``): live, the crank's firing-order
+        ripple moves ω across a few dozen speed bins every revolution, and building the lists of 12 lobes
+        anew at each bin change (4 × 12 ``List.append`` from Python) was a third of sim_node's time."""
         List = _typed_list()
-        tabs = [st._tables_for(om)[0] for st in self.steppers]
+        got = [st._tables_for(om) for st in self.steppers]
+        tabs = [g[0] for g in got]
         key = tuple(id(t) for t in tabs)
-        if getattr(self, "_fl_key", None) != key:
+        cache = self.__dict__.setdefault("_fl_cache", OrderedDict())
+        hit = cache.get(key)
+        if hit is not None and all(a is b for a, b in zip(hit[1], tabs)):   # the same tables (no id reuse)
+            cache.move_to_end(key)
+            self._fl = hit[0]
+        else:
             lists = [List() for _ in range(4)]
             for t in tabs:
                 for lst, a in zip(lists, (t.Phi, t.H, t.E0, t.PE)):
                     lst.append(a)
+            cache[key] = (lists, tabs)            # the tables held: their ids stay theirs
+            while len(cache) > FAST_LISTS_CACHE:
+                cache.popitem(last=False)
             self._fl = lists
-            self._fl_key = key
+        self._fl_omq = got[0][1]
         if getattr(self, "_fl_const", None) is None:
             const = [List() for _ in range(4)]
             for st in self.steppers:
@@ -399,9 +415,11 @@ class Camshaft:
         modes = np.array([st._mode for st in self.steppers], dtype=np.int64)
         landed = np.array([1 if st._landed else 0 for st in self.steppers], dtype=np.int64)
         sw = np.zeros(L, dtype=np.int64)
-        h = self.spacing / om
         if self.chain is not None:
-            Phi, G0, G1 = self.chain.step_matrices(h)
+            # the chain's step at the quantised speed the lobes' propagators are for (as the single valve's
+            # torsion cascade, Stepper._torsion_table): cached per speed bin, where an expm of the 4L × 4L
+            # augmented matrix at every call's own speed (~0.4 ms at 12 lobes) was a sixth of sim_node's time
+            Phi, G0, G1 = self.chain.step_matrices(self.spacing / self._fl_omq)
             y = self._y
         else:
             Phi = G0 = G1 = np.zeros((2 * L, 2 * L))
