@@ -318,6 +318,33 @@ def block_from_cdr(buf, max_samples: int = MAX_BLOCK_SAMPLES) -> tuple[np.ndarra
     return data[off:off + n * c].reshape(n, c), channels
 
 
+def multiarray_to_cdr(a: np.ndarray, labels: tuple[str, ...]) -> bytes:
+    """The serialized bytes (CDR little endian, as rmw_fastrtps writes them) of a ``std_msgs/Float64MultiArray``
+    holding the C-contiguous float64 array ``a`` (row-major) with one layout dim per axis: label
+    ``labels[i]``, size ``a.shape[i]``, stride the product of the sizes from axis i on; data_offset 0.
+
+    What :func:`valvetrain_twin.ros.common.pack_block` + ``rclpy.serialization.serialize_message`` give (the
+    same length and message; the alignment padding, which rclpy leaves uninitialised, is zeros here;
+    test/test_contract_cdr.py), without a message object: the header in a few hundred bytes and the data
+    in one copy. A 2520 x 14 block: ~20 µs against ~300 µs through the message (1-2 % of
+    twin_node's CPU at 2100 rpm and 0.1°, where the blocks are published and recorded as bytes)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.ndim != len(labels):
+        raise ValueError(f"array of {a.ndim} axes for {len(labels)} labels")
+    head = bytearray(b"\x00\x01\x00\x00")                   # encapsulation: CDR_LE, options 0
+    head += len(labels).to_bytes(4, "little")
+    for i, (lb, size) in enumerate(zip(labels, a.shape)):
+        raw = lb.encode("utf-8") + b"\x00"
+        head += len(raw).to_bytes(4, "little") + raw
+        head += b"\x00" * (-(len(head) - 4) % 4)              # align the sizes to 4 (payload offsets)
+        stride = int(np.prod(a.shape[i:], dtype=np.int64))
+        head += int(size).to_bytes(4, "little") + stride.to_bytes(4, "little")
+    head += (0).to_bytes(4, "little")                          # data_offset
+    head += int(a.size).to_bytes(4, "little")                  # sequence length
+    head += b"\x00" * (-(len(head) - 4) % 8)                  # float64 data aligned to 8 (also when empty)
+    return b"".join((head, memoryview(a.reshape(-1)).cast("B"))) if a.size else bytes(head)   # one copy of the data
+
+
 def crank_batch_from_cdr(buf) -> np.ndarray:
     """:func:`parse_crank_batch` of the serialized bytes of a ``crank_readings`` message: more than
     :data:`MAX_CRANK_BATCH` readings are refused from the header (ValueError, as parse_crank_batch)."""

@@ -48,14 +48,16 @@ import sys
 import threading
 import time
 
+import numpy as np
+
 from rclpy.duration import Duration
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from .. import crank_profile as cp
-from ..contract import CRANK_JOINT, CRANK_READING_CHANNELS, DIAGNOSTICS_TOPIC, crank_batch_label
+from ..contract import CRANK_JOINT, DIAGNOSTICS_TOPIC, crank_batch_label, multiarray_to_cdr
 from ..crank_params import CRANK_PARAMS, IMPERFECTION_KEYS, PROFILE_KEYS
 from ..errors import ConfigError
 from .common import declare_all, diag_array, diag_status, qos_profile, run_node
@@ -92,10 +94,9 @@ class CrankPublisher(Node):
         self.pub = self.create_publisher(JointState if self.batch == 1 else Float64MultiArray, self.topic,
                                          qos_profile("sensor"))
         self._buf: list[tuple[float, float, float]] = []       # readings of the batch being filled
-        self._batch_msg = Float64MultiArray()
-        self._batch_msg.layout.dim = [MultiArrayDimension(label="reading", size=0, stride=0),
-                                      MultiArrayDimension(label=crank_batch_label(), size=len(CRANK_READING_CHANNELS),
-                                                          stride=len(CRANK_READING_CHANNELS))]
+        # crank_readings is published as its bytes (contract.multiarray_to_cdr): dims ("reading", N, 3N),
+        # (crank_batch_label(), 3, 3), as a Float64MultiArray built field by field would serialise
+        self._batch_labels = ("reading", crank_batch_label())
         self.messages = 0         # DDS messages sent (= readings published when readings_per_message is 1)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos_profile("diagnostics"))
         if self.publish_clock:
@@ -235,11 +236,9 @@ class CrankPublisher(Node):
         """Publish the readings gathered so far as one ``crank_readings`` message (nothing when none)."""
         if not self._buf:
             return
-        m, n, c = self._batch_msg, len(self._buf), len(CRANK_READING_CHANNELS)
-        m.layout.dim[0].size, m.layout.dim[0].stride = n, n * c
-        m.data = [x for r in self._buf for x in r]
+        data = multiarray_to_cdr(np.array(self._buf, dtype=np.float64), self._batch_labels)   # the message's bytes
         self._buf = []
-        self.pub.publish(m)
+        self.pub.publish(data)
         self.messages += 1
 
     def status_values(self) -> dict:

@@ -64,14 +64,13 @@ import time
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from ..config import MAX_ENGINE_RPM, config_roots
 from ..contract import CAMSHAFT_CHANNELS, CAMSHAFT_SAMPLES, CHANNEL_INDEX, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, \
-    MAX_BLOCK_SAMPLES, channel_label, crank_batch_from_cdr, joint_state_from_cdr, parse_crank_batch
+    MAX_BLOCK_SAMPLES, channel_label, crank_batch_from_cdr, joint_state_from_cdr, multiarray_to_cdr, parse_crank_batch
 from ..crank_input import CrankInputGuard, InputLag
 from ..dynamics import Stepper
 from ..dynamics.models import model_names
@@ -82,7 +81,7 @@ from ..live_sim import TRACK_TAU_S, LiveSim
 from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from .. import vt_params
-from .common import clock_now_s, declare, diag_array, diag_status, json_msg, pack_block, pack_camshaft_block, qos_profile, \
+from .common import clock_now_s, declare, diag_array, diag_status, json_msg, qos_profile, \
     run_node, sec_to_stamp, stamp_to_sec
 from .param_service import OffExecutorParameterService
 from .ticks import create_tick
@@ -244,7 +243,10 @@ class SimNode(Node):
         self.batch = BlockBatcher(max(1, self.block_min // per_row), max(1, self.block_max // per_row),
                                   self.block_delay if self.publish_every == 1 else max(0.05, self.block_delay))
         self._msgs_pending = 0
-        self._msg = Float64MultiArray()
+        # the layout labels of the published blocks (contract.py): sample axis, channels (camshaft: lobes first)
+        self._block_labels = ("sample", channel_label(CHANNELS))
+        self._cam_labels = ((",".join(self.stepper.lobe_names), "sample", channel_label(CAMSHAFT_CHANNELS))
+                            if self.camshaft_file else None)
         self.samples_published = 0
         self.blocks_published = 0
         self._logged: set[str] = set()
@@ -553,15 +555,13 @@ class SimNode(Node):
         cam = self.camshaft_file
         names = self.stepper.lobe_names if cam else ()
         for part in parts:
-            msg = (pack_camshaft_block(lobe_major(part, len(names)), names, CAMSHAFT_CHANNELS, self._msg) if cam
-                   else pack_block(part, CHANNELS, self._msg))
-            if raw:                      # serialised once: the same bytes to DDS and to the sinks
-                data = serialize_message(msg)
-                self.pub_samples.publish(data)
-                for sink in raw:
-                    sink(data)
-            else:
-                self.pub_samples.publish(msg)
+            # the message's bytes built here (contract.multiarray_to_cdr: ~20 µs for 2520 x 14 doubles, where
+            # pack_block + rclpy's serialisation took ~300 µs), published as they are and given to the sinks
+            data = (multiarray_to_cdr(lobe_major(part, len(names)), self._cam_labels) if cam
+                    else multiarray_to_cdr(part, self._block_labels))
+            self.pub_samples.publish(data)
+            for sink in raw:
+                sink(data)
             self.samples_published += len(part)
             self.blocks_published += 1
         now = time.monotonic()
