@@ -27,7 +27,7 @@ def _same_message(ours: bytes, theirs: bytes) -> None:
 
 
 @pytest.mark.parametrize("n", [0, 1, 7, 630, 2520])
-def test_block_bytes_equal_rclpys(n):
+def test_block_bytes_equal_rclpys(n, ros_env):  # noqa: ARG001 - rclpy in the process: the isolated domain
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Float64MultiArray
 
@@ -46,7 +46,7 @@ def test_block_bytes_equal_rclpys(n):
 
 
 @pytest.mark.parametrize("label", ["", "a", "ab", "abc", "abcd", "ä-lobe"])
-def test_label_padding_and_three_axes(label):
+def test_label_padding_and_three_axes(label, ros_env):  # noqa: ARG001
     """Every label length modulo 4 (the alignment after each string), and the camshaft's 3-axis layout."""
     from rclpy.serialization import serialize_message
 
