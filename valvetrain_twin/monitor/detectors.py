@@ -219,9 +219,11 @@ class BounceDetector:
 
     def seated_mask(self, seg: Segment) -> np.ndarray:
         s = seg.seated
-        with np.errstate(invalid="ignore"):
-            by_lift = np.where(np.isfinite(seg.lift), seg.lift <= self.cfg.seat_lift_eps, True)
-            return np.where(np.isfinite(s), s > 0.5, by_lift)
+        # (comparisons with NaN are False without a warning: no errstate, which cost more than the rest)
+        if np.isfinite(s).all():          # the twin's blocks: every sample has the flag
+            return s > 0.5
+        by_lift = np.where(np.isfinite(seg.lift), seg.lift <= self.cfg.seat_lift_eps, True)
+        return np.where(np.isfinite(s), s > 0.5, by_lift)
 
     def _lift_cross(self, a: dict, b: dict, key: str) -> float:
         eps = self.cfg.seat_lift_eps
