@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_camshaft_live.py [--camshaft FILE] [--rpm 2100] [--spacing 0.25]
                                                       [--coupling 0] [--duration 30] [--no-single]
-                                                      [--inproc 5] [--no-monitor]
+                                                      [--inproc 5] [--no-monitor] [--readings-per-message N]
 
 For each case — the camshaft (sim_node ``camshaft_config`` = ``--camshaft``, default the shipped 12-lobe
 ``config/camshaft/dmu_qsk19.yaml``; monitor_node ``camshaft_mode``) and then the single-valve twin
@@ -47,7 +47,7 @@ TT = CHANNEL_INDEX["time"]
 class Sink:
     """Subscribes the sample stream (camshaft or single) and the crank; keeps per-block figures."""
 
-    def __init__(self, topic: str, camshaft: bool):
+    def __init__(self, topic: str, camshaft: bool, batch: int = 1):
         import rclpy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray, String
@@ -61,7 +61,11 @@ class Sink:
         self.camshaft = camshaft
         self.topic = topic
         self.node.create_subscription(Float64MultiArray, topic, self._on_block, qos_profile("samples"))
-        self.node.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
+        if batch > 1:   # crank_readings: the newest reading of each message
+            self.node.create_subscription(Float64MultiArray, "crank_readings", self._on_crank_batch,
+                                          qos_profile("sensor"))
+        else:
+            self.node.create_subscription(JointState, "crank_angle", self._on_crank, qos_profile("sensor"))
         self.node.create_subscription(String, "valvetrain/events", self._on_event, qos_profile("events"))
         from diagnostic_msgs.msg import DiagnosticArray
 
@@ -111,6 +115,13 @@ class Sink:
                 self.lost_inside += max(0, int(round(step)) - 1)
         self._last_th = float(th[-1])
         self.blocks.append((now, float(th[0]), float(th[-1]), float(a[-1, TT]), n))
+
+    def _on_crank_batch(self, m):
+        from valvetrain_twin.contract import parse_crank_batch
+
+        a = parse_crank_batch(m)
+        if len(a):
+            self.crank.append((float(a[-1, 0]), float(a[-1, 1])))
 
     def _on_crank(self, m):
         self.crank.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.position[0]))
@@ -162,7 +173,7 @@ class Sink:
 def run_case(env, args, camshaft_file: str | None) -> dict:
     cam = camshaft_file is not None
     topic = CAMSHAFT_SAMPLES if cam else "valvetrain/samples"
-    sink = Sink(topic, cam)
+    sink = Sink(topic, cam, args.batch)
     procs = {}
     offset0 = 0.0
     try:
@@ -177,13 +188,15 @@ def run_case(env, args, camshaft_file: str | None) -> dict:
         if not args.no_monitor:
             procs["monitor_node"] = spawn("monitor_node", env, {"camshaft_mode": cam})
         readers = 1 if args.no_monitor else 2
-        ok = sink.spin(180, until=lambda: sink.node.count_subscribers("crank_angle") >= 2
+        crank_topic = "crank_readings" if args.batch > 1 else "crank_angle"
+        ok = sink.spin(180, until=lambda: sink.node.count_subscribers(crank_topic) >= 2
                        and sink.node.count_publishers(topic) >= 1 and sink.node.count_subscribers(topic) >= readers)
         if not ok:
             raise SystemExit(f"{'camshaft' if cam else 'single-valve'} sim_node / monitor_node did not come up")
         total = args.duration + 10.0
         procs["crank_publisher"] = spawn("crank_publisher", env, {"profile": "constant", "rpm": args.rpm,
-                                                                  "duration": total, "wait_for_subscribers": 2})
+                                                                  "duration": total, "wait_for_subscribers": 2,
+                                                                  "readings_per_message": args.batch})
         sink.spin(60, until=lambda: len(sink.blocks) > 10)
         sink.spin(3.0)                   # warm-up (the first restart settles the cycle) left out
         sink.reset(args.spacing)
@@ -266,6 +279,9 @@ def main(argv=None) -> int:
     ap.add_argument("--coupling", type=int, default=0, help="coupling_samples of sim_node (0: auto, <= 1 cam deg)")
     ap.add_argument("--duration", type=float, default=30.0, help="measured window per case [s]")
     ap.add_argument("--no-single", action="store_true", help="skip the single-valve twin")
+    ap.add_argument("--readings-per-message", dest="batch", type=int, default=1, metavar="N",
+                    help="crank_publisher's readings_per_message (1: crank_angle, one JointState a reading; "
+                         "N > 1: crank_readings, N readings a message)")
     ap.add_argument("--no-monitor", action="store_true", help="run without monitor_node")
     ap.add_argument("--inproc", type=float, default=5.0,
                     help="seconds of crank for the in-process compute measurement (0: skip)")
