@@ -396,3 +396,29 @@ def test_live_ripple_reuses_tables_lists_and_chain_steps(monkeypatch):
     st2.cam._fl_cache.clear()
     st2.cam.chain._steps.clear()
     np.testing.assert_array_equal(run(live2, 3 * n_rev, 2 * n_rev), second)
+
+
+def test_pushrod_camshaft_every_lobe_a_crosshead_train():
+    """config/camshaft/qsk19_pushrod.yaml: 12 pushrod lobes (tappet, pushrod, rocker, crosshead, two valves);
+    on a rigid shaft every lobe is the single-valve pushrod simulate of its train, the intake's lift the
+    intake event's (16.07 mm design), and the coupled shaft moves the lift by micrometres, not millimetres."""
+    path = Path(__file__).resolve().parents[1] / "config" / "camshaft" / "qsk19_pushrod.yaml"
+    doc, _ = load_camshaft_config(str(path))
+    cam = build_camshaft(doc, 1.0, rigid=True)
+    assert len(cam.lobes) == 12 and {lb.model for lb in cam.lobes} == {"pushrod"}
+    assert all(lb.vt.crosshead is not None and lb.vt.crosshead.valves == 2 for lb in cam.lobes)
+    r = simulate_camshaft(cam, 2100)
+    data, _ = load_config(str(Path(__file__).resolve().parents[1] / "config" / "qsk19_pushrod.yaml"))
+    for j in (0, 1):                                     # c1_exhaust, c1_intake
+        lb = cam.lobes[j]
+        vt = load_valvetrain(data, valve=lb.name.split("_")[1])
+        ref = simulate(vt, "pushrod", 2100, spacing_deg=1.0).samples
+        got = r.block.lobes[j]
+        n = min(len(got), len(ref))
+        # the same train, the same speed: the settled cycle's lift agrees (the phase shift is a whole revolution)
+        assert abs(got[:n, C["valve_lift"]].max() - ref[:n, C["valve_lift"]].max()) < 1e-8
+    peak_in = r.block.lobes[1][:, C["valve_lift"]].max()
+    assert peak_in == pytest.approx(16.07e-3, abs=0.4e-3)
+    coupled = simulate_camshaft(build_camshaft(doc, 1.0), 2100)
+    d = np.abs(coupled.block.lobes[:, :, C["valve_lift"]] - r.block.lobes[:, :, C["valve_lift"]]).max()
+    assert 1e-9 < d < 1e-4
