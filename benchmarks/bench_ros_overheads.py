@@ -10,7 +10,7 @@ operation, with the idle process's own cost taken off:
 * publishing a 2520 × 14 sample block to a subscriber in another process at 50 msg/s: the message
   object (``pack_block``) against its bytes (``contract.multiarray_to_cdr``).
 
-    .venv/bin/python benchmarks/bench_ros_overheads.py [--seconds 6]
+    .venv/bin/python benchmarks/bench_ros_overheads.py [--seconds 6] [--malloc tuned|default]
 
 The twin pays these per DDS message and per wake-up, whatever the message holds; on a machine 4x
 slower in Python they are 4x as large (docs/benchmarks.md §7h).
@@ -69,9 +69,16 @@ def _cpu(step, seconds: float) -> tuple[float, float]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=6.0, help="measured seconds per case")
+    ap.add_argument("--malloc", choices=("tuned", "default"), default="tuned",
+                    help="tuned: glibc malloc as the twin's nodes set it (ros.common.tune_malloc; also in the peer "
+                         "process); default: glibc's own thresholds")
     ap.add_argument("--peer", choices=("pub", "sub"), help=argparse.SUPPRESS)
     ap.add_argument("--peer-seconds", type=float, default=0.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.malloc == "tuned":
+        from valvetrain_twin.ros.common import tune_malloc
+
+        tune_malloc()
     if args.peer:
         _peer(args.peer, args.peer_seconds)
         return 0
@@ -90,7 +97,8 @@ def main(argv=None) -> int:
     use_twin_dds_profile()
     rclpy.init()
     s = args.seconds
-    print(f"rclpy operations, CPU of this process per operation (idle cost taken off), {s:g} s a case; "
+    print(f"rclpy operations, CPU of this process per operation (idle cost taken off), {s:g} s a case, "
+          f"malloc {args.malloc}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
     # idle: the loop with nothing to do (spin_until's 50 ms period)
@@ -135,7 +143,7 @@ def main(argv=None) -> int:
     got = [0]
     node.create_subscription(Float64MultiArray, "overheads_in", lambda _m: got.__setitem__(0, got[0] + 1),
                              qos_profile("sensor"), raw=True)
-    peer = subprocess.Popen([sys.executable, __file__, "--peer", "pub", "--peer-seconds", str(s + 6)])
+    peer = subprocess.Popen([sys.executable, __file__, "--peer", "pub", "--peer-seconds", str(s + 6), "--malloc", args.malloc])
     try:
         end = time.monotonic() + 10
         while got[0] == 0 and time.monotonic() < end:
@@ -150,7 +158,8 @@ def main(argv=None) -> int:
 
     # publishing
     pub = node.create_publisher(Float64MultiArray, "overheads_out", qos_profile("samples"))
-    peer = subprocess.Popen([sys.executable, __file__, "--peer", "sub", "--peer-seconds", str(2 * s + 10)])
+    peer = subprocess.Popen([sys.executable, __file__, "--peer", "sub", "--peer-seconds", str(2 * s + 10),
+                             "--malloc", args.malloc])
     try:
         end = time.monotonic() + 10
         while pub.get_subscription_count() == 0 and time.monotonic() < end:

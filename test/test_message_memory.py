@@ -219,3 +219,75 @@ def test_a_publisher_gives_the_memory_of_a_backlog_back(ros_env):
     print("publisher RSS before / frozen reader / after / trimmed [MB]:", rss)
     assert rss[1] - rss[0] > 5, f"the backlog did not show ({rss}): the test does not test"
     assert rss[3] - rss[0] < 15, f"the publisher kept {rss[3] - rss[0]:.0f} MB of its backlog"
+
+
+_PUB_FAULTS = r"""
+import os, resource, sys, time
+import numpy as np
+import rclpy
+from std_msgs.msg import Float64MultiArray
+from valvetrain_twin.contract import CHANNELS, channel_label, multiarray_to_cdr
+from valvetrain_twin.ros.common import qos_profile, tune_malloc, use_twin_dds_profile
+if sys.argv[1] == "tuned":
+    assert tune_malloc()
+use_twin_dds_profile()
+rclpy.init()
+node = rclpy.create_node("faults_pub")
+pub = node.create_publisher(Float64MultiArray, "faults_blocks", qos_profile("samples"))
+end = time.monotonic() + 30
+while pub.get_subscription_count() == 0 and time.monotonic() < end:
+    time.sleep(0.05)
+time.sleep(0.5)
+data = multiarray_to_cdr(np.ones((2520, len(CHANNELS))), ("sample", channel_label(CHANNELS)))
+for _ in range(20):
+    pub.publish(data)
+    time.sleep(0.005)
+f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(200):
+    pub.publish(data)
+    time.sleep(0.005)
+print("FAULTS", resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0, flush=True)
+"""
+
+_SUB = r"""
+import time, rclpy
+from std_msgs.msg import Float64MultiArray
+from valvetrain_twin.ros.common import make_executor, qos_profile, use_twin_dds_profile
+use_twin_dds_profile()
+rclpy.init()
+node = rclpy.create_node("faults_sub")
+node.create_subscription(Float64MultiArray, "faults_blocks", lambda m: None, qos_profile("samples"), raw=True)
+ex = make_executor(); ex.add_node(node)
+end = time.monotonic() + 40
+while time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+"""
+
+
+def test_tune_malloc_publishes_blocks_without_page_faults(ros_env):
+    """ros.common.tune_malloc (every node at start): publishing 200 sample blocks of 2520 x 14 doubles
+    (282 kB, what twin_node sends at 0.1°) to a reader in another process over real DDS. With glibc's
+    own thresholds each published block cost the publisher tens of page faults (Fast DDS's DYNAMIC
+    history allocates and frees every payload; bench_ros_overheads: 1150-1250 -> 700-800 µs a block);
+    tuned, a small fraction of that. The user's own MALLOC_*_ setting is left alone."""
+    import subprocess
+    import sys
+
+    from valvetrain_twin.ros.common import tune_malloc
+
+    assert tune_malloc({"MALLOC_MMAP_THRESHOLD_": "1"}) is False          # the user's choice stays
+    faults = {}
+    for mode in ("default", "tuned"):
+        sub = subprocess.Popen([sys.executable, "-c", _SUB], env=ros_env)
+        try:
+            out = subprocess.run([sys.executable, "-c", _PUB_FAULTS, mode], env=ros_env, capture_output=True,
+                                 text=True, timeout=90)
+        finally:
+            sub.kill()
+            sub.wait()
+        line = [ln for ln in out.stdout.splitlines() if ln.startswith("FAULTS")]
+        assert line, out.stdout + out.stderr
+        faults[mode] = int(line[0].split()[1])
+    print("page faults of the publisher for 200 blocks:", faults)
+    assert faults["default"] > 2000, faults          # the cost this removes is there without it
+    assert faults["tuned"] < faults["default"] / 4, faults

@@ -30,6 +30,7 @@ from __future__ import annotations
 import array
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -507,6 +508,39 @@ def trim_heap() -> bool:
     return True
 
 
+#: glibc malloc of the nodes' processes (:func:`tune_malloc`): allocations below this come from the heap [bytes]
+MMAP_THRESHOLD_BYTES = 4 << 20
+#: and freed heap memory is given back at once only above this (else by :func:`trim_heap`, every 10 s) [bytes]
+TRIM_THRESHOLD_BYTES = 64 << 20
+
+
+def tune_malloc(environ=None) -> bool:
+    """glibc ``mallopt``: allocations up to :data:`MMAP_THRESHOLD_BYTES` from the heap, the heap's top
+    given back above :data:`TRIM_THRESHOLD_BYTES` (and every ``TRIM_PERIOD_S`` by :func:`trim_heap`).
+
+    Why: Fast DDS's DYNAMIC history memory (config/fastdds_profile.xml) allocates every sample's payload
+    when it is written or arrives and frees it when it leaves. A sample block of 2520 x 14 doubles is
+    282 kB, above glibc's default 128 kB mmap threshold: each publish was an mmap, ~70 page faults and
+    an munmap. Measured (``benchmarks/bench_ros_overheads.py`` with the equivalent
+    ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_``): 1150-1250 -> 700-800 µs a published block.
+    Larger allocations (a flooding peer's huge messages) are still mapped and unmapped at once. A
+    setting of the user's (the ``MALLOC_*_`` environment variables) is left alone. False where there is
+    no glibc."""
+    env = environ if environ is not None else os.environ
+    if any(k in env for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")):
+        return False
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+        mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3        # glibc malloc.h
+    return bool(mallopt(m_trim_threshold, TRIM_THRESHOLD_BYTES)) and bool(mallopt(m_mmap_threshold,
+                                                                                  MMAP_THRESHOLD_BYTES))
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: str = "node",
              executor_kind: str = "auto") -> int:
     """``main()`` body of a node: init rclpy (without its signal handlers), build the node with
@@ -528,6 +562,7 @@ def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: 
 
     stop = Shutdown().install()
     use_twin_dds_profile()
+    tune_malloc()
     argv = list(args if args is not None else sys.argv)
     if "--log-file-name" not in argv:  # rcl's file log <name>_<pid>_<ms>.log, not python3_<pid>_<ms>.log
         argv += ["--ros-args", "--log-file-name", name]
