@@ -81,12 +81,11 @@ ALLOWED: dict[str, set[str]] = {
 }
 ROS_PACKAGES = {"ros"}   # import rclpy at module level; everything else must import without it
 
-#: module-level import cycles inside one package, known and left for later (dynamics: integrator imports
-#: warmup's cache-dir set-up before numba, and warm_up() builds a Stepper when called; studies: lazy imports
-#: between study, evaluate, optimize and designs). A new cycle fails test_no_new_module_cycles; remove an
+#: module-level import cycles inside one package, known and left for later (studies: lazy imports
+#: between study, evaluate, optimize and designs; the dynamics cycle integrator/stepper/warmup is gone since
+#: the cache-dir set-up the integrator imports before numba lives in dynamics/cachedir.py). A new cycle fails test_no_new_module_cycles; remove an
 #: entry when its cycle is gone. (The dynamics package __init__ is out of it since its kernels load lazily.)
 KNOWN_MODULE_CYCLES: list[set[str]] = [
-    {"valvetrain_twin.dynamics.integrator", "valvetrain_twin.dynamics.stepper", "valvetrain_twin.dynamics.warmup"},
     {"valvetrain_twin.studies.designs", "valvetrain_twin.studies.evaluate", "valvetrain_twin.studies.optimize",
      "valvetrain_twin.studies.study"},
 ]

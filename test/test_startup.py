@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from valvetrain_twin.dynamics import warmup
+from valvetrain_twin.dynamics import cachedir, warmup
 from valvetrain_twin.startup import BusyWatch, wait_ready
 
 REPO = Path(__file__).resolve().parent.parent
@@ -142,8 +142,8 @@ def test_cache_dir_choice(monkeypatch, tmp_path):
     env = {"HOME": str(tmp_path)}
     assert warmup.ensure_cache_dir(env) is None and "NUMBA_CACHE_DIR" not in env
     # not writable: the twin's per-user dir, XDG_CACHE_HOME first
-    pkg_cache = warmup.PACKAGE_DIR / "__pycache__"
-    monkeypatch.setattr(warmup, "_writable_dir", lambda p, real=warmup._writable_dir: p != pkg_cache and real(p))
+    pkg_cache = cachedir.PACKAGE_DIR / "__pycache__"
+    monkeypatch.setattr(cachedir, "_writable_dir", lambda p, real=cachedir._writable_dir: p != pkg_cache and real(p))
     env = {"HOME": str(tmp_path / "home"), "XDG_CACHE_HOME": str(tmp_path / "xdg")}
     assert warmup.ensure_cache_dir(env) == str(tmp_path / "xdg" / "valvetrain_twin" / "numba")
     env = {"HOME": str(tmp_path / "home")}

@@ -35,6 +35,7 @@ import numpy as np
 from ..contract import CHANNEL_INDEX as C
 from ..contract import N_CHANNELS
 from ..dynamics.integrator import LMAX
+from ..dynamics.models import CONTACT_CAM
 from ..dynamics.stepper import _OUT_COLS, Stepper
 from ..errors import InputError, SimulationError
 from . import kernels
@@ -234,10 +235,10 @@ class Camshaft:
             m = st.model
             u = st._u_at(st._node, omega)
             _, f = m.contact_values(st._z, u)
-            if st._mode & 1 and f[0] > 0:
+            if st._mode >> CONTACT_CAM & 1 and f[CONTACT_CAM] > 0:
                 nodes = np.array([st._node * self.dtheta])
                 _, xp = self._cam(nodes[None, :] - self.offsets[j] - self._phi_reset[j], sel=[j])
-                T[j] = m.contact_scale * f[0] * float(xp[0, 0])
+                T[j] = m.contact_scale * f[CONTACT_CAM] * float(xp[0, 0])
         return T
 
     def reset(self, theta: float, omega: float) -> None:

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from ..dynamics.warmup import ensure_cache_dir
+from ..dynamics.cachedir import ensure_cache_dir
 
 ensure_cache_dir()
 

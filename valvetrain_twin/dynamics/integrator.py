@@ -26,11 +26,19 @@ import math
 
 import numpy as np
 
-from .warmup import ensure_cache_dir
+from .cachedir import ensure_cache_dir
 
-ensure_cache_dir()     # before numba: a read-only package caches its kernels in a per-user dir (warmup.py)
+ensure_cache_dir()     # before numba: a read-only package caches its kernels in a per-user dir (cachedir.py)
 
 from numba import njit  # noqa: E402
+
+from llvmlite import ir as llvm_ir  # noqa: E402
+from numba.core import cgutils, types  # noqa: E402
+from numba.core.errors import TypingError  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
+from numba.np.arrayobj import make_array, populate_array  # noqa: E402
+
+from .models import CONTACT_CAM, CONTACT_SEAT  # noqa: E402
 
 LMAX = 10               # dyadic levels: events located to h / 2**LMAX
 NPOLY = 4               # cubic input polynomial
@@ -528,6 +536,268 @@ def _matvec(P, z, out):
         out[r] = s
 
 
+def _stack_array(context, builder, shape):
+    """A zeroed C-contiguous float64 array of constant ``shape`` on the caller's stack (no meminfo)."""
+    size = max(math.prod(shape), 1)
+    fty = context.get_value_type(types.float64)
+    ptr = cgutils.alloca_once(builder, fty, size=size)
+    aty = llvm_ir.ArrayType(fty, size)
+    builder.store(cgutils.get_null_value(aty), builder.bitcast(ptr, aty.as_pointer()))
+    ary = make_array(types.Array(types.float64, len(shape), "C"))(context, builder)
+    intp = context.get_value_type(types.intp)
+    strides = [8 * math.prod(shape[i + 1:]) for i in range(len(shape))]
+    populate_array(ary, data=ptr, shape=[intp(n) for n in shape], strides=[intp(st) for st in strides],
+                   itemsize=intp(8), meminfo=None)
+    return ary._getvalue()
+
+
+def _literal_shape(*dims):
+    if not all(isinstance(d, types.IntegerLiteral) for d in dims):
+        raise TypingError("a stack array's shape must be compile-time constants")
+    return tuple(d.literal_value for d in dims)
+
+
+@intrinsic
+def _stack_zeros1(typingctx, n):
+    """np.zeros(n) on the stack for a compile-time constant n: a small kernel's scratch that LLVM keeps in
+    registers once the loops over it are unrolled (it must not be passed to a function that is not inlined)."""
+    shape = _literal_shape(n)
+    return types.Array(types.float64, 1, "C")(n), lambda ctx, b, sig, args: _stack_array(ctx, b, shape)
+
+
+@intrinsic
+def _stack_zeros2(typingctx, n, k):
+    """np.zeros((n, k)) on the stack for compile-time constants n, k (see :func:`_stack_zeros1`)."""
+    shape = _literal_shape(n, k)
+    return types.Array(types.float64, 2, "C")(n, k), lambda ctx, b, sig, args: _stack_array(ctx, b, shape)
+
+
+def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
+    """The Stepper's kernel, one source for every model: numba compiles one instance per set of constants.
+
+    ``M``, ``NC``: the state dimension and the number of contacts as compile-time constants (0: read from
+    the arrays), so that an instance for a small model has its loops unrolled and its state in registers.
+    ``TOR``: the torsion cascade is compiled in. ``ORDERED``: the full-step product [Φ(h) | E0]·[z, p] is
+    summed in a fixed order, (Φ z) + (E0 p) (strict IEEE; else reassociated for SIMD by :func:`_matvec`).
+    The function is named ``name`` for numba's cache (its closure constants are part of the cache key).
+    """
+
+    def kernel(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
+               mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope, cscale,
+               has_tor, landed, t_last, t_last_ok):
+        m = M if M else z.shape[0]
+        nc = NC if NC else CV.shape[1]
+        tor_on = has_tor if TOR else False
+        # the fast path's state zl, end state zb, input u and contact values va, vb: on the stack when the sizes
+        # are constants (in registers once the loops are unrolled), the state array itself otherwise; the
+        # slow path works on heap copies (zs, ...: a stack array must not reach a function not inlined)
+        if M:
+            zl = _stack_zeros1(M)
+            zb = _stack_zeros1(M)
+            u = _stack_zeros1(4)
+            va = _stack_zeros2(NC, 4)
+            vb = _stack_zeros2(NC, 4)
+            for r in range(m):
+                zl[r] = z[r]
+        else:
+            zl = z
+            zb = np.zeros(m)
+            u = np.zeros(4)
+            va = np.zeros((nc, 4))
+            vb = np.zeros((nc, 4))
+        zs = np.zeros(m)
+        zbs = np.zeros(m)
+        us = np.zeros(4)
+        vas = np.zeros((nc, 4))
+        vbs = np.zeros((nc, 4))
+        Cf = np.zeros((4, 4))
+        D = np.zeros((4, 4))
+        zp = np.zeros(m + 7)
+        zp[m + 6] = 1.0
+        tmp = np.zeros(m)
+        ih2 = 1.0 / (h * h)
+        row = 0
+        nsw = 0
+        ia = idx
+        x_a = tab[0, ia]
+        v_a = omq * tab[1, ia]
+        g_a = tab[2, ia]
+        ib = ia + 1
+        if ib == N:
+            ib = 0
+        # contact values at the start (ẍ_c at τ = 0 of the first step's Hermite cubic)
+        u[0] = x_a
+        u[1] = v_a
+        u[2] = g_a
+        u[3] = 1.0
+        xdd = 2.0 * (3.0 * (tab[0, ib] - x_a) - h * (2.0 * v_a + omq * tab[1, ib])) * ih2
+        _contacts2(zl, u, xdd, mode, ca, CV, MR, va)
+        c_t, c_th, c_om, c_lift, c_vel, c_acc, c_kin, c_fc, c_fs, c_sr, c_ss, c_tq, c_lost, c_seat = (
+            cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], cols[6], cols[7], cols[8], cols[9], cols[10],
+            cols[11], cols[12], cols[13])
+        if tor_on:
+            P00, P01, P10, P11 = tor[0], tor[1], tor[2], tor[3]
+            G00, G01, G10, G11 = tor[4], tor[5], tor[6], tor[7]
+            kt, ct = tor[8], tor[9]
+        else:
+            P00 = P01 = P10 = P11 = G00 = G01 = G10 = G11 = kt = ct = 0.0
+        y0 = ty[0]
+        y1 = ty[1]
+        for j in range(K):
+            ib = ia + 1
+            if ib == N:
+                ib = 0
+            x_b = tab[0, ib]
+            xp_b = tab[1, ib]
+            v_b = omq * xp_b
+            g_b = tab[2, ib]
+            # ---- fast path: one full step in the current mode
+            if ORDERED:
+                for r in range(m):
+                    s = 0.0
+                    for k in range(m):
+                        s += PE[mode, r, k] * zl[k]
+                    zb[r] = s + (PE[mode, r, m] * x_a + PE[mode, r, m + 1] * x_b + PE[mode, r, m + 2] * v_a
+                                 + PE[mode, r, m + 3] * v_b + PE[mode, r, m + 4] * g_a + PE[mode, r, m + 5] * g_b
+                                 + PE[mode, r, m + 6])
+            else:
+                for r in range(m):
+                    zp[r] = zl[r]
+                zp[m] = x_a
+                zp[m + 1] = x_b
+                zp[m + 2] = v_a
+                zp[m + 3] = v_b
+                zp[m + 4] = g_a
+                zp[m + 5] = g_b
+                _matvec(PE[mode], zp, zb)
+            u[0] = x_b
+            u[1] = v_b
+            u[2] = g_b
+            u[3] = 1.0
+            xdd = (6.0 * (x_a - x_b) + h * (2.0 * v_a + 4.0 * v_b)) * ih2   # ẍ_c(τ=1) of the Hermite cubic
+            _contacts2(zb, u, xdd, mode, ca, CV, MR, vb)
+            if _surely_same(va, vb, h, mode):
+                for r in range(m):
+                    zl[r] = zb[r]
+                for i in range(nc):
+                    for c in range(4):
+                        va[i, c] = vb[i, c]
+            else:
+                # ---- slow path: locate the switches inside the step
+                for r in range(m):
+                    zs[r] = zl[r]
+                    zbs[r] = zb[r]
+                for i in range(nc):
+                    for c in range(4):
+                        vas[i, c] = va[i, c]
+                        vbs[i, c] = vb[i, c]
+                _input_poly(x_a, x_b, v_a, v_b, g_a, g_b, h, Cf)
+                mode, sw = _slow_step(zs, zbs, tmp, mode, vas, vbs, Cf, D, us, h, Phi, H, ca, CV, MR, lmax)
+                nsw += sw
+                for r in range(m):
+                    zl[r] = zs[r]
+                for i in range(nc):
+                    for c in range(4):
+                        va[i, c] = vas[i, c]
+                u[0] = x_b
+                u[1] = v_b
+                u[2] = g_b
+                u[3] = 1.0
+            cnt += 1
+            if cnt == n_sub:
+                cnt = 0
+                s = 0.0
+                for r in range(m):
+                    s += zl[r]
+                if not math.isfinite(s):
+                    ty[0] = y0
+                    ty[1] = y1
+                    if M:
+                        for r in range(m):
+                            z[r] = zl[r]
+                    return mode, -1 - row, nsw, landed, t_last, t_last_ok
+                theta = (k0 + j + 1) * dth
+                out[row, c_t] = t_prev + (theta - th_prev) * slope
+                out[row, c_th] = theta
+                out[row, c_om] = om
+                kin = tab[3, ib]
+                out[row, c_kin] = kin
+                r0 = 0.0
+                r1 = 0.0
+                r2 = 0.0
+                r3 = 0.0
+                ra = 0.0
+                for k in range(m):
+                    zk = zl[k]
+                    r0 += outf[0, k] * zk
+                    r1 += outf[1, k] * zk
+                    r2 += outf[2, k] * zk
+                    r3 += outf[3, k] * zk
+                    ra += MR[mode, nc, k] * zk
+                for c in range(4):
+                    uc = u[c]
+                    r0 += outf[0, m + c] * uc
+                    r1 += outf[1, m + c] * uc
+                    r2 += outf[2, m + c] * uc
+                    r3 += outf[3, m + c] * uc
+                    ra += MR[mode, nc, m + c] * uc
+                out[row, c_lift] = r0
+                out[row, c_vel] = r1
+                out[row, c_sr] = r2
+                out[row, c_ss] = r3
+                out[row, c_acc] = ra
+                cam_on = (mode >> CONTACT_CAM & 1) != 0
+                seated = (mode >> CONTACT_SEAT & 1) != 0
+                fc = va[CONTACT_CAM, 2] * cscale if cam_on else 0.0
+                out[row, c_fc] = fc
+                out[row, c_fs] = va[CONTACT_SEAT, 2] if seated else 0.0
+                tl = fc * xp_b
+                if tor_on:
+                    if not t_last_ok:
+                        t_last = tl
+                        t_last_ok = True
+                    a0 = P00 * y0 + P01 * y1 + G00 * t_last + G01 * tl
+                    a1 = P10 * y0 + P11 * y1 + G10 * t_last + G11 * tl
+                    y0 = a0
+                    y1 = a1
+                    out[row, c_tq] = -(kt * y0 + ct * y1)
+                    t_last = tl
+                else:
+                    out[row, c_tq] = tl
+                # float flag (float_flags): cam contact open on the lobe, valve in the air, not yet landed
+                if xp_b > 0.0:
+                    landed = False
+                if seated and kin > 0.0 and xp_b < 0.0:
+                    landed = True
+                out[row, c_lost] = 1.0 if (not cam_on and kin > 0.0 and not seated and not landed) else 0.0
+                out[row, c_seat] = 1.0 if seated else 0.0
+                row += 1
+            x_a = x_b
+            v_a = v_b
+            g_a = g_b
+            ia = ib
+        ty[0] = y0
+        ty[1] = y1
+        if M:
+            for r in range(m):
+                z[r] = zl[r]
+        s = 0.0
+        for r in range(m):
+            s += z[r]
+        if not math.isfinite(s):
+            return mode, -1 - row, nsw, landed, t_last, t_last_ok
+        return mode, row, nsw, landed, t_last, t_last_ok
+
+    kernel.__name__ = kernel.__qualname__ = name
+    return njit(cache=True, error_model="numpy")(kernel)
+
+
+#: every model (2dof, ohc, pushrod, a 1dof with the coil-bind stop): dimensions from the arrays
+_run_block_any = _kernel(0, 0, True, False, "_run_block_any")
+#: the 1dof model (2 states, cam and seat contacts, no torsion): the same kernel with those constants
+_run_block_2 = _kernel(2, 2, False, True, "_run_block_2")
+
+
 @njit(cache=True, error_model="numpy")
 def run_block(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
               mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope, cscale,
@@ -544,345 +814,15 @@ def run_block(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
     contact force (× cscale, cam side), seat force, spring forces, drive torque (F·x' or the torsion
     cascade), float flag (see :func:`float_flags`), seated.
     Fast path: one full step in the current mode, accepted when the Hermite bound proves the mode holds.
-    A state of dimension 2 with two contacts (1dof) runs in :func:`_run_block_2` unless ``special`` is False.
+    One kernel source (:func:`_kernel`): a state of dimension 2 with two contacts and no torsion (1dof)
+    runs in its instance with those dimensions as constants (:data:`_run_block_2`) unless ``special``
+    is False; every other model in the instance that reads them from the arrays.
     Returns (mode, rows written or −1 − row on a non-finite state, switches, landed, t_last, t_last_ok).
     """
-    m = z.shape[0]
-    nc = CV.shape[1]
-    if special and m == 2 and nc == 2 and not has_tor:
-        mode, row, nsw, landed = _run_block_2(z, Phi, H, E0, MR, CV, ca, outf, tab, cols, out, mode, idx, N, K, n_sub,
-                                              cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope, cscale, landed)
-        return mode, row, nsw, landed, t_last, t_last_ok
-    Cf = np.zeros((4, 4))
-    D = np.zeros((4, 4))
-    u = np.zeros(4)
-    zb = np.zeros(m)
-    zp = np.zeros(m + 7)
-    zp[m + 6] = 1.0
-    tmp = np.zeros(m)
-    va = np.zeros((nc, 4))
-    vb = np.zeros((nc, 4))
-    ih2 = 1.0 / (h * h)
-    row = 0
-    nsw = 0
-    ia = idx
-    x_a = tab[0, ia]
-    v_a = omq * tab[1, ia]
-    g_a = tab[2, ia]
-    ib = ia + 1
-    if ib == N:
-        ib = 0
-    # contact values at the start (ẍ_c at τ = 0 of the first step's Hermite cubic)
-    u[0] = x_a
-    u[1] = v_a
-    u[2] = g_a
-    u[3] = 1.0
-    xdd = 2.0 * (3.0 * (tab[0, ib] - x_a) - h * (2.0 * v_a + omq * tab[1, ib])) * ih2
-    _contacts2(z, u, xdd, mode, ca, CV, MR, va)
-    c_t, c_th, c_om, c_lift, c_vel, c_acc, c_kin, c_fc, c_fs, c_sr, c_ss, c_tq, c_lost, c_seat = (
-        cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], cols[6], cols[7], cols[8], cols[9], cols[10],
-        cols[11], cols[12], cols[13])
-    if has_tor:
-        P00, P01, P10, P11 = tor[0], tor[1], tor[2], tor[3]
-        G00, G01, G10, G11 = tor[4], tor[5], tor[6], tor[7]
-        kt, ct = tor[8], tor[9]
-    else:
-        P00 = P01 = P10 = P11 = G00 = G01 = G10 = G11 = kt = ct = 0.0
-    y0 = ty[0]
-    y1 = ty[1]
-    for j in range(K):
-        ib = ia + 1
-        if ib == N:
-            ib = 0
-        x_b = tab[0, ib]
-        xp_b = tab[1, ib]
-        v_b = omq * xp_b
-        g_b = tab[2, ib]
-        # ---- fast path: one full step in the current mode
-        for r in range(m):
-            zp[r] = z[r]
-        zp[m] = x_a
-        zp[m + 1] = x_b
-        zp[m + 2] = v_a
-        zp[m + 3] = v_b
-        zp[m + 4] = g_a
-        zp[m + 5] = g_b
-        _matvec(PE[mode], zp, zb)
-        u[0] = x_b
-        u[1] = v_b
-        u[2] = g_b
-        u[3] = 1.0
-        xdd = (6.0 * (x_a - x_b) + h * (2.0 * v_a + 4.0 * v_b)) * ih2   # ẍ_c(τ=1) of the Hermite cubic
-        _contacts2(zb, u, xdd, mode, ca, CV, MR, vb)
-        if _surely_same(va, vb, h, mode):
-            for r in range(m):
-                z[r] = zb[r]
-            for i in range(nc):
-                for c in range(4):
-                    va[i, c] = vb[i, c]
-        else:
-            # ---- slow path: locate the switches inside the step
-            _input_poly(x_a, x_b, v_a, v_b, g_a, g_b, h, Cf)
-            mode, sw = _slow_step(z, zb, tmp, mode, va, vb, Cf, D, u, h, Phi, H, ca, CV, MR, lmax)
-            nsw += sw
-            u[0] = x_b
-            u[1] = v_b
-            u[2] = g_b
-            u[3] = 1.0
-        cnt += 1
-        if cnt == n_sub:
-            cnt = 0
-            s = 0.0
-            for r in range(m):
-                s += z[r]
-            if not math.isfinite(s):
-                ty[0] = y0
-                ty[1] = y1
-                return mode, -1 - row, nsw, landed, t_last, t_last_ok
-            theta = (k0 + j + 1) * dth
-            out[row, c_t] = t_prev + (theta - th_prev) * slope
-            out[row, c_th] = theta
-            out[row, c_om] = om
-            kin = tab[3, ib]
-            out[row, c_kin] = kin
-            r0 = 0.0
-            r1 = 0.0
-            r2 = 0.0
-            r3 = 0.0
-            ra = 0.0
-            for k in range(m):
-                zk = z[k]
-                r0 += outf[0, k] * zk
-                r1 += outf[1, k] * zk
-                r2 += outf[2, k] * zk
-                r3 += outf[3, k] * zk
-                ra += MR[mode, nc, k] * zk
-            for c in range(4):
-                uc = u[c]
-                r0 += outf[0, m + c] * uc
-                r1 += outf[1, m + c] * uc
-                r2 += outf[2, m + c] * uc
-                r3 += outf[3, m + c] * uc
-                ra += MR[mode, nc, m + c] * uc
-            out[row, c_lift] = r0
-            out[row, c_vel] = r1
-            out[row, c_sr] = r2
-            out[row, c_ss] = r3
-            out[row, c_acc] = ra
-            fc = va[0, 2] * cscale if (mode & 1) else 0.0
-            out[row, c_fc] = fc
-            seated = (mode & 2) != 0
-            out[row, c_fs] = va[1, 2] if seated else 0.0
-            tl = fc * xp_b
-            if has_tor:
-                if not t_last_ok:
-                    t_last = tl
-                    t_last_ok = True
-                a0 = P00 * y0 + P01 * y1 + G00 * t_last + G01 * tl
-                a1 = P10 * y0 + P11 * y1 + G10 * t_last + G11 * tl
-                y0 = a0
-                y1 = a1
-                out[row, c_tq] = -(kt * y0 + ct * y1)
-                t_last = tl
-            else:
-                out[row, c_tq] = tl
-            # float flag (float_flags): cam contact open on the lobe, valve in the air, not yet landed
-            if xp_b > 0.0:
-                landed = False
-            if seated and kin > 0.0 and xp_b < 0.0:
-                landed = True
-            out[row, c_lost] = 1.0 if ((mode & 1) == 0 and kin > 0.0 and not seated and not landed) else 0.0
-            out[row, c_seat] = 1.0 if seated else 0.0
-            row += 1
-        x_a = x_b
-        v_a = v_b
-        g_a = g_b
-        ia = ib
-    ty[0] = y0
-    ty[1] = y1
-    s = 0.0
-    for r in range(m):
-        s += z[r]
-    if not math.isfinite(s):
-        return mode, -1 - row, nsw, landed, t_last, t_last_ok
-    return mode, row, nsw, landed, t_last, t_last_ok
-
-
-@njit(cache=True, error_model="numpy")
-def _coef2(mode, Phi, E0, MR):
-    """Fast-path coefficients of one mode of a 1-dof model (m = 2): Φ (4), E0 (14), MR rows (18)."""
-    return (Phi[0, mode, 0, 0], Phi[0, mode, 0, 1], Phi[0, mode, 1, 0], Phi[0, mode, 1, 1],
-            E0[mode, 0, 0], E0[mode, 0, 1], E0[mode, 0, 2], E0[mode, 0, 3], E0[mode, 0, 4], E0[mode, 0, 5],
-            E0[mode, 0, 6],
-            E0[mode, 1, 0], E0[mode, 1, 1], E0[mode, 1, 2], E0[mode, 1, 3], E0[mode, 1, 4], E0[mode, 1, 5],
-            E0[mode, 1, 6],
-            MR[mode, 0, 0], MR[mode, 0, 1], MR[mode, 0, 2], MR[mode, 0, 3], MR[mode, 0, 4], MR[mode, 0, 5],
-            MR[mode, 1, 0], MR[mode, 1, 1], MR[mode, 1, 2], MR[mode, 1, 3], MR[mode, 1, 4], MR[mode, 1, 5],
-            MR[mode, 2, 0], MR[mode, 2, 1], MR[mode, 2, 2], MR[mode, 2, 3], MR[mode, 2, 4], MR[mode, 2, 5])
-
-
-@njit(cache=True, error_model="numpy")
-def _run_block_2(z, Phi, H, E0, MR, CV, ca, outf, tab, cols, out,
-                 mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope, cscale,
-                 landed):
-    """:func:`run_block` specialised to a state of dimension 2 with two contacts (the 1dof model).
-
-    The same arithmetic in the same order as the generic kernel (results are identical), with the
-    state, the contact values and the current mode's coefficients held in scalars (no array traffic
-    on the fast path). Torsion is not part of the 1dof model. Returns (mode, rows, switches, landed).
-    """
-    Cf = np.zeros((4, 4))
-    D = np.zeros((4, 4))
-    u = np.zeros(4)
-    zz = np.zeros(2)
-    zb = np.zeros(2)
-    tmp = np.zeros(2)
-    va = np.zeros((2, 4))
-    vb = np.zeros((2, 4))
-    ih2 = 1.0 / (h * h)
-    c427h = 4.0 / 27.0 * h
-    row = 0
-    nsw = 0
-    # mode-independent constants
-    a0, a1 = ca[0, 0], ca[1, 0]
-    al0, al1 = CV[0, 0], CV[0, 1]
-    be0, be1 = CV[1, 0], CV[1, 1]
-    k0c, k1c = CV[2, 0], CV[2, 1]
-    cc0, cc1 = CV[3, 0], CV[3, 1]
-    o00, o01, o02, o03, o04, o05 = outf[0, 0], outf[0, 1], outf[0, 2], outf[0, 3], outf[0, 4], outf[0, 5]
-    o10, o11, o12, o13, o14, o15 = outf[1, 0], outf[1, 1], outf[1, 2], outf[1, 3], outf[1, 4], outf[1, 5]
-    o20, o21, o22, o23, o24, o25 = outf[2, 0], outf[2, 1], outf[2, 2], outf[2, 3], outf[2, 4], outf[2, 5]
-    o30, o31, o32, o33, o34, o35 = outf[3, 0], outf[3, 1], outf[3, 2], outf[3, 3], outf[3, 4], outf[3, 5]
-    c_t, c_th, c_om, c_lift, c_vel, c_acc, c_kin, c_fc, c_fs, c_sr, c_ss, c_tq, c_lost, c_seat = (
-        cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], cols[6], cols[7], cols[8], cols[9], cols[10],
-        cols[11], cols[12], cols[13])
-    (p00, p01, p10, p11, e00, e01, e02, e03, e04, e05, e06, e10, e11, e12, e13, e14, e15, e16,
-     R00, R01, R02, R03, R04, R05, R10, R11, R12, R13, R14, R15,
-     V0, V1, V2, V3, V4, V5) = _coef2(mode, Phi, E0, MR)
-    z0 = z[0]
-    z1 = z[1]
-    ia = idx
-    x_a = tab[0, ia]
-    v_a = omq * tab[1, ia]
-    g_a = tab[2, ia]
-    ib = ia + 1
-    if ib == N:
-        ib = 0
-    # contact values at the start (as _contacts2 with ẍ_c at τ = 0)
-    xdd = 2.0 * (3.0 * (tab[0, ib] - x_a) - h * (2.0 * v_a + omq * tab[1, ib])) * ih2
-    d0 = al0 * x_a + be0 + a0 * z0
-    dd0 = al0 * v_a + a0 * z1
-    ddd0 = al0 * xdd + R00 * z0 + R01 * z1 + R02 * x_a + R03 * v_a + R04 * g_a + R05 * 1.0
-    f0 = k0c * d0 + cc0 * dd0
-    fd0 = k0c * dd0 + cc0 * ddd0
-    d1 = al1 * x_a + be1 + a1 * z0
-    dd1 = al1 * v_a + a1 * z1
-    ddd1 = al1 * xdd + R10 * z0 + R11 * z1 + R12 * x_a + R13 * v_a + R14 * g_a + R15 * 1.0
-    f1 = k1c * d1 + cc1 * dd1
-    fd1 = k1c * dd1 + cc1 * ddd1
-    for j in range(K):
-        ib = ia + 1
-        if ib == N:
-            ib = 0
-        x_b = tab[0, ib]
-        xp_b = tab[1, ib]
-        v_b = omq * xp_b
-        g_b = tab[2, ib]
-        # ---- fast path
-        zb0 = (p00 * z0 + p01 * z1) + (e00 * x_a + e01 * x_b + e02 * v_a + e03 * v_b + e04 * g_a + e05 * g_b + e06)
-        zb1 = (p10 * z0 + p11 * z1) + (e10 * x_a + e11 * x_b + e12 * v_a + e13 * v_b + e14 * g_a + e15 * g_b + e16)
-        xdd = (6.0 * (x_a - x_b) + h * (2.0 * v_a + 4.0 * v_b)) * ih2
-        bd0 = al0 * x_b + be0 + a0 * zb0
-        bdd0 = al0 * v_b + a0 * zb1
-        bddd0 = al0 * xdd + R00 * zb0 + R01 * zb1 + R02 * x_b + R03 * v_b + R04 * g_b + R05 * 1.0
-        bf0 = k0c * bd0 + cc0 * bdd0
-        bfd0 = k0c * bdd0 + cc0 * bddd0
-        bd1 = al1 * x_b + be1 + a1 * zb0
-        bdd1 = al1 * v_b + a1 * zb1
-        bddd1 = al1 * xdd + R10 * zb0 + R11 * zb1 + R12 * x_b + R13 * v_b + R14 * g_b + R15 * 1.0
-        bf1 = k1c * bd1 + cc1 * bdd1
-        bfd1 = k1c * bdd1 + cc1 * bddd1
-        # Hermite bound (_surely_same with W = h)
-        sd = c427h * (abs(dd0) + abs(bdd0))
-        sf = c427h * (abs(fd0) + abs(bfd0))
-        if mode & 1:
-            same = not (min(d0, bd0) - sd <= 0.0 or min(f0, bf0) - sf <= 0.0)
-        else:
-            same = max(d0, bd0) + sd < 0.0 or max(f0, bf0) + sf < 0.0
-        if same:
-            sd = c427h * (abs(dd1) + abs(bdd1))
-            sf = c427h * (abs(fd1) + abs(bfd1))
-            if mode & 2:
-                same = not (min(d1, bd1) - sd <= 0.0 or min(f1, bf1) - sf <= 0.0)
-            else:
-                same = max(d1, bd1) + sd < 0.0 or max(f1, bf1) + sf < 0.0
-        if same:
-            z0 = zb0
-            z1 = zb1
-            d0, dd0, f0, fd0 = bd0, bdd0, bf0, bfd0
-            d1, dd1, f1, fd1 = bd1, bdd1, bf1, bfd1
-        else:
-            # ---- slow path (shared with the generic kernel)
-            zz[0] = z0
-            zz[1] = z1
-            zb[0] = zb0
-            zb[1] = zb1
-            va[0, 0], va[0, 1], va[0, 2], va[0, 3] = d0, dd0, f0, fd0
-            va[1, 0], va[1, 1], va[1, 2], va[1, 3] = d1, dd1, f1, fd1
-            vb[0, 0], vb[0, 1], vb[0, 2], vb[0, 3] = bd0, bdd0, bf0, bfd0
-            vb[1, 0], vb[1, 1], vb[1, 2], vb[1, 3] = bd1, bdd1, bf1, bfd1
-            u[0] = x_b
-            u[1] = v_b
-            u[2] = g_b
-            u[3] = 1.0
-            _input_poly(x_a, x_b, v_a, v_b, g_a, g_b, h, Cf)
-            newmode, sw = _slow_step(zz, zb, tmp, mode, va, vb, Cf, D, u, h, Phi, H, ca, CV, MR, lmax)
-            nsw += sw
-            z0 = zz[0]
-            z1 = zz[1]
-            d0, dd0, f0, fd0 = va[0, 0], va[0, 1], va[0, 2], va[0, 3]
-            d1, dd1, f1, fd1 = va[1, 0], va[1, 1], va[1, 2], va[1, 3]
-            if newmode != mode:
-                mode = newmode
-                (p00, p01, p10, p11, e00, e01, e02, e03, e04, e05, e06, e10, e11, e12, e13, e14, e15, e16,
-                 R00, R01, R02, R03, R04, R05, R10, R11, R12, R13, R14, R15,
-                 V0, V1, V2, V3, V4, V5) = _coef2(mode, Phi, E0, MR)
-        cnt += 1
-        if cnt == n_sub:
-            cnt = 0
-            if not math.isfinite(z0 + z1):
-                z[0] = z0
-                z[1] = z1
-                return mode, -1 - row, nsw, landed
-            theta = (k0 + j + 1) * dth
-            kin = tab[3, ib]
-            out[row, c_t] = t_prev + (theta - th_prev) * slope
-            out[row, c_th] = theta
-            out[row, c_om] = om
-            out[row, c_kin] = kin
-            out[row, c_lift] = 0.0 + o00 * z0 + o01 * z1 + o02 * x_b + o03 * v_b + o04 * g_b + o05 * 1.0
-            out[row, c_vel] = 0.0 + o10 * z0 + o11 * z1 + o12 * x_b + o13 * v_b + o14 * g_b + o15 * 1.0
-            out[row, c_sr] = 0.0 + o20 * z0 + o21 * z1 + o22 * x_b + o23 * v_b + o24 * g_b + o25 * 1.0
-            out[row, c_ss] = 0.0 + o30 * z0 + o31 * z1 + o32 * x_b + o33 * v_b + o34 * g_b + o35 * 1.0
-            out[row, c_acc] = 0.0 + V0 * z0 + V1 * z1 + V2 * x_b + V3 * v_b + V4 * g_b + V5 * 1.0
-            fc = f0 * cscale if (mode & 1) else 0.0
-            out[row, c_fc] = fc
-            seated = (mode & 2) != 0
-            out[row, c_fs] = f1 if seated else 0.0
-            out[row, c_tq] = fc * xp_b
-            if xp_b > 0.0:
-                landed = False
-            if seated and kin > 0.0 and xp_b < 0.0:
-                landed = True
-            out[row, c_lost] = 1.0 if ((mode & 1) == 0 and kin > 0.0 and not seated and not landed) else 0.0
-            out[row, c_seat] = 1.0 if seated else 0.0
-            row += 1
-        x_a = x_b
-        v_a = v_b
-        g_a = g_b
-        ia = ib
-    z[0] = z0
-    z[1] = z1
-    if not math.isfinite(z0 + z1):
-        return mode, -1 - row, nsw, landed
-    return mode, row, nsw, landed
+    if special and z.shape[0] == 2 and CV.shape[1] == 2 and not has_tor:
+        return _run_block_2(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
+                            mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope,
+                            cscale, has_tor, landed, t_last, t_last_ok)
+    return _run_block_any(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
+                          mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope,
+                          cscale, has_tor, landed, t_last, t_last_ok)

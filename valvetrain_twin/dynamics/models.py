@@ -224,16 +224,20 @@ def coil_bind_contact(vt: Valvetrain, n: int, iv: int) -> tuple | None:
     return a, 0.0, -vt.coil_bind_lift, nv * vt.coil_bind_stiffness, nv * vt.coil_bind_damping
 
 
-def _contacts(rows: list) -> tuple[np.ndarray, ...]:
-    """(ca, calpha, cbeta, ck, cc) of contact rows (a, α, β, k, c); None rows are left out."""
-    rows = [r for r in rows if r is not None]
+#: the contacts of every model by name: contact i is bit i of the contact mode (``mode >> i & 1``: active).
+#: The kernels (:func:`.integrator.run_block`) write the cam force, the seat force and the float and
+#: seated flags from the cam's and the seat's bits and values; the coil-bind stop is the optional third.
+CONTACT_CAM, CONTACT_SEAT, CONTACT_COIL_BIND = 0, 1, 2
+
+
+def _contacts(cam: tuple, seat: tuple, coil_bind: tuple | None = None) -> tuple[np.ndarray, ...]:
+    """(ca, calpha, cbeta, ck, cc) of the named contacts (a, α, β, k, c), contact i at its ``CONTACT_*``
+    index; ``coil_bind`` None: no stop (the model has two contacts)."""
+    named = {CONTACT_CAM: cam, CONTACT_SEAT: seat, CONTACT_COIL_BIND: coil_bind}
+    rows = [named[i] for i in sorted(named) if named[i] is not None]
     return (np.array([r[0] for r in rows], dtype=float), np.array([r[1] for r in rows], dtype=float),
             np.array([r[2] for r in rows], dtype=float), np.array([r[3] for r in rows], dtype=float),
             np.array([r[4] for r in rows], dtype=float))
-
-
-#: index of the coil-bind stop among a model's contacts (0 cam, 1 seat; the kernel's channels read 0 and 1)
-CONTACT_COIL_BIND = 2
 
 
 def _one_valve(vt: Valvetrain, model: str) -> None:
@@ -298,9 +302,9 @@ def _build_1dof(vt: Valvetrain) -> LinearModel:
     F = np.zeros((n, N_IN))
     F[0, 2] = -float(r["n_valves"])      # the gas acts on every valve head of the train
     F[0, 3] = -r["preload"]
-    ca, calpha, cbeta, ck, cc = _contacts([(np.array([-1.0]), i, -lash, r["k_r"], r["c_r"]),
-                                           (np.array([-1.0]), 0.0, 0.0, r["k_seat"], r["c_seat"]),
-                                           coil_bind_contact(vt, n, 0)])
+    ca, calpha, cbeta, ck, cc = _contacts(cam=(np.array([-1.0]), i, -lash, r["k_r"], r["c_r"]),
+                                           seat=(np.array([-1.0]), 0.0, 0.0, r["k_seat"], r["c_seat"]),
+                                           coil_bind=coil_bind_contact(vt, n, 0))
     out = np.zeros((4, 2 * n + N_IN))
     out[OUT_LIFT, 0] = 1.0
     out[OUT_VEL, 1] = 1.0
@@ -334,9 +338,9 @@ def _build_2dof(vt: Valvetrain) -> LinearModel:
     F = np.zeros((n, N_IN))
     F[1, 2] = -1.0
     F[1, 3] = -F0
-    ca, calpha, cbeta, ck, cc = _contacts([(np.array([-1.0, 0.0]), i, -lash, kc, ccam),
-                                           (np.array([0.0, -1.0]), 0.0, 0.0, vt.seat_stiffness, vt.seat_damping),
-                                           coil_bind_contact(vt, n, 1)])
+    ca, calpha, cbeta, ck, cc = _contacts(cam=(np.array([-1.0, 0.0]), i, -lash, kc, ccam),
+                                           seat=(np.array([0.0, -1.0]), 0.0, 0.0, vt.seat_stiffness, vt.seat_damping),
+                                           coil_bind=coil_bind_contact(vt, n, 1))
     out = np.zeros((4, 2 * n + N_IN))
     out[OUT_LIFT, 1] = 1.0
     out[OUT_VEL, 3] = 1.0
@@ -392,9 +396,9 @@ def _build_ohc(vt: Valvetrain) -> LinearModel:
     a_cam[ir] = -1.0 / i
     a_seat = np.zeros(n)
     a_seat[iv] = -1.0
-    ca, calpha, cbeta, ck, cc = _contacts([(a_cam, 1.0, -lash / i, vt.contact_stiffness, vt.contact_damping),
-                                           (a_seat, 0.0, 0.0, vt.seat_stiffness, vt.seat_damping),
-                                           coil_bind_contact(vt, n, iv)])
+    ca, calpha, cbeta, ck, cc = _contacts(cam=(a_cam, 1.0, -lash / i, vt.contact_stiffness, vt.contact_damping),
+                                           seat=(a_seat, 0.0, 0.0, vt.seat_stiffness, vt.seat_damping),
+                                           coil_bind=coil_bind_contact(vt, n, iv))
     out = np.zeros((4, 2 * n + N_IN))
     out[OUT_LIFT, iv] = 1.0
     out[OUT_VEL, n + iv] = 1.0
@@ -485,9 +489,9 @@ def _build_pushrod(vt: Valvetrain) -> LinearModel:
     a_cam[it] = -1.0
     a_seat = np.zeros(n)
     a_seat[iv] = -1.0
-    ca, calpha, cbeta, ck, cc = _contacts([(a_cam, 1.0, -lash / i, vt.contact_stiffness, vt.contact_damping),
-                                           (a_seat, 0.0, 0.0, nv * vt.seat_stiffness, nv * vt.seat_damping),
-                                           coil_bind_contact(vt, n, iv)])
+    ca, calpha, cbeta, ck, cc = _contacts(cam=(a_cam, 1.0, -lash / i, vt.contact_stiffness, vt.contact_damping),
+                                           seat=(a_seat, 0.0, 0.0, nv * vt.seat_stiffness, nv * vt.seat_damping),
+                                           coil_bind=coil_bind_contact(vt, n, iv))
     out = np.zeros((4, 2 * n + N_IN))
     out[OUT_LIFT, iv] = 1.0
     out[OUT_VEL, n + iv] = 1.0

@@ -19,7 +19,7 @@ import numpy as np
 from ..contract import CHANNEL_INDEX, N_CHANNELS
 from ..errors import SimulationError
 from .integrator import LMAX, NPOLY, balance_modes, build_tables, hermite_maps_into, run_block
-from .models import build_model, model_names
+from .models import CONTACT_CAM, build_model, model_names
 
 TWO_PI = 2.0 * math.pi
 _C = CHANNEL_INDEX
@@ -304,7 +304,7 @@ class Stepper:
         self._ty = np.zeros(2)
         if m.torsion is not None:
             d, f = m.contact_values(self._z, u)
-            fc = max(f[0], 0.0) if (self._mode & 1) else 0.0
+            fc = max(f[CONTACT_CAM], 0.0) if (self._mode >> CONTACT_CAM & 1) else 0.0
             _, xp, _, _ = self.tables.at_nodes(self._node, self._node)
             self._ty[0] = -(m.contact_scale * fc * xp[0]) / m.torsion[2]
 
