@@ -572,6 +572,25 @@ def _stack_zeros2(typingctx, n, k):
     return types.Array(types.float64, 2, "C")(n, k), lambda ctx, b, sig, args: _stack_array(ctx, b, shape)
 
 
+@intrinsic
+def _stack_zeros3(typingctx, n, k, j):
+    """np.zeros((n, k, j)) on the stack for compile-time constants (see :func:`_stack_zeros1`)."""
+    shape = _literal_shape(n, k, j)
+    return types.Array(types.float64, 3, "C")(n, k, j), lambda ctx, b, sig, args: _stack_array(ctx, b, shape)
+
+
+@njit(inline="always")
+def _load_mode(PE, MR, mode, PEm, MRm):
+    """The coefficients of contact mode ``mode`` into the kernel's copies: PEm = PE[mode], MRm[0] = MR[mode]
+    (inlined: the copies may be stack arrays)."""
+    for r in range(PEm.shape[0]):
+        for k in range(PEm.shape[1]):
+            PEm[r, k] = PE[mode, r, k]
+    for i in range(MRm.shape[1]):
+        for k in range(MRm.shape[2]):
+            MRm[0, i, k] = MR[mode, i, k]
+
+
 def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
     """The Stepper's kernel, one source for every model: numba compiles one instance per set of constants.
 
@@ -581,6 +600,7 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
     summed in a fixed order, (Φ z) + (E0 p) (strict IEEE; else reassociated for SIMD by :func:`_matvec`).
     The function is named ``name`` for numba's cache (its closure constants are part of the cache key).
     """
+    M7, M4, NC1, N2 = M + 7, M + 4, NC + 1, M // 2   # the shapes of the stack copies (compile-time constants)
 
     def kernel(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
                mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope, cscale,
@@ -605,6 +625,30 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
             u = np.zeros(4)
             va = np.zeros((nc, 4))
             vb = np.zeros((nc, 4))
+        # the current mode's coefficients [Φ(h) | E0] and MR rows, and the contact and output functionals,
+        # copied once (the mode's at each switch): on the stack for constant sizes, so that they stay in
+        # registers over the steps (the output rows written to ``out`` cannot alias them)
+        n = m // 2
+        if M:
+            PEm = _stack_zeros2(M, M7)
+            MRm = _stack_zeros3(1, NC1, M4)
+            CVl = _stack_zeros2(4, NC)
+            cal = _stack_zeros2(NC, N2)
+            outl = _stack_zeros2(4, M4)
+        else:
+            PEm = np.zeros((m, m + 7))
+            MRm = np.zeros((1, nc + 1, m + 4))
+            CVl = np.zeros((4, nc))
+            cal = np.zeros((nc, n))
+            outl = np.zeros((4, m + 4))
+        for i in range(nc):
+            for c in range(4):
+                CVl[c, i] = CV[c, i]
+            for k in range(n):
+                cal[i, k] = ca[i, k]
+        for r in range(4):
+            for k in range(m + 4):
+                outl[r, k] = outf[r, k]
         zs = np.zeros(m)
         zbs = np.zeros(m)
         us = np.zeros(4)
@@ -631,7 +675,8 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
         u[2] = g_a
         u[3] = 1.0
         xdd = 2.0 * (3.0 * (tab[0, ib] - x_a) - h * (2.0 * v_a + omq * tab[1, ib])) * ih2
-        _contacts2(zl, u, xdd, mode, ca, CV, MR, va)
+        _load_mode(PE, MR, mode, PEm, MRm)
+        _contacts2(zl, u, xdd, 0, cal, CVl, MRm, va)
         c_t, c_th, c_om, c_lift, c_vel, c_acc, c_kin, c_fc, c_fs, c_sr, c_ss, c_tq, c_lost, c_seat = (
             cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], cols[6], cols[7], cols[8], cols[9], cols[10],
             cols[11], cols[12], cols[13])
@@ -656,10 +701,10 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
                 for r in range(m):
                     s = 0.0
                     for k in range(m):
-                        s += PE[mode, r, k] * zl[k]
-                    zb[r] = s + (PE[mode, r, m] * x_a + PE[mode, r, m + 1] * x_b + PE[mode, r, m + 2] * v_a
-                                 + PE[mode, r, m + 3] * v_b + PE[mode, r, m + 4] * g_a + PE[mode, r, m + 5] * g_b
-                                 + PE[mode, r, m + 6])
+                        s += PEm[r, k] * zl[k]
+                    zb[r] = s + (PEm[r, m] * x_a + PEm[r, m + 1] * x_b + PEm[r, m + 2] * v_a
+                                 + PEm[r, m + 3] * v_b + PEm[r, m + 4] * g_a + PEm[r, m + 5] * g_b
+                                 + PEm[r, m + 6])
             else:
                 for r in range(m):
                     zp[r] = zl[r]
@@ -669,13 +714,13 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
                 zp[m + 3] = v_b
                 zp[m + 4] = g_a
                 zp[m + 5] = g_b
-                _matvec(PE[mode], zp, zb)
+                _matvec(PEm, zp, zb)
             u[0] = x_b
             u[1] = v_b
             u[2] = g_b
             u[3] = 1.0
             xdd = (6.0 * (x_a - x_b) + h * (2.0 * v_a + 4.0 * v_b)) * ih2   # ẍ_c(τ=1) of the Hermite cubic
-            _contacts2(zb, u, xdd, mode, ca, CV, MR, vb)
+            _contacts2(zb, u, xdd, 0, cal, CVl, MRm, vb)
             if _surely_same(va, vb, h, mode):
                 for r in range(m):
                     zl[r] = zb[r]
@@ -694,6 +739,8 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
                 _input_poly(x_a, x_b, v_a, v_b, g_a, g_b, h, Cf)
                 mode, sw = _slow_step(zs, zbs, tmp, mode, vas, vbs, Cf, D, us, h, Phi, H, ca, CV, MR, lmax)
                 nsw += sw
+                if sw:
+                    _load_mode(PE, MR, mode, PEm, MRm)
                 for r in range(m):
                     zl[r] = zs[r]
                 for i in range(nc):
@@ -729,18 +776,18 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
                 ra = 0.0
                 for k in range(m):
                     zk = zl[k]
-                    r0 += outf[0, k] * zk
-                    r1 += outf[1, k] * zk
-                    r2 += outf[2, k] * zk
-                    r3 += outf[3, k] * zk
-                    ra += MR[mode, nc, k] * zk
+                    r0 += outl[0, k] * zk
+                    r1 += outl[1, k] * zk
+                    r2 += outl[2, k] * zk
+                    r3 += outl[3, k] * zk
+                    ra += MRm[0, nc, k] * zk
                 for c in range(4):
                     uc = u[c]
-                    r0 += outf[0, m + c] * uc
-                    r1 += outf[1, m + c] * uc
-                    r2 += outf[2, m + c] * uc
-                    r3 += outf[3, m + c] * uc
-                    ra += MR[mode, nc, m + c] * uc
+                    r0 += outl[0, m + c] * uc
+                    r1 += outl[1, m + c] * uc
+                    r2 += outl[2, m + c] * uc
+                    r3 += outl[3, m + c] * uc
+                    ra += MRm[0, nc, m + c] * uc
                 out[row, c_lift] = r0
                 out[row, c_vel] = r1
                 out[row, c_sr] = r2
