@@ -699,8 +699,10 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
             # ---- fast path: one full step in the current mode
             if ORDERED:
                 for r in range(m):
-                    s = 0.0
-                    for k in range(m):
+                    # Φz summed from its first term (not 0.0 + ...: the z → z recurrence is the loop's
+                    # critical path, and an addition of 0.0 is not folded under strict IEEE)
+                    s = PEm[r, 0] * zl[0]
+                    for k in range(1, m):
                         s += PEm[r, k] * zl[k]
                     zb[r] = s + (PEm[r, m] * x_a + PEm[r, m + 1] * x_b + PEm[r, m + 2] * v_a
                                  + PEm[r, m + 3] * v_b + PEm[r, m + 4] * g_a + PEm[r, m + 5] * g_b
