@@ -4,7 +4,7 @@ Issue 12: one kernel source for every model with no loss of speed (within 5 % of
 For each model (1dof, 2dof, ohc) and cam output spacing (0.1°, 0.25°; step = spacing) at 2100 rpm, the
 arguments of one run_block call over one cam revolution are captured from a Stepper and the call is
 replayed with the baseline kernel and this tree's kernel in alternating rounds (ABBA order), each round
-``--calls`` calls timed by ``time.process_time`` (CPU time of this process: the machine is shared).
+``--calls`` calls (default about 0.08 s of CPU) timed by ``time.process_time`` (CPU time of this process: the machine is shared).
 Printed: ns per sample, median [min-max] over the rounds of each kernel, and the ratio this/baseline
 (median of the per-round-pair ratios, min-max).
 
@@ -46,23 +46,26 @@ RPM = 2100.0
 
 
 def baseline_kernel(rev: str):
-    """run_block of git revision ``rev``, imported from a package of its own (its integrator.py and cachedir.py;
-    the integrator's other imports from the dynamics package, if any, are taken from this tree)."""
+    """run_block of git revision ``rev`` (or of the integrator.py file at path ``rev``), imported from a package
+    of its own (that integrator.py and this tree's cachedir.py; its imports from the dynamics models, if any,
+    are taken from this tree)."""
     def show(name):
         return subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:valvetrain_twin/dynamics/{name}"],
                               check=True, capture_output=True).stdout
 
-    src = show("integrator.py").replace(b"from .models import", b"from valvetrain_twin.dynamics.models import")
+    src = Path(rev).read_bytes() if Path(rev).is_file() else show("integrator.py")
+    src = src.replace(b"from .models import", b"from valvetrain_twin.dynamics.models import")
     blob = hashlib.sha1(src).hexdigest()[:12]          # the kernel's cache dir: one per integrator source
     top = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "valvetrain_twin" / "bench_kernel_ab"
-    pkg = top / blob / "vt_kernel_base"
+    pkg = top / blob / f"vt_kernel_{blob}"
     pkg.mkdir(parents=True, exist_ok=True)
-    for name, data in (("integrator.py", src), ("cachedir.py", show("cachedir.py")), ("__init__.py", b"")):
+    cachedir = (REPO / "valvetrain_twin" / "dynamics" / "cachedir.py").read_bytes()
+    for name, data in (("integrator.py", src), ("cachedir.py", cachedir), ("__init__.py", b"")):
         if not (pkg / name).exists() or (pkg / name).read_bytes() != data:
             (pkg / name).write_bytes(data)
     sys.path.insert(0, str(pkg.parent))
     try:
-        mod = importlib.import_module("vt_kernel_base.integrator")
+        mod = importlib.import_module(f"vt_kernel_{blob}.integrator")
     finally:
         sys.path.pop(0)
     return mod.run_block, blob
@@ -148,16 +151,20 @@ def check(vt, kernel_base) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--baseline", default="main", help="git revision whose run_block is the baseline")
+    ap.add_argument("--baseline", default="main", help="git revision (or integrator.py file) of the baseline")
+    ap.add_argument("--new", default="", help="git revision (or integrator.py file) in place of this tree's")
     ap.add_argument("--rounds", type=int, default=12, help="alternating rounds per kernel")
-    ap.add_argument("--calls", type=int, default=0, help="calls per round (0: about 0.15 s of CPU)")
+    ap.add_argument("--calls", type=int, default=0, help="calls per round (0: about 0.08 s of CPU)")
     ap.add_argument("--models", nargs="+", default=list(MODELS))
     ap.add_argument("--spacing", nargs="+", type=float, default=list(SPACINGS))
     ap.add_argument("--check", action="store_true", help="bit-identity check first")
     a = ap.parse_args(argv)
     cfg, _ = load_config(None)
     vt = load_valvetrain(cfg, "exhaust")
+    global run_block_new
     kb, sha = baseline_kernel(a.baseline)
+    if a.new:
+        run_block_new, _ = baseline_kernel(a.new)
     print(f"# bench_kernel_ab: run_block of this tree (new) against {a.baseline} (base; integrator.py blob {sha}); DMU exhaust, "
           f"{RPM:g} rpm, step = spacing; CPU ns per sample, median [min-max] of {a.rounds} alternating rounds; "
           f"load average {os.getloadavg()[0]:.2f}")
@@ -169,9 +176,8 @@ def main(argv=None) -> int:
         for sp in a.spacing:
             args = capture_call(vt, model, sp, RPM)
             K = args[17]
-            for kern in (kb, run_block_new):        # compile/load and warm
-                _timed(kern, args, 3)
-            calls = a.calls or max(1, int(0.15 / (K * 45e-9)))
+            warm = max(_timed(kern, args, 3) for kern in (kb, run_block_new))     # compile/load and warm
+            calls = a.calls or max(1, int(0.08e9 / (K * warm)))                  # ~0.08 s CPU a round
             tb, tn, ratio = [], [], []
             for r in range(a.rounds):
                 order = (kb, run_block_new) if r % 2 == 0 else (run_block_new, kb)

@@ -572,17 +572,10 @@ def _stack_zeros2(typingctx, n, k):
     return types.Array(types.float64, 2, "C")(n, k), lambda ctx, b, sig, args: _stack_array(ctx, b, shape)
 
 
-@intrinsic
-def _stack_zeros3(typingctx, n, k, j):
-    """np.zeros((n, k, j)) on the stack for compile-time constants (see :func:`_stack_zeros1`)."""
-    shape = _literal_shape(n, k, j)
-    return types.Array(types.float64, 3, "C")(n, k, j), lambda ctx, b, sig, args: _stack_array(ctx, b, shape)
-
-
 @njit(inline="always")
 def _load_mode(PE, MR, mode, PEm, MRm):
     """The coefficients of contact mode ``mode`` into the kernel's copies: PEm = PE[mode], MRm[0] = MR[mode]
-    (inlined: the copies may be stack arrays)."""
+    (inlined, so that the copies could be stack arrays)."""
     for r in range(PEm.shape[0]):
         for k in range(PEm.shape[1]):
             PEm[r, k] = PE[mode, r, k]
@@ -600,7 +593,7 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
     summed in a fixed order, (Φ z) + (E0 p) (strict IEEE; else reassociated for SIMD by :func:`_matvec`).
     The function is named ``name`` for numba's cache (its closure constants are part of the cache key).
     """
-    M7, M4, NC1, N2 = M + 7, M + 4, NC + 1, M // 2   # the shapes of the stack copies (compile-time constants)
+    M4, N2 = M + 4, M // 2   # the shapes of the stack copies (compile-time constants)
 
     def kernel(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
                mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope, cscale,
@@ -625,19 +618,19 @@ def _kernel(M: int, NC: int, TOR: bool, ORDERED: bool, name: str):
             u = np.zeros(4)
             va = np.zeros((nc, 4))
             vb = np.zeros((nc, 4))
-        # the current mode's coefficients [Φ(h) | E0] and MR rows, and the contact and output functionals,
-        # copied once (the mode's at each switch): on the stack for constant sizes, so that they stay in
-        # registers over the steps (the output rows written to ``out`` cannot alias them)
+        # the current mode's coefficients [Φ(h) | E0] and MR rows, copied into heap arrays at each switch (in
+        # memory for every instance: as stack arrays of the 1dof instance they became 36 loop-carried values
+        # that LLVM spilled at every step, ~5-7 % of its time); the contact and output functionals, copied
+        # once, on the stack for constant sizes (loop invariants: the output rows written to ``out`` cannot
+        # alias them)
         n = m // 2
+        PEm = np.zeros((m, m + 7))
+        MRm = np.zeros((1, nc + 1, m + 4))
         if M:
-            PEm = _stack_zeros2(M, M7)
-            MRm = _stack_zeros3(1, NC1, M4)
             CVl = _stack_zeros2(4, NC)
             cal = _stack_zeros2(NC, N2)
             outl = _stack_zeros2(4, M4)
         else:
-            PEm = np.zeros((m, m + 7))
-            MRm = np.zeros((1, nc + 1, m + 4))
             CVl = np.zeros((4, nc))
             cal = np.zeros((nc, n))
             outl = np.zeros((4, m + 4))
