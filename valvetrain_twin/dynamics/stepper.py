@@ -198,7 +198,7 @@ class Stepper:
         self.cache_size = int(cache_size)
         self.cache_bytes = int(cache_bytes)
         self._pending: dict[str, Any] | None = None
-        self._special = True           # 1dof: scalar kernel (False: the generic one, same arithmetic; tests)
+        self._special = True           # 1dof: the kernel's 2-state instance (False: the generic one, same arithmetic; tests)
         self.max_step_deg = float(max_step_deg)
         self._configure(vt, model, spacing_deg)
         self._z: np.ndarray | None = None
