@@ -28,6 +28,7 @@ docs/camshaft.md against a monolithic solve_ivp of the coupled equations).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,9 @@ from ..dynamics.stepper import _OUT_COLS, Stepper
 from ..errors import InputError, SimulationError
 from . import kernels
 from .chain import TorsionChain
+
+#: speeds (sets of the lobes' propagator tables) whose numba typed lists :meth:`Camshaft._fast_lists` keeps
+_FL_CACHE = 64
 
 TWO_PI = 2.0 * math.pi
 
@@ -349,18 +353,27 @@ class Camshaft:
 
 
     def _fast_lists(self, om: float):
-        """numba typed lists of every lobe's propagator tables at speed ω (kept while ω is unchanged) and
-        of its speed-independent arrays."""
+        """numba typed lists of every lobe's propagator tables at speed ω and of its speed-independent
+        arrays. The tables' lists are kept per set of tables (the last :data:`_FL_CACHE` speeds): live, the
+        firing-order ripple moves ω between a few dozen speed bins from one crank reading to the next, and
+        building the lists anew at every change (~40 appends of numba's typed list, ~2.5 ms a call with 12
+        lobes) was three quarters of sim_node's time in camshaft mode (it fell behind the crank)."""
         List = _typed_list()
         tabs = [st._tables_for(om)[0] for st in self.steppers]
         key = tuple(id(t) for t in tabs)
-        if getattr(self, "_fl_key", None) != key:
+        cache = self.__dict__.setdefault("_fl_cache", OrderedDict())
+        hit = cache.get(key)
+        if hit is None:
             lists = [List() for _ in range(4)]
             for t in tabs:
                 for lst, a in zip(lists, (t.Phi, t.H, t.E0, t.PE)):
                     lst.append(a)
-            self._fl = lists
-            self._fl_key = key
+            hit = cache[key] = (tabs, lists)      # the tables held with their lists: no id reuse while cached
+            while len(cache) > _FL_CACHE:
+                cache.popitem(last=False)
+        else:
+            cache.move_to_end(key)
+        self._fl = hit[1]
         if getattr(self, "_fl_const", None) is None:
             const = [List() for _ in range(4)]
             for st in self.steppers:
