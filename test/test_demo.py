@@ -304,3 +304,136 @@ def test_nodes_in_a_domain_are_seen_before_the_demo_uses_it(ros_env):
         assert "sim_node" in names, output(p)
     finally:
         stop(p)
+
+
+# ------------------------------------------------------------------ demo --camshaft (issue 16 §2)
+
+def test_camshaft_demo_speeds_pass_every_lobes_separation():
+    """The camshaft's sweep is chosen for the lobe with the highest quasi-static separation speed."""
+    d = {"mode": "camshaft", "lobes": [{"lobe": "a", "qs_separation_speed_rpm": 2400.0, "surge_hz": 300.0},
+                                       {"lobe": "b", "qs_separation_speed_rpm": 2800.0, "surge_hz": 250.0},
+                                       {"lobe": "c", "qs_separation_speed_rpm": float("nan")}]}
+    assert demo.camshaft_speed_basis(d)["lobe"] == "b"
+    p = demo.crank_params_for("overspeed", 10.0, d)
+    assert p["high_rpm"] == pytest.approx(max(1.12 * demo.engine_speeds()[2], 1.1 * 2800.0))
+
+
+def test_publisher_counts_read_the_camshaft_monitors_events():
+    """monitor_node in camshaft mode reports its events on `<node>: camshaft` (was "not reported")."""
+    from valvetrain_twin.analysis.bag_analysis import publisher_counts
+
+    st = {"monitor_node: camshaft": {"values": {"lobes": "a, b", "lobes not OK": "none", "events published": "17"}},
+          "monitor_node: a": {"values": {"lobe": "a", "events published": "99"}}}
+    assert publisher_counts(st)["events"] == 17
+    assert publisher_counts({"sim_node: camshaft": {"values": {"events published": "5"}}})["events"] is None
+
+
+def test_camshaft_summary_names_every_lobe_live_beside_offline():
+    evs = [_ev("float", 100.0 + i, 120.0 + i, 2500.0 + 10 * i, min_contact_force_n=0.0, max_separation_m=2e-4,
+               lobe="c5_exhaust", cylinder=5, valvetrain="exhaust") for i in range(4)]
+    lobes = [{"lobe": "c1_exhaust", "cylinder": 1, "valvetrain": "exhaust"},
+             {"lobe": "c5_exhaust", "cylinder": 5, "valvetrain": "exhaust"}]
+    s = {"profile": "constant", "duration_s": 3.0, "wall_s": 30.0, "samples": 30000, "blocks": 300,
+         "blocks_out_of_order": 0, "max_engine_rpm": 2100.0, "out_dir": "/tmp/x",
+         "crank_params": {"profile": "constant", "rpm": 2100.0},
+         "derived": {"mode": "camshaft", "lobes": lobes}, "events": evs, "event_counts": {"float": 4},
+         "camshaft": {"config": "/c/cam.yaml", "lobes": ["c1_exhaust", "c5_exhaust"], "spacing_deg": 1.0,
+                      "coupling_samples": 1, "shaft_eigenfrequencies_hz": [559.0, 1662.0],
+                      "live_events_by_lobe": {"c1_exhaust": {}, "c5_exhaust": {"float": 4}},
+                      "input_lag_worst_ms": 40.0, "input_lag_last_ms": 3.0},
+         "diagnostics": {"monitor_node: camshaft": {"level": "ERROR", "message": "2 lobes, c5_exhaust ERROR"},
+                         "monitor_node: c5_exhaust": {"level": "ERROR", "message": "c5_exhaust: valve float"}},
+         "diagnostics_final": {"monitor_node: camshaft": {"level": "ERROR", "message": "2 lobes, c5_exhaust ERROR"},
+                               "monitor_node: c1_exhaust": {"level": "OK", "message": "c1_exhaust: no float"},
+                               "monitor_node: c5_exhaust": {"level": "ERROR", "message": "c5_exhaust: valve float"}},
+         "diagnostics_worst_status": {"monitor_node: c5_exhaust": {"level": "ERROR", "message": "c5_exhaust: valve float"}},
+         "extras": {"lobes": {"c1_exhaust": {"offline_events": {}, "live": 0, "matched": 0},
+                              "c5_exhaust": {"offline_events": {"float": 5}, "live": 4, "matched": 4,
+                                             "separation_speed_rpm": 1400.0}},
+                    "live_events_found_offline": "4/4", "monitor_config": "recorded", "rrd_verify": "ok"}}
+    text = demo.format_summary(s)
+    assert "the whole camshaft" in text and "2 lobes of /c/cam.yaml, spacing 1 cam°" in text
+    assert "at most 40 ms behind the crank input" in text and "too busy" not in text
+    assert "monitor: 4 event(s) in 1 of 2 lobes: float 4" in text
+    c1 = next(ln for ln in text.splitlines() if "c1_exhaust (cylinder 1, exhaust)" in ln)
+    assert "final OK" in c1 and "no event live, none offline" in c1
+    lines = text.splitlines()
+    i = next(k for k, ln in enumerate(lines) if "c5_exhaust (cylinder 5, exhaust)" in ln)
+    assert "worst ERROR (valve float), final ERROR" in lines[i]
+    assert lines[i + 1].split() [:4] == ["live:", "float", "4", "from"] and "max separation 0.200 mm" in lines[i + 1]
+    assert "offline: float 5; 4 of the 4 live event(s) found again; separation (float) speed ~1400 rpm" in lines[i + 2]
+    assert "per lobe" in text and "found 4 of the 4" in text
+    # the per lobe statuses are in the lobe lines, not repeated below as "other statuses"
+    assert not any(ln.startswith("monitor_node: c5_exhaust") for ln in lines)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--camshaft", "/nonexistent/cam.yaml"], "does not exist"),
+    (["--camshaft", "--set", "camshaft.lobes.c3_exhaust.valvetrain=nosuch"], "camshaft.lobes.c3_exhaust.valvetrain"),
+    (["--camshaft", "--config", "config/dmu_engine.yaml"], "names its valvetrain config"),
+    (["--camshaft", "--spacing-deg", "0"], "--spacing-deg"),
+])
+def test_camshaft_demo_refuses_bad_input_before_starting_anything(tmp_path, args, needle):
+    out = tmp_path / "run"
+    p = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "demo", "--out", str(out), *args],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stdout + p.stderr
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("valvetrain-twin: error:") and needle in err[0], p.stderr
+    assert "Traceback" not in p.stdout + p.stderr and not out.exists()
+
+
+@pytest.mark.ros
+@pytest.mark.slow      # ~60-90 s on the shared 2-core machine: four node processes, the analysis of 3 lobes, the .rrd
+@pytest.mark.parametrize("composed", [False, True], ids=["processes", "composed"])
+def test_camshaft_demo_end_to_end_every_lobe_live_equals_offline(tmp_path, ros_env, composed):
+    """`demo --camshaft` of a 3-lobe camshaft (c5_exhaust with a weakened spring: it floats at 2100 rpm, the
+    others do not) at 1°, 3 s at rated speed: crank → sim_node (camshaft_config) → monitor_node
+    (camshaft_mode) → recorder, then analyze of the bag per lobe and the Rerun camshaft view. Exit 0; every
+    lobe's live events found again offline, per lobe; float in c5_exhaust only, named with its cylinder;
+    the bag complete (every sample sim_node published); the .rrd verifies. Composed (twin_node --record:
+    the monitor and the recorder fed in the process), the same holds."""
+    from test_ros_camshaft import WEAK, _camshaft_file
+
+    from valvetrain_twin.analysis.recording import analyze_bag
+
+    cam = _camshaft_file(tmp_path)
+    out = tmp_path / "run"
+    p = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "demo", "--camshaft", str(cam), "--profile",
+                        "constant", "--duration", "3", "--out", str(out), "--domain-id", ros_env["ROS_DOMAIN_ID"]]
+                       + (["--composed"] if composed else []),
+                       env=ros_env, capture_output=True, text=True, timeout=400)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "== valvetrain twin demo: the whole camshaft ==" in p.stdout and "Traceback" not in p.stdout + p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    names = ["c1_exhaust", "c1_intake", WEAK]
+    assert s["camshaft"]["lobes"] == names and s["derived"]["mode"] == "camshaft"
+    procs = {"twin_node"} if composed else {"sim_node", "monitor_node", "recorder"}
+    assert all(v == 0 for v in s["exit_codes"].values()) and set(s["exit_codes"]) >= procs | {"crank_publisher"}
+    names_diag = " ".join(s["diagnostics_final"])
+    assert "sim_node" in names_diag and f"monitor_node: {WEAK}" in names_diag, names_diag
+    live = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    verdicts = [e for e in live if e["kind"] != "restart"]
+    # the weak lobe floats, live, named with its cylinder; the others do not
+    floats = [e for e in verdicts if e["kind"] == "float"]
+    assert floats and {(e["lobe"], e["cylinder"]) for e in floats} == {(WEAK, 5)}
+    # offline = live, per lobe: every live event of every lobe found again in that lobe's analysis
+    x = s["extras"]
+    for name in names:
+        mine = [e for e in verdicts if e.get("lobe") == name]
+        lb = x["lobes"][name]
+        assert lb["live"] == len(mine) and lb["matched"] == len(mine), (name, lb)
+    assert x["lobes"][WEAK]["offline_events"].get("float", 0) >= len(floats) > 0
+    assert not x["lobes"]["c1_exhaust"]["offline_events"].get("float") and not x["lobes"]["c1_intake"]["offline_events"].get("float")
+    assert x["live_events_found_offline"] == f"{len(verdicts)}/{len(verdicts)}"
+    # the bag: complete against the publishers' counts, every sample sim_node published, every lobe
+    a = analyze_bag(out / "bag").summary
+    assert a["mode"] == "camshaft" and a["lobes"] == names
+    assert x["recording_complete"] is True, x["recording_lines"]
+    assert a["samples"] == s["published"]["samples"] == s["samples"] > 3 * 2100 * 3 * 0.8    # 3 s at 2100 rpm, 1°
+    assert s["catch_up"] == {} or s["catch_up"]["caught_up"] is True
+    # the Rerun camshaft recording verifies
+    assert x["rrd_verify"] == "ok" and (out / "demo.rrd").stat().st_size > 0
+    report = p.stdout[p.stdout.index("== valvetrain twin demo"):]
+    assert f"{WEAK} (cylinder 5, exhaust)" in report and "c1_intake (cylinder 1, intake)" in report
+    assert "{" not in report and "e+09" not in report

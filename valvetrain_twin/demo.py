@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .config import default_config_path
+from .contract import CAMSHAFT_SAMPLES
 from .errors import InputError, TwinError
 from .startup import BusyWatch, wait_ready
 from .units import CRANK_PER_CAM, RPM
@@ -73,6 +74,10 @@ class DemoContext:
     composed: bool = False
     twin_args: list[str] = field(default_factory=list)
     twin_params: dict[str, Any] = field(default_factory=dict)
+    #: ``demo --camshaft``: the camshaft file sim_node runs (None: the single valve) and the topic of its
+    #: sample blocks (``valvetrain/samples``, or ``camshaft/samples`` with every lobe in one message)
+    camshaft: str | None = None
+    samples_topic: str = "valvetrain/samples"
 
 
 #: f(ctx) -> list[ProcessSpec]: extra processes (recorder, ...) started with the nodes
@@ -181,12 +186,52 @@ def ros_value(v: Any) -> str:
     return str(v)
 
 
-#: the valvetrain config of the current demo run (``--config`` / ``--set``); None = the shipped one
-_RUN_CONFIG: dict[str, Any] = {"path": None, "overrides": ()}
+#: the valvetrain config of the current demo run (``--config`` / ``--set``); None = the shipped one.
+#: ``demo --camshaft``: ``camshaft`` the checked :class:`~valvetrain_twin.live_camshaft.CamshaftConfig`
+#: (``--set`` then applies to the camshaft document)
+_RUN_CONFIG: dict[str, Any] = {"path": None, "overrides": (), "camshaft": None}
+
+#: ``demo --camshaft`` defaults: the shipped 12-lobe layout at 1 cam° (coupling every sample) over a 20 s
+#: sweep: every lobe floats and bounces. On the loaded 2-core machine it was measured on sim_node fell behind
+#: the crank (no configuration measured kept up; the demo waits for it): docs/camshaft.md "The demo"
+CAMSHAFT_SPACING_DEG = 1.0
+CAMSHAFT_DURATION_S = 20.0
+
+
+def default_camshaft_path() -> str:
+    """The shipped camshaft layout (``config/camshaft/dmu_qsk19.yaml``)."""
+    return str(default_config_path("camshaft/dmu_qsk19.yaml"))
+
+
+def check_camshaft_config(path: str | None, overrides=(), spacing_deg: float = CAMSHAFT_SPACING_DEG):
+    """Load and check the camshaft of ``demo --camshaft`` (the file, ``--set`` on its document, every lobe's
+    valvetrain, the spacing) before any process starts, as sim_node will; ConfigError names the fault
+    (the file, the lobe). Returns the :class:`~valvetrain_twin.live_camshaft.CamshaftConfig`."""
+    from .live_camshaft import CamshaftConfig
+
+    conf = CamshaftConfig(path or default_camshaft_path(), list(overrides or ()), spacing_deg, 0)
+    _RUN_CONFIG.update(path=None, overrides=tuple(overrides or ()), camshaft=conf)
+    return conf
+
+
+def camshaft_speed_basis(derived: dict) -> dict:
+    """Of a camshaft's ``valvetrain/derived`` (:meth:`CamshaftConfig.derived`), the lobe the demo's speeds
+    are chosen for: the highest quasi-static separation speed, so that the default sweep passes every
+    lobe's separation (its derived quantities, with ``lobe``)."""
+    lobes = [lb for lb in derived.get("lobes") or [] if isinstance(lb, dict)]
+
+    def qs(lb):
+        v = lb.get("qs_separation_speed_rpm")
+        return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else -math.inf
+
+    return dict(max(lobes, key=qs)) if lobes else {}
 
 
 def valvetrain_derived(valve: str = "exhaust") -> dict:
-    """Derived quantities of the run's valvetrain (ROS-free), or {} when dynamics is unavailable."""
+    """Derived quantities of the run's valvetrain (ROS-free), or {} when dynamics is unavailable; of the
+    run's camshaft (``demo --camshaft``): sim_node's camshaft ``valvetrain/derived``."""
+    if _RUN_CONFIG.get("camshaft") is not None:
+        return _RUN_CONFIG["camshaft"].derived()
     try:
         from .config import load_config
         from .dynamics import derived_quantities, load_valvetrain
@@ -204,15 +249,17 @@ def check_run_config(config: str | None, overrides, valve: str = "exhaust") -> N
 
     data, path = load_config(config, overrides)
     load_valvetrain(data, valve=valve)
-    _RUN_CONFIG.update(path=str(Path(path).resolve()), overrides=tuple(overrides or ()))
+    _RUN_CONFIG.update(path=str(Path(path).resolve()), overrides=tuple(overrides or ()), camshaft=None)
 
 
 def engine_speeds(valve: str = "exhaust") -> tuple[float, float, float]:
-    """(idle, rated, overspeed) engine rpm of the run's config (fallback 700/2100/2300)."""
+    """(idle, rated, overspeed) engine rpm of the run's config (or camshaft; fallback 700/2100/2300)."""
     try:
         from .config import load_config
 
-        eng = load_config(_RUN_CONFIG["path"], _RUN_CONFIG["overrides"])[0].get("engine", {})
+        cam = _RUN_CONFIG.get("camshaft")
+        eng = cam.engine() if cam is not None else \
+            load_config(_RUN_CONFIG["path"], _RUN_CONFIG["overrides"])[0].get("engine", {})
         return (float(eng.get("idle_speed_rpm", 700.0)), float(eng.get("rated_speed_rpm", 2100.0)),
                 float(eng.get("overspeed_rpm", 2300.0)))
     except Exception:  # noqa: BLE001
@@ -221,7 +268,8 @@ def engine_speeds(valve: str = "exhaust") -> tuple[float, float, float]:
 
 def crank_params_for(profile: str, duration: float, derived: dict, trace: str | None = None) -> dict[str, Any]:
     """crank_publisher parameters of a demo profile (speeds from the engine config and the derived
-    quantities, so that the default run passes float and a resonance).
+    quantities, so that the default run passes float and a resonance; a camshaft's derived: those of
+    the lobe of :func:`camshaft_speed_basis`).
 
     overspeed (default): sweep idle -> max(1.12 x overspeed, 1.1 x quasi-static separation speed)
     -> idle over ``duration``; ramp: the same speeds, up only; steps: idle, 1200, rated, overspeed,
@@ -231,6 +279,8 @@ def crank_params_for(profile: str, duration: float, derived: dict, trace: str | 
     faults: the overspeed sweep with noise, jitter, dropped messages, a stall, a jump back and NaNs.
     """
     idle, rated, over = engine_speeds()
+    if derived.get("mode") == "camshaft":
+        derived = camshaft_speed_basis(derived)
     qs = float(derived.get("qs_separation_speed_rpm", math.nan) or math.nan)
     top = max(1.12 * over, 1.1 * qs if math.isfinite(qs) else 0.0)
     top = float(min(top, 6000.0))
@@ -249,7 +299,8 @@ def crank_params_for(profile: str, duration: float, derived: dict, trace: str | 
     elif profile == "constant":
         p.update(profile="constant", rpm=rated)
     elif profile == "resonance":
-        p.update(profile="constant", rpm=resonance_rpm(derived, idle, over, amplitudes=cam_orders()))
+        p.update(profile="constant", rpm=resonance_rpm(derived, idle, over, amplitudes=cam_orders(
+            derived.get("valve", "exhaust") if derived.get("lobe") else "exhaust")))
     elif profile == "csv":
         path = trace or str(default_config_path("speed_trace_example.csv"))
         p.update(profile="csv", csv_path=path)
@@ -347,9 +398,13 @@ def _module_available(mod: str) -> bool:
 # ------------------------------------------------------------------------------------- listener
 
 class _Listener:
-    """In-process node of the demo: collects events, diagnostics, derived, sample statistics."""
+    """In-process node of the demo: collects events, diagnostics, derived, sample statistics.
 
-    def __init__(self, out_dir: Path):
+    ``camshaft``: the camshaft stream (every lobe, ~2 MB/s a lobe at 1°) is not read here (the samples
+    counts are sim_node's own); the top speed comes from ``valvetrain/joint_states`` (its ``camshaft``
+    joint: drive angle and speed, 50 Hz)."""
+
+    def __init__(self, out_dir: Path, camshaft: bool = False):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Float64MultiArray, String
@@ -361,6 +416,7 @@ class _Listener:
         self.events: list[dict] = []
         self.diag: dict[str, dict] = {}
         self.diag_worst: dict[str, str] = {}
+        self.diag_seen: dict[str, int] = {}     # statuses heard per name
         self.derived: dict = {}
         self.monitor_params: dict = {}
         #: last monitor verdict before its input stopped (the run's final verdict; STALE after the crank
@@ -380,7 +436,13 @@ class _Listener:
         n.create_subscription(String, "valvetrain/derived", self._on_derived, qos_profile("latched"))
         n.create_subscription(String, "valvetrain/monitor_params", self._on_params, qos_profile("latched"))
         n.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, qos_profile("diagnostics"))
-        n.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
+        self.camshaft = bool(camshaft)
+        if self.camshaft:
+            from sensor_msgs.msg import JointState
+
+            n.create_subscription(JointState, "valvetrain/joint_states", self._on_joint_states, qos_profile("sensor"))
+        else:
+            n.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"))
         self.executor = make_executor()
         self.executor.add_node(n)
 
@@ -413,6 +475,7 @@ class _Listener:
             lvl = level_name(st.level)
             self.diag[st.name] = {"level": lvl, "message": st.message,
                                   "values": {kv.key: kv.value for kv in st.values}}
+            self.diag_seen[st.name] = self.diag_seen.get(st.name, 0) + 1
             if lvl != "STALE":
                 self.diag_final[st.name] = {"level": lvl, "message": st.message}
             worst = self.diag_worst.get(st.name, "OK")
@@ -437,6 +500,28 @@ class _Listener:
         self.samples += len(a)
         self.blocks += 1
         self.max_speed = max(self.max_speed, float(np.max(a[:, self._i_speed])))
+
+    def dynamics(self) -> dict:
+        """sim_node's latest ``sim_node: dynamics`` key-values (its counts, ``input_lag_ms``, ...)."""
+        for name, st in self.diag.items():
+            if name.endswith("sim_node: dynamics"):
+                return dict(st.get("values") or {})
+        return {}
+
+    def samples_so_far(self) -> int:
+        """Samples this process read (single valve) or sim_node published a lobe (camshaft: not read here)."""
+        if not self.camshaft:
+            return self.samples
+        try:
+            return int(self.dynamics().get("samples_published", 0))
+        except ValueError:
+            return 0
+
+    def _on_joint_states(self, msg) -> None:
+        if "camshaft" in msg.name and len(msg.velocity) == len(msg.name):
+            w = float(msg.velocity[list(msg.name).index("camshaft")])
+            if math.isfinite(w):
+                self.max_speed = max(self.max_speed, w)
 
     def spin(self, seconds: float) -> None:
         from .ros.common import spin_until
@@ -483,13 +568,27 @@ def warm_up_kernels(params_file: Path, printer: Callable[[str], None] = print) -
     the nodes load them from numba's on-disk cache instead of compiling at once (minutes on a busy
     2-core machine). A failure is reported, not raised: sim_node then compiles (or fails) itself."""
     try:
-        from .dynamics.warmup import kernels_cached, warm_up
+        from .dynamics.warmup import cache_dir, kernels_cached, warm_up
     except Exception as exc:  # noqa: BLE001 - e.g. numba missing: sim_node will say so
         printer(f"demo: dynamics kernels not warmed up ({exc})")
         return None
     sp = _sim_node_params(params_file)
     model = str(sp.get("model", "1dof"))
     cached = kernels_cached()
+    cam = _RUN_CONFIG.get("camshaft")
+    if cam is not None:   # the camshaft's coupled kernel and its lobes' kernels, as sim_node's warm-up
+        from .live_camshaft import CamshaftStepper
+
+        printer("demo: loading the camshaft's dynamics kernels (compiled on a first run) ...")
+        t0 = time.perf_counter()
+        try:
+            CamshaftStepper(cam.camshaft).warm_up()
+        except Exception as exc:  # noqa: BLE001
+            printer(f"demo: kernel warm-up failed ({exc}); sim_node will compile them itself")
+            return None
+        r = {"seconds": time.perf_counter() - t0, "cache_dir": cache_dir()}
+        printer(f"demo: camshaft kernels ready in {r['seconds']:.1f} s ({r['cache_dir']})")
+        return r
     printer("demo: loading the dynamics kernels ..." if cached else
             "demo: compiling the dynamics kernels (first run only) ...")
     try:
@@ -508,15 +607,20 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
              trace: str | None = None, extra: list[ProcessSpec] | None = None,
              printer: Callable[[str], None] = print, with_monitor: bool = True,
              config: str | None = None, overrides: list[str] | tuple[str, ...] = (),
-             composed: bool = False) -> dict:
+             composed: bool = False, camshaft: str | None = None, spacing_deg: float | None = None) -> dict:
     """Run the twin end to end and return the summary (also written to ``out_dir/summary.json``).
 
     ``composed``: sim_node and monitor_node in one process (``twin_node``: the monitor gets the blocks
     by a direct call), instead of one process each.
+    ``camshaft``: the whole camshaft of this camshaft file ('' = the shipped layout): sim_node with
+    ``camshaft_config``, monitor_node with ``camshaft_mode``, ``overrides`` on the camshaft document;
+    ``spacing_deg``: sim_node's sample spacing [cam °] (default: the params file's; with a camshaft
+    :data:`CAMSHAFT_SPACING_DEG`).
 
     Raises :class:`~valvetrain_twin.errors.TwinError` when a node fails to start or dies early.
     """
     from .config import check_number
+    from .sim_config import SPACING_RANGE_DEG
 
     check_number(duration, "--duration", lo=0.5, hi=86400.0, unit="s")
     check_number(time_scale, "--time-scale", lo=0.01, hi=100.0)
@@ -524,8 +628,18 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         from .config import check_choice
 
         check_choice(profile, "--profile", PROFILES)
-    _RUN_CONFIG.update(path=None, overrides=())
-    if config or overrides:  # a bad valvetrain is refused here, before any folder or process is made
+    _RUN_CONFIG.update(path=None, overrides=(), camshaft=None)
+    if spacing_deg is not None:
+        check_number(spacing_deg, "--spacing-deg", lo=SPACING_RANGE_DEG[0], hi=SPACING_RANGE_DEG[1], unit="cam deg")
+    if camshaft is not None:   # the camshaft (file, lobes, --set) is refused here, before any folder or process
+        if config:
+            raise InputError("--config with --camshaft: the camshaft file names its valvetrain config "
+                             "(base_config:)", "edit base_config in the camshaft file, or --set on its document "
+                             "(--set camshaft.lobes.c5_exhaust.position_mm=930)")
+        if spacing_deg is None:
+            spacing_deg = CAMSHAFT_SPACING_DEG
+        check_camshaft_config(camshaft, overrides, spacing_deg)
+    elif config or overrides:  # a bad valvetrain is refused here, before any folder or process is made
         check_run_config(config, overrides)
     if domain_id is not None:
         check_domain_id(domain_id)
@@ -561,21 +675,31 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     derived = valvetrain_derived()
     cparams = crank_params_for(profile, duration, derived, trace)
     cparams.update(time_scale=float(time_scale), wait_timeout_s=30.0)
+    cam_conf = _RUN_CONFIG.get("camshaft")
     ctx = DemoContext(duration=duration, profile=profile, time_scale=time_scale, out_dir=out,
                       domain_id=int(domain_id), env=env, params_file=params, crank_params=cparams,
-                      derived=derived)
+                      derived=derived, camshaft=str(cam_conf.path) if cam_conf is not None else None,
+                      samples_topic=CAMSHAFT_SAMPLES if cam_conf is not None else "valvetrain/samples")
 
     sim_params: dict[str, Any] = {}
     if _RUN_CONFIG["path"]:  # --config / --set reach sim_node as its config_file and set parameters
         sim_params["config_file"] = _RUN_CONFIG["path"]
         if _RUN_CONFIG["overrides"]:
             sim_params["set"] = list(_RUN_CONFIG["overrides"])
+    # the monitor reads sim_node's config file (named on valvetrain/derived) for the cam spectrum
+    mon_params: dict[str, Any] = ({"allowed_config_roots": [str(Path(_RUN_CONFIG["path"]).parent)]}
+                                  if _RUN_CONFIG["path"] else {})
+    if cam_conf is not None:   # the whole camshaft: --set on its document; the lobes' valvetrain config for the monitor
+        sim_params["camshaft_config"] = str(Path(cam_conf.path).resolve())
+        if _RUN_CONFIG["overrides"]:
+            sim_params["set"] = list(_RUN_CONFIG["overrides"])
+        mon_params = {"camshaft_mode": True, "allowed_config_roots": sorted(
+            {str(Path(cam_conf.path).resolve().parent), str(Path(cam_conf.base_config).parent)})}
+    if spacing_deg is not None:
+        sim_params["spacing_deg"] = float(spacing_deg)
     monitor = with_monitor and _module_available("valvetrain_twin.ros.monitor_node")
     composed = ctx.composed = bool(composed and monitor)
     extra_specs = [spec for f in EXTRA_PROCESSES for spec in (f(ctx) or [])]   # may add to ctx.twin_*
-    # the monitor reads sim_node's config file (named on valvetrain/derived) for the cam spectrum
-    mon_params = ({"allowed_config_roots": [str(Path(_RUN_CONFIG["path"]).parent)]} if _RUN_CONFIG["path"]
-                  else {})
     if composed:     # both nodes in one process; -p values reach both (each takes the ones it declares)
         twin = node_spec("twin_node", "twin_node", params, {**sim_params, **mon_params, **ctx.twin_params})
         twin.argv[3:3] = ctx.twin_args          # after `-m valvetrain_twin.ros.twin_node`, before --ros-args
@@ -584,7 +708,7 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         specs = [node_spec("sim_node", "sim_node", params, sim_params)]
     if monitor and not composed:
         specs.append(node_spec("monitor_node", "monitor_node", params, mon_params))
-    elif with_monitor:
+    elif with_monitor and not monitor:   # (composed: the monitor runs inside twin_node)
         printer("demo: monitor_node is not available in this build; running crank -> sim only")
     specs.extend(extra_specs)
     specs.extend(extra or [])
@@ -607,11 +731,13 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     codes: dict[str, int] = {}
     t_start = time.monotonic()
     interrupted = False
+    caught_up: dict = {}
     try:
-        listener = _Listener(out)
+        listener = _Listener(out, camshaft=cam_conf is not None)
         printer(f"demo: domain {domain_id}, profile {profile} ({cparams.get('profile')}), "
                 f"{duration:g} s at time scale {time_scale:g}, output {out}"
-                + ("; sim_node and monitor_node in one process (twin_node)" if composed else ""))
+                + ("; sim_node and monitor_node in one process (twin_node)" if composed else "")
+                + (f"; the whole camshaft: {cam_conf.camshaft.n_lobes} lobes of {cam_conf.path} at {sim_params['spacing_deg']:g} cam deg" if cam_conf is not None else ""))
         for s in specs:
             children.append(_Child(s, env, out))
 
@@ -625,8 +751,11 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         # samples: this listener + monitor; crank_angle: sim; + what extra processes wait for
         # the crank's topic: one reading a message (crank_angle) or several (crank_readings)
         crank_topic = "crank_readings" if int(cparams.get("readings_per_message", 1) or 1) > 1 else "crank_angle"
+        # (the camshaft stream is not read by this process: a third reader of ~2 MB/s a lobe on 2 cores)
+        samples_topic = ctx.samples_topic
         expected: dict[str, list[str]] = {
-            "valvetrain/samples": ["twin_demo"] + (["monitor_node"] if monitor and not composed else []),
+            samples_topic: ([] if cam_conf is not None else ["twin_demo"])
+            + (["monitor_node"] if monitor and not composed else []),
             crank_topic: ["sim_node"]}     # the monitor reads the speed from the samples (crank_status off)
         for s in specs:
             for topic in s.waits_for:
@@ -642,9 +771,9 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
             # its first 258 blocks so); absent in sim_node's diagnostics = not known, not waited for
             dyn = listener.diag.get("sim_node: dynamics", {}).get("values", {})
             matched = dyn.get("samples_subscribers")
-            if matched is not None and matched.isdigit() and int(matched) < need["valvetrain/samples"]:
+            if matched is not None and matched.isdigit() and int(matched) < need[samples_topic]:
                 absent.setdefault("sim_node", []).append(
-                    f"valvetrain/samples matched ({matched} of {need['valvetrain/samples']} readers)")
+                    f"{samples_topic} matched ({matched} of {need[samples_topic]} readers)")
             elif matched is None and "sim_node: dynamics" not in listener.diag:
                 absent.setdefault("sim_node", []).append("its first diagnostics")
             for topic, names in expected.items():
@@ -706,8 +835,11 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
             check_children("running")
             if time.monotonic() >= next_report:
                 next_report += 10.0
-                printer(f"demo: {listener.samples} samples, {len(listener.events)} events so far, "
-                        f"cam speed up to {listener.max_speed * CRANK_PER_CAM / RPM:.0f} engine rpm")
+                lag = listener.dynamics().get("input_lag_ms")
+                printer(f"demo: {listener.samples_so_far()} samples{' a lobe' if listener.camshaft else ''}, "
+                        f"{len(listener.events)} events so far, "
+                        f"cam speed up to {listener.max_speed * CRANK_PER_CAM / RPM:.0f} engine rpm"
+                        + (f"; sim_node {lag} ms behind the crank" if listener.camshaft and lag else ""))
         interrupted = stop.requested
         if not crank.alive() and crank.proc.returncode != 0 and not interrupted:
             raise TwinError(f"demo: crank_publisher exited with code {crank.proc.returncode}; its log "
@@ -715,6 +847,8 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         if crank.alive() and not interrupted:
             printer("demo: crank_publisher overran its duration; stopping it")
         listener.spin(1.5)  # last blocks, events and diagnostics
+        if not interrupted:
+            caught_up = _wait_catch_up(listener, printer, stop, lambda: check_children("catching up"))
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -737,6 +871,7 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
         if not heard_last:
             hear_last()
         summary = _summary(ctx, listener, codes, time.monotonic() - t_start, interrupted)
+        summary["catch_up"] = caught_up
         if listener is not None:
             listener.close()
         try:
@@ -767,6 +902,51 @@ def run_demo(duration: float = 40.0, profile: str = "overspeed", out_dir: str | 
     return summary
 
 
+#: after the crank stopped: sim_node reporting more than this behind its input is waited for [ms] ...
+CATCH_UP_LAG_MS = 250.0
+#: ... for at most this long [s wall] (it takes the readings still queued for it, then reports no input)
+CATCH_UP_MAX_S = 60.0
+
+
+def _lag_ms(dyn: dict) -> float:
+    try:
+        return float(dyn.get("input_lag_ms"))
+    except (TypeError, ValueError):   # "n/a": no reading taken in its last diagnostics period
+        return math.nan
+
+
+def _wait_catch_up(listener: _Listener, printer, stop, check) -> dict:
+    """After the crank stopped: a sim_node still behind its input (its ``input_lag_ms`` above
+    :data:`CATCH_UP_LAG_MS`) is given up to :data:`CATCH_UP_MAX_S` to take the readings queued for it,
+    until it reports a period without input (``n/a``) or its sample count stops growing over 3 of its
+    diagnostics, so that the run is simulated to its end before the nodes are stopped. Returns
+    ``{"lag_ms": at the crank's end, "waited_s": ..., "caught_up": bool}`` ({} when nothing was behind)."""
+    dyn = listener.dynamics()
+    lag = _lag_ms(dyn)
+    if not (lag > CATCH_UP_LAG_MS):
+        return {}
+    printer(f"demo: sim_node is {lag / 1e3:.1f} s behind the crank; waiting for it to take the rest of its input ...")
+    key = next((k for k in listener.diag if k.endswith("sim_node: dynamics")), "sim_node: dynamics")
+    t0 = time.monotonic()
+    seen, last, still, done = listener.diag_seen.get(key, 0), listener.samples_so_far(), 0, False
+    while time.monotonic() - t0 < CATCH_UP_MAX_S and not stop.requested:
+        listener.spin(0.5)
+        check()
+        if listener.diag_seen.get(key, 0) == seen:
+            continue
+        seen = listener.diag_seen.get(key, 0)
+        n = listener.samples_so_far()
+        still = still + 1 if n == last else 0
+        last = n
+        if not math.isfinite(_lag_ms(listener.dynamics())) or still >= 3:
+            done = True
+            break
+    listener.spin(0.5)
+    waited = time.monotonic() - t0
+    printer(f"demo: sim_node {'caught up' if done else 'still behind'} after {waited:.1f} s")
+    return {"lag_ms": lag, "waited_s": round(waited, 1), "caught_up": done}
+
+
 def _summary(ctx: DemoContext, listener: _Listener | None, codes: dict, wall: float, interrupted: bool) -> dict:
     kinds: dict[str, int] = {}
     for ev in (listener.events if listener else []):
@@ -778,6 +958,7 @@ def _summary(ctx: DemoContext, listener: _Listener | None, codes: dict, wall: fl
         "wall_s": round(wall, 2), "interrupted": interrupted, "exit_codes": codes,
         "derived": (listener.derived if listener and listener.derived else ctx.derived),
         "samples": listener.samples if listener else 0, "blocks": listener.blocks if listener else 0,
+        **(_published_stream(listener) if ctx.camshaft else {}),
         "blocks_out_of_order": listener.backwards if listener else 0,
         "max_engine_rpm": (listener.max_speed * CRANK_PER_CAM / RPM) if listener else 0.0,
         "event_counts": kinds, "events": listener.events if listener else [],
@@ -788,11 +969,46 @@ def _summary(ctx: DemoContext, listener: _Listener | None, codes: dict, wall: fl
         # what the publishers say they published (their own diagnostics, heard live) against what this
         # process heard; the recorder's bag is compared with the same counts (demo_hooks.py)
         "published": _published(listener),
-        "heard_live": {"samples": listener.samples if listener else 0, "blocks": listener.blocks if listener else 0,
+        "heard_live": {"samples": listener.samples if listener and not ctx.camshaft else None,
+                       "blocks": listener.blocks if listener and not ctx.camshaft else None,
                        "events": sum(1 for e in (listener.events if listener else []) if e.get("kind") != "restart"),
                        "restarts": sum(1 for e in (listener.events if listener else []) if e.get("kind") == "restart")},
         "crank_output": _crank_output(listener),
+        **({"camshaft": _camshaft_summary(ctx, listener)} if ctx.camshaft else {}),
     }
+
+
+def _camshaft_summary(ctx: DemoContext, listener: _Listener | None) -> dict:
+    """``demo --camshaft``: the lobes (sim_node's ``valvetrain/derived``), the monitor's events heard per
+    lobe by kind, sim_node's input lag (its own measure: how far behind the crank it ran) and whether the
+    camshaft stream was read by this process (no: the samples counts are sim_node's)."""
+    d = (listener.derived if listener and listener.derived.get("mode") == "camshaft" else ctx.derived) or {}
+    names = list(d.get("lobe_names") or [lb.get("lobe") for lb in d.get("lobes") or []])
+    per: dict[str, dict[str, int]] = {n: {} for n in names}
+    for ev in (listener.events if listener else []):
+        if ev.get("lobe") is not None and ev.get("kind") != "restart":
+            k = per.setdefault(str(ev["lobe"]), {})
+            k[str(ev.get("kind"))] = k.get(str(ev.get("kind")), 0) + 1
+    dyn = listener.dynamics() if listener else {}
+
+    def ms(key):
+        try:
+            return float(dyn[key])
+        except (KeyError, ValueError):
+            return None
+
+    return {"config": ctx.camshaft, "lobes": names, "spacing_deg": d.get("spacing_deg"),
+            "coupling_samples": d.get("coupling_samples"), "shaft_eigenfrequencies_hz": d.get("shaft_eigenfrequencies_hz"),
+            "live_events_by_lobe": per, "input_lag_last_ms": ms("input_lag_ms"),
+            "input_lag_worst_ms": ms("input_lag_worst_ms"), "stream_read_by_demo": False}
+
+
+def _published_stream(listener) -> dict:
+    """Camshaft mode: this process does not read the stream; its samples (a lobe) and blocks are sim_node's
+    own counts (``heard_live`` has none)."""
+    pub = _published(listener)
+    return {"samples": int(pub.get("samples") or 0), "blocks": int(pub.get("blocks") or 0),
+            "samples_counted_by": "sim_node"}
 
 
 def _published(listener) -> dict:
@@ -821,11 +1037,69 @@ def _publication_lines(s: dict) -> list[str]:
                          f"(the latest {float(co.get('late_max_ms', 0)):.0f} ms), {int(co.get('skipped_late', 0)):,} skipped")
         except (KeyError, ValueError, TypeError):
             pass
-    short = [f"{what} {heard.get(k, 0):,} of {int(pub[k]):,}" for k, what in
-             (("blocks", "sample blocks"), ("events", "monitor events")) if pub.get(k) is not None and heard.get(k, 0) < pub[k]]
+    short = [f"{what} {heard[k]:,} of {int(pub[k]):,}" for k, what in
+             (("blocks", "sample blocks"), ("events", "monitor events"))
+             if pub.get(k) is not None and heard.get(k) is not None and heard[k] < pub[k]]
     if short:
         lines.append("this process heard live only " + ", ".join(short) + " published")
     return lines
+
+
+def _camshaft_head(s: dict) -> list[str]:
+    """``demo --camshaft``: the camshaft run and how far sim_node ran behind the crank (its own measure)."""
+    c = s.get("camshaft") or {}
+    eig = c.get("shaft_eigenfrequencies_hz") or []
+    head = (f"camshaft: {len(c.get('lobes') or [])} lobes of {c.get('config')}"
+            + (f", spacing {c['spacing_deg']:g} cam°" if c.get("spacing_deg") else "")
+            + (f", coupling every {c['coupling_samples']} sample(s)" if c.get("coupling_samples") else "")
+            + (f", shaft torsion modes {', '.join(f'{f:.0f}' for f in eig[:3])} Hz" if eig else ""))
+    lag = c.get("input_lag_worst_ms")
+    L = [head]
+    if lag is not None:
+        L.append(f"sim_node: at most {lag:.0f} ms behind the crank input (input_lag_worst_ms"
+                 + (f"; {c['input_lag_last_ms']:.0f} ms at the end" if c.get("input_lag_last_ms") is not None else "")
+                 + ")" + ("" if lag <= 500.0 else ": the machine was too busy for this camshaft and spacing; "
+                          "try a coarser --spacing-deg or fewer lobes"))
+    return L
+
+
+def _camshaft_lobe_lines(s: dict) -> list[str]:
+    """Per lobe, named with its cylinder and valvetrain: the monitor's verdict (worst and final), what it
+    found live (the events this process heard) and what ``analyze`` of the bag found offline."""
+    from .analysis.camshaft_analysis import lobe_identity, lobe_label
+    from .analysis.findings import brief_line
+
+    c = s.get("camshaft") or {}
+    infos = {lb.get("lobe"): lb for lb in ((s.get("derived") or {}).get("lobes") or []) if isinstance(lb, dict)}
+    off = (s.get("extras") or {}).get("lobes") or {}
+    finals, worsts = s.get("diagnostics_final") or {}, s.get("diagnostics_worst_status") or {}
+    L = ["per lobe: the monitor live | analyze of the bag offline (full per lobe text: analysis/summary.txt)"]
+    for name in c.get("lobes") or []:
+        ev = [e for e in s.get("events") or [] if e.get("lobe") == name and e.get("kind") != "restart"]
+        key = next((k for k in finals if k.endswith(f": {name}")), None)
+        fin, wst = finals.get(key) if key else None, worsts.get(key) if key else None
+        verdict = ""
+        if fin or wst:    # the levels; the worst with its message (the lobe's name cut off its front)
+            wmsg = str((wst or {}).get("message", "")).removeprefix(f"{name}: ")
+            verdict = (f": worst {(wst or {}).get('level', 'n/a')}"
+                       + (f" ({wmsg[:60]}{'...' if len(wmsg) > 60 else ''})" if wmsg and (wst or {}).get("level") != "OK" else "")
+                       + f", final {(fin or {}).get('level', 'n/a')}")
+        o = off.get(name)
+        if o is not None:
+            ok = o.get("offline_events") or {}
+            off_txt = (", ".join(f"{k} {n}" for k, n in sorted(ok.items())) or "none") + (
+                f"; {o['matched']} of the {o['live']} live event(s) found again" if o.get("live") else "")
+            if o.get("separation_speed_rpm"):
+                off_txt += f"; separation (float) speed ~{o['separation_speed_rpm']:.0f} rpm"
+        else:
+            off_txt = "not analysed"
+        L.append(f"  {lobe_label(lobe_identity(name, infos.get(name)))}{verdict}")
+        if not ev and (o is None or not o.get("offline_events")):
+            L[-1] += f"; no event live{', none offline' if o is not None else ''}"
+            continue
+        L.append(f"      live:    {brief_line(ev)}")
+        L.append(f"      offline: {off_txt}")
+    return L
 
 
 def format_summary(s: dict) -> str:
@@ -836,25 +1110,34 @@ def format_summary(s: dict) -> str:
     d = s.get("derived") or {}
     mp = s.get("monitor_params") or {}
     cp = s.get("crank_params") or {}
-    lines = ["", "== valvetrain twin demo =="]
-    lines += valvetrain_line(d)
+    cam = s.get("camshaft")
+    lines = ["", "== valvetrain twin demo: the whole camshaft ==" if cam else "== valvetrain twin demo =="]
+    lines += _camshaft_head(s) if cam else valvetrain_line(d)
     prof = s["profile"]
     if cp.get("profile") == "sweep":
         prof += f" (sweep {cp['low_rpm']:.0f} → {cp['high_rpm']:.0f} → {cp['low_rpm']:.0f} rpm)"
     elif cp.get("profile") == "constant":
         prof += f" ({cp['rpm']:.0f} rpm)"
     lines.append(f"run: profile {prof}, {s['duration_s']:g} s in {s['wall_s']:.1f} s wall; {s['samples']:,} samples "
-                 f"in {s['blocks']:,} blocks, top {s['max_engine_rpm']:.0f} rpm"
+                 + ("a lobe " if cam else "")
+                 + f"in {s['blocks']:,} blocks" + (" (sim_node's counts)" if cam else "")
+                 + f", top {s['max_engine_rpm']:.0f} rpm"
                  + (f"; {s['blocks_out_of_order']} cam-angle discontinuities (sim_node resynchronised)"
                     if s["blocks_out_of_order"] else ""))
     lines += _publication_lines(s)
     ev = s.get("events") or []
     verdicts = {k: n for k, n in sorted(s["event_counts"].items()) if k != "restart"}
     n_ver = sum(verdicts.values())
-    lines.append(f"monitor: {n_ver} event(s)" + (": " + ", ".join(f"{k} {n}" for k, n in verdicts.items())
-                                                 if n_ver else ""))
-    lines += ["  " + x for x in findings_lines(ev, d, mp.get("params"), s.get("max_engine_rpm", math.nan))]
-    mon = [n for n in (s.get("diagnostics") or {}) if "valvetrain monitor" in n]
+    lobes_with = sum(1 for k in ((cam or {}).get("live_events_by_lobe") or {}).values() if k)
+    lines.append(f"monitor: {n_ver} event(s)" + (f" in {lobes_with} of {len(cam.get('lobes') or [])} lobes" if cam else "")
+                 + (": " + ", ".join(f"{k} {n}" for k, n in verdicts.items()) if n_ver else ""))
+    if cam:
+        lines += _camshaft_lobe_lines(s)
+    else:
+        lines += ["  " + x for x in findings_lines(ev, d, mp.get("params"), s.get("max_engine_rpm", math.nan))]
+    lobe_status = {f": {n}" for n in ((cam or {}).get("lobes") or [])}
+    mon = [n for n in (s.get("diagnostics") or {}) if "valvetrain monitor" in n
+           or (cam and n.endswith(": camshaft") and "sim_node" not in n)]
     for name in mon:
         final = (s.get("diagnostics_final") or {}).get(name)
         worst = (s.get("diagnostics_worst_status") or {}).get(name)
@@ -862,7 +1145,7 @@ def format_summary(s: dict) -> str:
         if (s["diagnostics"][name] or {}).get("level") == "STALE":
             lines.append("         (then STALE: no samples after the crank stopped, as expected)")
     for name, st in sorted((s.get("diagnostics") or {}).items()):
-        if name in mon:
+        if name in mon or any(name.endswith(x) for x in lobe_status):   # a lobe's verdict: in its lines above
             continue
         # other statuses (sim_node's) only when they were WARN/ERROR during the run (STALE at the end is expected)
         worst = (s.get("diagnostics_worst") or {}).get(name, "")
@@ -878,8 +1161,11 @@ def format_summary(s: dict) -> str:
         sep = x.get("separation_speed_rpm")
         found, _, live = str(x["live_events_found_offline"]).partition("/")
         pub_ev = (s.get("published") or {}).get("events")
+        if pub_ev is not None and live.isdigit() and pub_ev < int(live):
+            pub_ev = None       # the monitor's last count heard came before its last events
         in_bag = x.get("live_events_in_bag")
-        lines.append(f"offline: analyze of the bag ({x.get('monitor_config', '?')} monitor settings) found {found} of the "
+        lines.append(f"offline: analyze of the bag ({x.get('monitor_config', '?')} monitor settings"
+                     + (", per lobe" if cam else "") + f") found {found} of the "
                      f"{pub_ev if pub_ev is not None else live} events the monitor published live (heard live {live}"
                      + (f", in the bag {in_bag}" if in_bag is not None else "") + ")"
                      + (f"; separation (float) speed ~{sep:.0f} rpm" if sep else ""))

@@ -54,7 +54,7 @@ def _recorder_process(ctx):
     for k, v in params.items():
         argv += ["-p", f"{k}:={v}"]
     return [ProcessSpec("recorder", argv, required=True,
-                        waits_for=("valvetrain/samples", *CRANK_TOPICS))]
+                        waits_for=(getattr(ctx, "samples_topic", "valvetrain/samples"), *CRANK_TOPICS))]
 
 
 def _post_run(ctx, summary: dict) -> dict | None:
@@ -67,17 +67,18 @@ def _post_run(ctx, summary: dict) -> dict | None:
         return out
     if not _installed.get("analyze"):
         return out
-    from .analysis.bag_analysis import analyze_bag, compare_events, completeness
+    from .analysis.bag_analysis import compare_events
+    from .analysis.camshaft_analysis import compare_lobe_events
+    from .analysis.recording import analyze_bag
     from .analysis.report import write_report
     from .record.rerun_log import rrd_verify
 
-    a = analyze_bag(bag)
     # the bag against what the publishers said they published, as this process heard it live (their
     # last diagnostics before the recorder stopped may be older), and the live events this process
-    # heard against those analyze finds offline: nothing lost without a word
-    comp = completeness(a.bag, a.cycles.spacing if a.cycles is not None else None,
-                        published=summary.get("published") or {})
-    a.summary["completeness"] = comp
+    # heard against those analyze finds offline: nothing lost without a word. A camshaft bag
+    # (camshaft/samples) is analysed per lobe, its stream checked once on the drive's angle.
+    a = analyze_bag(bag, published=summary.get("published") or {})
+    comp = a.summary["completeness"]
     files = write_report(a, Path(ctx.out_dir) / "analysis", config=load_config(None)[0])
     rrd = files.get("analysis.rrd")
     if rrd is not None:
@@ -88,7 +89,11 @@ def _post_run(ctx, summary: dict) -> dict | None:
         out["rrd_verify"] = "ok" if ok else text.splitlines()[-1:]
     c = a.summary.get("live_vs_offline", {})
     heard = summary.get("events") or []
-    if a.cycles is not None:
+    if a.summary.get("mode") == "camshaft":
+        per = compare_lobe_events(heard, a)
+        c = {"matched": sum(x["matched"] for x in per.values()), "live": sum(x["live"] for x in per.values())}
+        out["lobes"] = _lobe_findings(a, per)
+    elif a.cycles is not None:
         c = compare_events(heard, a.summary.get("events") or [], tol_rad=a.cycles.spacing * 1.000001)
     out["bag_samples"] = a.summary.get("samples")
     out["bag_recovered"] = a.summary.get("recovered")
@@ -103,4 +108,26 @@ def _post_run(ctx, summary: dict) -> dict | None:
     if sep.get("separation_speed_rpm"):
         out["separation_speed_rpm"] = round(sep["separation_speed_rpm"], 1)
     out["analysis"] = str(Path(ctx.out_dir) / "analysis")
+    return out
+
+
+def _lobe_findings(a, per: dict) -> dict:
+    """Per lobe of a camshaft analysis: its identity, the offline monitor's events by kind, the live events
+    (as the demo heard them) found again offline, its separation speed and offline verdict."""
+    from .analysis.camshaft_analysis import lobe_label
+
+    out = {}
+    for name, e in (a.summary.get("lobe_summaries") or {}).items():
+        c = per.get(name) or {}
+        sep = e.get("separation") or {}
+        kinds: dict[str, int] = {}
+        for ev in e.get("events") or []:
+            kinds[str(ev.get("kind"))] = kinds.get(str(ev.get("kind")), 0) + 1
+        out[name] = {"label": lobe_label(e), "cylinder": e.get("cylinder"), "valvetrain": e.get("valvetrain"),
+                     "offline_events": kinds, "live": c.get("live", 0), "matched": c.get("matched", 0),
+                     "offline_only": c.get("offline_only", 0),
+                     "status": (e.get("status") or {}).get("level"),
+                     "separation_speed_rpm": (round(sep["separation_speed_rpm"], 1)
+                                              if sep.get("crossed") and sep.get("separation_speed_rpm") else None),
+                     "max_twist_deg": e.get("max_twist_deg")}
     return out

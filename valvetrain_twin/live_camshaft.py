@@ -65,6 +65,16 @@ class CamshaftStepper:
         self._t_prev = 0.0
         self._om_prev = None
 
+    def warm_up(self, cam_speed: float = 100.0) -> None:
+        """Run a few steps at ``cam_speed`` [rad/s] from rest: numba compiles the coupled kernel and the
+        lobes' kernels (or loads them from its on-disk cache) and the lobes build their tables, so that the
+        first real call is not late (sim_node at start; ``demo --camshaft`` before the nodes start). The
+        next reset starts afresh."""
+        w = float(cam_speed)
+        self.reset(cam_angle=0.0, cam_speed=w, time=0.0)
+        for k in range(1, 4):
+            self.advance(cam_angle=k * 0.02, cam_speed=w, time=k * 0.02 / w)
+
     # ------------------------------------------------------------------ Stepper interface
     def reconfigure(self, valvetrain=None, model=None, spacing_deg=None) -> None:
         if valvetrain is not None or model is not None or spacing_deg is not None:

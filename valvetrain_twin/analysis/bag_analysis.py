@@ -557,7 +557,8 @@ def publisher_counts(statuses: dict) -> dict:
         elif name.endswith("sim_node: dynamics"):
             out["blocks"], out["samples"] = _num(values, "blocks_published"), _num(values, "samples_published")
             out["restarts"] = _num(values, "restarts")
-        elif "valvetrain monitor" in name:
+        elif "valvetrain monitor" in name or (name.endswith(": camshaft") and "lobes not OK" in values):
+            # the single valve's status, or monitor_node's camshaft status (camshaft_mode: every lobe's events)
             out["events"] = _num(values, "events published")
     return {k: (int(v) if v is not None and k not in ("crank_period_s", "crank_rate_hz", "crank_achieved_hz") else v)
             for k, v in out.items()}

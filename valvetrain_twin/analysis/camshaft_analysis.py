@@ -88,8 +88,47 @@ def _drive_torque_summary(cs, lobe_samples: np.ndarray, th_drive: np.ndarray) ->
     return out
 
 
-def analyze_camshaft(bag: BagData, monitor_config=None, model_config: str | None = None) -> Analysis:
-    """Per lobe analysis of ``bag.camshaft`` (module docstring). ``Analysis.summary`` has ``mode``
+def drive_samples(bag: BagData) -> np.ndarray:
+    """Lobe 0's 14 contract channels of ``bag.camshaft`` on the drive's angle (its cam angle + its phase,
+    from ``valvetrain/derived``): the one stream whose completeness is checked (sim_node's restart events
+    carry the drive angle). A copy (n × 14)."""
+    cs = bag.camshaft
+    off0 = math.radians(float(_lobe_infos(bag.derived, cs.lobes)[cs.lobes[0]].get("offset_cam_deg") or 0.0))
+    drive = np.ascontiguousarray(cs.samples[0, :, :N_CHANNELS])
+    drive[:, CAM_CI["cam_angle"]] += off0
+    return drive
+
+
+def camshaft_completeness(bag: BagData, spacing_rad: float | None = None, published: dict | None = None,
+                          drive: np.ndarray | None = None) -> dict:
+    """:func:`~.bag_analysis.completeness` of a camshaft bag: the stream once, on the drive's angle
+    (:func:`drive_samples`); ``published``: the publishers' counts where known better than the bag's
+    diagnostics (e.g. what the demo heard live)."""
+    d = drive_samples(bag) if drive is None else drive
+    return completeness(dataclasses.replace(bag, samples=d, blocks=list(bag.camshaft.blocks), camshaft=None),
+                        spacing_rad, published=published)
+
+
+def compare_lobe_events(live: list[dict], a: Analysis, tol_rad: float | None = None) -> dict[str, dict]:
+    """Per lobe of a camshaft analysis ``a``: the ``live`` events (tagged ``lobe``, e.g. what the demo heard
+    on ``valvetrain/events``) against those the offline monitor found on that lobe's slice
+    (:func:`~.bag_analysis.compare_events`; ``tol_rad`` default: one sample spacing). Events of no lobe
+    (sim_node's restarts) are left out. Returns {lobe: the comparison}."""
+    from .bag_analysis import compare_events
+
+    out: dict[str, dict] = {}
+    for name, sub in (getattr(a, "lobes", None) or {}).items():
+        tol = tol_rad if tol_rad is not None else (sub.cycles.spacing * 1.000001 if sub.cycles is not None
+                                                    else math.radians(0.5))
+        mine = [e for e in live if isinstance(e, dict) and e.get("lobe") == name]
+        out[name] = compare_events(mine, sub.summary.get("events") or [], tol_rad=tol)
+    return out
+
+
+def analyze_camshaft(bag: BagData, monitor_config=None, model_config: str | None = None,
+                     published: dict | None = None) -> Analysis:
+    """Per lobe analysis of ``bag.camshaft`` (module docstring); ``published``: the publishers' counts for
+    the completeness check (:func:`camshaft_completeness`). ``Analysis.summary`` has ``mode``
     'camshaft', the whole-bag keys of the single valve (speed, cycles, completeness, the events of every
     lobe tagged with ``lobe``/``cylinder``/``valvetrain``), ``lobe_summaries`` (per lobe: identity, the
     single-valve summary of its slice) and ``drive_torque`` / ``twist``; ``Analysis.lobes`` the per lobe
@@ -138,12 +177,10 @@ def analyze_camshaft(bag: BagData, monitor_config=None, model_config: str | None
             events.append({**e, "lobe": name, "cylinder": ident["cylinder"], "valvetrain": ident["valvetrain"],
                            "summary": f"{name}: {e.get('summary', '')}"})
     # the whole stream: lobe 0 on the drive's angle (restart events carry the drive angle)
-    off0 = math.radians(float(infos[names[0]].get("offset_cam_deg") or 0.0))
-    drive = np.ascontiguousarray(cs.samples[0, :, :N_CHANNELS])
-    drive[:, CAM_CI["cam_angle"]] += off0
+    drive = drive_samples(bag)
     first = lobes[names[0]]
     spacing = first.cycles.spacing if first.cycles is not None else None
-    comp = completeness(dataclasses.replace(bag, samples=drive, blocks=list(cs.blocks), camshaft=None), spacing)
+    comp = camshaft_completeness(bag, spacing, published, drive=drive)
     th_d = drive[:, CAM_CI["cam_angle"]]
     t = drive[:, CAM_CI["time"]]
     with np.errstate(invalid="ignore"):

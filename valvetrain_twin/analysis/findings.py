@@ -221,3 +221,28 @@ def findings_lines(events: Iterable[Mapping], derived: Mapping | None = None, pa
         L.append(f"{k:<10} {len(g[k])} event(s)")
     L += ratio_lines(derived, top_rpm, params)
     return L
+
+
+def brief_line(events: Iterable[Mapping]) -> str:
+    """One line of ``events`` by kind, the worst of each (a camshaft lobe in the demo's report): "float 7
+    from 2470 rpm (max separation 0.600 mm); bounce 3 (max seating velocity 0.70 m/s); resonance 2 at
+    k=14"; "none" without verdicts (sim_node's restarts are left out)."""
+    g = _by_kind(e for e in events if e.get("kind") != "restart")
+    parts = []
+    for kind, ev in sorted(g.items(), key=lambda kv: ({"float": 0, "bounce": 1, "resonance": 2}.get(kv[0], 3), kv[0])):
+        sp = [_f(e.get("speed_rpm")) for e in ev if _ok(e.get("speed_rpm"))]
+        txt = f"{kind} {len(ev)}" + (f" from {min(sp):.0f} rpm" if sp and kind != "resonance" else "")
+        if kind == "float":
+            seps = [_f(e.get("max_separation_m")) for e in ev if _ok(e.get("max_separation_m"))]
+            if seps:
+                txt += f" (max separation {max(max(seps), 0.0) * 1e3:.3f} mm)"
+        elif kind == "bounce":
+            vs = [_f(e.get("seating_velocity_m_s")) for e in ev if _ok(e.get("seating_velocity_m_s"))]
+            if vs:
+                txt += f" (max seating velocity {max(vs):.2f} m/s)"
+        elif kind == "resonance":
+            ks = sorted({int(_f(e.get("order"))) for e in ev if _ok(e.get("order"))})
+            if ks:
+                txt += " at k=" + ", ".join(str(k) for k in ks[:6]) + (" ..." if len(ks) > 6 else "")
+        parts.append(txt)
+    return "; ".join(parts) if parts else "none"

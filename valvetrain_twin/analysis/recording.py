@@ -11,22 +11,27 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .bag_analysis import Analysis, analyze_data, load_bag
+from .bag_analysis import Analysis, analyze_data, completeness, load_bag
 from .bag_analysis import summary_text as _valve_text
 from .camshaft_analysis import analyze_camshaft, camshaft_summary_text
 
 
 def analyze_bag(path: str | Path, monitor_config=None, model_config: str | None = None,
-                model_overrides=None, model: str | None = None) -> Analysis:
+                model_overrides=None, model: str | None = None, published: dict | None = None) -> Analysis:
     """Analyse a bag (see the module docstring; the arguments are
-    :func:`valvetrain_twin.analysis.bag_analysis.analyze_bag`'s)."""
+    :func:`valvetrain_twin.analysis.bag_analysis.analyze_bag`'s; ``published``: the publishers' counts
+    for the completeness check where known better than the bag's diagnostics, e.g. what the demo heard)."""
     bag = load_bag(path)
     if bag.camshaft is not None:
         if bag.samples.shape[0] == 0:
-            return analyze_camshaft(bag, monitor_config, model_config=model_config)
+            return analyze_camshaft(bag, monitor_config, model_config=model_config, published=published)
         bag.warnings.append("the bag holds both valvetrain/samples and camshaft/samples: only the single valve "
                             "(valvetrain/samples) is analysed")
-    return analyze_data(bag, monitor_config, model_config, model_overrides, model)
+    a = analyze_data(bag, monitor_config, model_config, model_overrides, model)
+    if published:
+        a.summary["completeness"] = completeness(bag, a.cycles.spacing if a.cycles is not None else None,
+                                                 published=published)
+    return a
 
 
 def summary_text(a: Analysis) -> str:

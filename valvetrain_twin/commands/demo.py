@@ -15,8 +15,8 @@ def register(sub) -> argparse.ArgumentParser:
                        description="Start crank_publisher, sim_node and monitor_node as separate processes on an "
                                    "isolated localhost DDS domain, run a speed profile, stop them cleanly and "
                                    "print the monitor's findings. Ends by itself.")
-    p.add_argument("--duration", type=float, default=40.0, metavar="S",
-                   help="profile length in seconds of profile time (default 40)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="profile length in seconds of profile time (default 40; with --camshaft 20)")
     p.add_argument("--profile", default="overspeed", choices=PROFILES,
                    help="speed profile (default overspeed: idle -> past overspeed -> idle)")
     p.add_argument("--trace", metavar="CSV", default=None,
@@ -32,6 +32,13 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("--composed", action="store_true",
                    help="run sim_node and monitor_node in one process (twin_node; the monitor takes the blocks by a "
                         "direct call): less CPU on a slow machine, the same topics for the recorder and outside tools")
+    p.add_argument("--camshaft", nargs="?", const="", default=None, metavar="CAMSHAFT.yaml",
+                   help="the whole camshaft: every lobe of this camshaft file (default the shipped 12-lobe "
+                        "config/camshaft/dmu_qsk19.yaml) on one torsional shaft in sim_node, a monitor per lobe, "
+                        "the bag analysed per lobe; --set applies to the camshaft document")
+    p.add_argument("--spacing-deg", dest="spacing_deg", type=float, default=None, metavar="DEG",
+                   help="sim_node's sample spacing [cam deg] (default the params file's 0.5; with --camshaft 1.0: "
+                        "docs/camshaft.md \"The demo\" for what keeps up)")
     # recorder + Rerun (valvetrain_twin.demo_hooks)
     p.add_argument("--no-record", dest="record", action="store_false",
                    help="do not record the run to <run folder>/bag (nor analyse it)")
@@ -45,11 +52,14 @@ def register(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from ..demo import run_demo
+    from ..demo import CAMSHAFT_DURATION_S, run_demo
     from ..demo_hooks import install
 
     install(record=getattr(args, "record", True), rerun=getattr(args, "rerun", "off"))
-    run_demo(duration=args.duration, profile=args.profile, out_dir=args.out, time_scale=args.time_scale,
+    camshaft = getattr(args, "camshaft", None)
+    duration = args.duration if args.duration is not None else (CAMSHAFT_DURATION_S if camshaft is not None else 40.0)
+    run_demo(duration=duration, profile=args.profile, out_dir=args.out, time_scale=args.time_scale,
              domain_id=args.domain_id, params_file=args.params_file, trace=args.trace,
-             config=args.config, overrides=args.overrides, composed=args.composed)
+             config=args.config, overrides=args.overrides, composed=args.composed,
+             camshaft=camshaft, spacing_deg=getattr(args, "spacing_deg", None))
     return 0

@@ -126,8 +126,9 @@ class MonitorNode(Node):
                                              "taken [samples]; larger ones are refused and counted",
                                              lo=1, hi=MAX_BLOCK_SAMPLES, read_only=True))
         if self.camshaft:   # (the camshaft stream is taken as a message: not bounded by max_block_samples)
-            self.create_subscription(Float64MultiArray, CAMSHAFT_SAMPLES, self._on_camshaft_samples,
-                                     qos_profile("samples"))
+            if not samples_in_process:    # twin_node: the blocks by feed_camshaft_block
+                self.create_subscription(Float64MultiArray, CAMSHAFT_SAMPLES, self._on_camshaft_samples,
+                                         qos_profile("samples"))
         elif not samples_in_process:
             self.create_subscription(Float64MultiArray, "valvetrain/samples", self._on_samples, qos_profile("samples"),
                                      raw=True)
@@ -291,6 +292,11 @@ class MonitorNode(Node):
             self.bad_blocks += 1
             self._warn_once(f"block:{type(exc).__name__}", f"camshaft block rejected: {exc} (further ones counted)")
             return
+        self.feed_camshaft_block(block, lobes, channels)
+
+    def feed_camshaft_block(self, block, lobes, channels) -> None:
+        """One camshaft block (L × N × C, lobe names ``lobes``, columns ``channels``): each lobe's slice to its
+        own monitor, its events tagged and published, the status updated (twin_node calls it directly)."""
         before = self._level()
         for j, name in enumerate(lobes):
             mon = self._lobe_monitor(name)

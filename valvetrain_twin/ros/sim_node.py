@@ -274,9 +274,7 @@ class SimNode(Node):
         try:
             w = 100.0
             if self.camshaft_file:   # the coupled kernel (numba cache) and the lobes' propagators
-                self.stepper.reset(cam_angle=0.0, cam_speed=w, time=0.0)
-                for k in range(1, 4):
-                    self.stepper.advance(cam_angle=k * 0.02, cam_speed=w, time=k * 0.02 / w)
+                self.stepper.warm_up(w)
                 self.get_logger().info(f"dynamics kernels ready in {time.monotonic() - t0:.1f} s")
                 return
             self.stepper.reset_settled(cam_angle=0.0, cam_speed=w, time=0.0, max_revs=2)
@@ -522,10 +520,8 @@ class SimNode(Node):
         self._send(self.batch.flush())
 
     def add_block_sink(self, sink) -> None:
-        """Call ``sink(rows)`` with every crank message's samples (n × C, :data:`CHANNELS`), in order."""
-        if self.camshaft_file:
-            raise ConfigError("camshaft mode has no in-process sample consumers yet (twin_node)",
-                              "run sim_node and monitor_node (camshaft_mode:=true) as separate nodes")
+        """Call ``sink(rows)`` with every crank message's samples (n × C, :data:`CHANNELS`), in order; in
+        camshaft mode the flat rows (n × L·17, :class:`~valvetrain_twin.live_camshaft.CamshaftStepper`'s)."""
         self.batch.track_fresh = True
         self.block_sinks.append(sink)
 

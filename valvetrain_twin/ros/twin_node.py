@@ -13,6 +13,10 @@ standalone), which halves the blocks every subscriber (the recorder, outside too
     twin_node --ros-args --params-file config/twin.yaml
     twin_node --record --ros-args --params-file config/twin.yaml -p output:=bags/run1
 
+Camshaft mode (``-p camshaft_config:=… -p camshaft_mode:=true``, ``demo --camshaft --composed``): the monitor
+gets every lobe's rows in the process (:meth:`MonitorNode.feed_camshaft_block`), the recorder the
+``camshaft/samples`` bytes.
+
 ``--record``: the recorder too (the ``recorder`` node, its parameters as ``recorder_node``'s), fed
 sim_node's crank batches and blocks as bytes in the process (one take of each crank message, each
 block serialised once, no DDS hop and no process of its own); the other topics it subscribes as
@@ -27,20 +31,36 @@ from .common import run_nodes
 
 
 def _nodes(record: bool = False) -> list:
+    from ..contract import CAMSHAFT_CHANNELS, CAMSHAFT_SAMPLES
+    from ..errors import ConfigError
+    from ..live_camshaft import lobe_major
     from .monitor_node import MonitorNode
     from .sim_node import SimNode
 
     mon = MonitorNode(samples_in_process=True)   # first: up before sim_node subscribes the crank
     sim = SimNode(publish_every_default=2)   # blocks every 2nd message; the monitor gets each one
-    sim.add_block_sink(mon.feed_block)
+    samples_topic = "valvetrain/samples"
+    if sim.camshaft_file:    # camshaft mode: the flat rows, every lobe, to the monitor's per lobe path
+        if not mon.camshaft:
+            raise ConfigError("twin_node: sim_node's camshaft_config needs monitor_node's camshaft_mode:=true",
+                              "add -p camshaft_mode:=true (both nodes read the same parameters)")
+        names, n_lobes = list(sim.stepper.lobe_names), sim.stepper.n_lobes
+        sim.add_block_sink(lambda rows: mon.feed_camshaft_block(lobe_major(rows, n_lobes), names, CAMSHAFT_CHANNELS))
+        samples_topic = CAMSHAFT_SAMPLES
+    elif mon.camshaft:
+        raise ConfigError("twin_node: monitor_node's camshaft_mode needs sim_node's camshaft_config",
+                          "give -p camshaft_config:=config/camshaft/dmu_qsk19.yaml, or leave camshaft_mode out")
+    else:
+        sim.add_block_sink(mon.feed_block)
     if not record:
         return [sim, mon]
     from .recorder_node import Recorder
 
-    direct = ("crank_readings", "valvetrain/samples")
+    direct = ("crank_readings", samples_topic)
     rec = Recorder(in_process=direct)
-    for topic in direct:
-        sim.raw_sinks[topic].append(lambda data, _t=topic: rec.feed_raw(_t, data))
+    for topic in direct:    # sim_node's published samples bytes are its raw sink "valvetrain/samples" in both modes
+        key = "valvetrain/samples" if topic == samples_topic else topic
+        sim.raw_sinks[key].append(lambda data, _t=topic: rec.feed_raw(_t, data))
     return [sim, mon, rec]       # shut down in this order: the recorder keeps sim_node's last block
 
 
