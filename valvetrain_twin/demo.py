@@ -1058,8 +1058,8 @@ def _camshaft_head(s: dict) -> list[str]:
     if lag is not None:
         L.append(f"sim_node: at most {lag:.0f} ms behind the crank input (input_lag_worst_ms"
                  + (f"; {c['input_lag_last_ms']:.0f} ms at the end" if c.get("input_lag_last_ms") is not None else "")
-                 + ")" + ("" if lag <= 500.0 else ": the machine was too busy for this camshaft and spacing; "
-                          "try a coarser --spacing-deg or fewer lobes"))
+                 + ")" + ("" if lag <= 500.0 else ": the machine was too busy for this camshaft; a speed sweep "
+                          "costs most (new speed bins), --profile constant or resonance least (docs/camshaft.md)"))
     return L
 
 
