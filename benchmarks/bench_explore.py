@@ -159,7 +159,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--designs", type=int, default=200)
     ap.add_argument("--models", nargs="+", default=["1dof", "ohc"])
-    ap.add_argument("--batch-size", type=int, default=10)
+    ap.add_argument("--batch-size", type=lambda v: v if v == "auto" else int(v), default="auto",
+                    help="designs per task, or auto (runner.auto_batch_size; default)")
     ap.add_argument("--step-rpm", type=float, default=50.0)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--cost-designs", type=int, default=30, help="designs of the cost-growth runs")
@@ -220,6 +221,7 @@ def main() -> int:
             if "external" in clusters:
                 mode_pids["dask external"] = [p.pid for p in ext_procs]
             busy: dict[str, list[float]] = {m: [] for m in times}
+            bsz: dict[str, int] = {}
             for r in range(args.repeats):
                 for mode in times:
                     out = tmp / f"{model}_{mode.replace(' ', '_')}_{r}.zarr"
@@ -228,7 +230,7 @@ def main() -> int:
                         for d in designs:
                             evaluate(st.job(), d, paths)
                     elif mode == "serial":
-                        run_study(st, out, serial=True)
+                        bsz[mode] = run_study(st, out, serial=True)["batch_size"]
                     elif mode == "2 plain processes":   # the machine's own 1 -> 2 ceiling: no Dask, no store
                         list(pool.map(_eval_part, *zip(*[(model, args.designs, args.batch_size, args.step_rpm, i, 2)
                                                          for i in range(2)])))
@@ -237,7 +239,7 @@ def main() -> int:
                                                     for i in range(len(designs))], chunksize=1)
                     else:
                         key = "external" if mode == "dask external" else (1 if "1" in mode else 2)
-                        run_study(st, out, client=clusters[key][1])
+                        bsz[mode] = run_study(st, out, client=clusters[key][1])["batch_size"]
                     times[mode].append(time.perf_counter() - t0)
                     cpu[mode].append(_cpu_of(mode_pids[mode]) - c0)
                     if mode not in ("loop", "2 plain processes", "sweep pool"):  # the workers' own time in evaluate() (eval_s)
@@ -256,7 +258,8 @@ def main() -> int:
                 util = ""
                 if busy[m]:
                     k = 2 if ("2" in m or "external" in m) else 1
-                    util = f"; workers busy in evaluate() {100 * statistics.median(busy[m]) / (k * med[m]):.0f} % of the wall"
+                    util = (f"; batches of {bsz[m]}; workers busy in evaluate() "
+                            f"{100 * statistics.median(busy[m]) / (k * med[m]):.0f} % of the wall")
                 print(f"{model:5s} {m:17s} {med[m]:7.2f} s  {rate[m]:7.2f} designs/s  "
                       f"({1e3 * med[m] / args.designs / n_speeds:.2f} ms per design-speed; CPU "
                       f"{1e3 * cmed[m] / args.designs:.1f} ms a design, {100 * (cmed[m] / cmed['loop'] - 1):+.1f} % "

@@ -117,6 +117,8 @@ def test_monte_carlo_tolerances_around_the_nominal():
      r"not a response name"),
     (lambda s: s.update(valve="exhuast"), r"valvetrains.exhuast: no such valvetrain"),
     (lambda s: s.update(speedz=1), r"study.speedz: unknown key"),
+    (lambda s: s.update(batch_size="big"), r"batch_size = 'big': expected a number of designs per Dask task or auto"),
+    (lambda s: s.update(batch_size=0), r"batch_size = 0 is out of range"),
 ])
 def test_bad_study_is_one_config_error(mutate, match):
     s = study({"type": "latin-hypercube", "samples": 4}, {"rate": {"path": RATE, "range": [25.0, 33.0]}})
@@ -270,6 +272,58 @@ def test_zarr_round_trip_interrupt_and_resume(tmp_path, capsys):
     p.write_text(yaml.safe_dump(s, sort_keys=False))
     assert main(["explore", str(p), "--out", str(out), "--resume", "--workers", "0"]) == 2
     assert "holds another study" in capsys.readouterr().err
+
+
+def test_auto_batch_size_from_the_cost_a_design_and_the_workers(tmp_path):
+    from valvetrain_twin.studies.runner import (MIN_TASKS_PER_WORKER, TASK_TARGET_S, auto_batch_size,
+                                                design_cost_s)
+
+    s = study({"type": "latin-hypercube", "samples": 200, "seed": 1}, {"rate": {"path": RATE, "range": [25.0, 33.0]}},
+              speeds={"from_rpm": 1500, "to_rpm": 2700, "step_rpm": 50})
+    del s["batch_size"]                                   # the default: auto
+    st = parse_study(s)
+    assert st.batch_size is None
+    c1 = design_cost_s(st)
+    assert c1 == design_cost_s(parse_study({**s, "model": "1dof"}))
+    assert design_cost_s(parse_study({**s, "model": "ohc"})) > c1    # the full train costs more a speed
+    by_cost = round(TASK_TARGET_S / c1)
+    assert 2 <= by_cost <= 50
+    # a large study on few workers: tasks of about TASK_TARGET_S; on many workers: enough tasks for each
+    assert auto_batch_size(st, 10000, 2) == by_cost
+    assert auto_batch_size(st, 200, 64) == math.ceil(200 / (MIN_TASKS_PER_WORKER * 64)) == 1
+    assert auto_batch_size(st, 201, 2) <= math.ceil(201 / (MIN_TASKS_PER_WORKER * 2))
+    # the store records the size it was chunked by (resume runs the same batches)
+    small = study({"type": "latin-hypercube", "samples": 7, "seed": 2}, {"rate": {"path": RATE, "range": [25.0, 33.0]}})
+    del small["batch_size"]
+    st2 = parse_study(small)
+    info = run_study(st2, tmp_path / "a.zarr", serial=True)
+    bs = auto_batch_size(st2, 8, 1)
+    assert info["batch_size"] == bs == 1 and info["batches"] == 8
+    ds = open_store(tmp_path / "a.zarr")
+    assert int(ds.attrs["batch_size"]) == bs and bool(ds["done"].all())
+    # an explicit size is kept
+    assert run_study(parse_study({**small, "batch_size": 3}), tmp_path / "b.zarr", serial=True)["batches"] == 3
+
+
+def test_worker_malloc_tuning_and_the_local_cluster_environment():
+    import dask
+    from distributed.nanny import _get_env_variables
+
+    from valvetrain_twin.studies.evaluate import tune_malloc
+    from valvetrain_twin.studies.runner import WORKER_CONFIG
+
+    if sys.platform.startswith("linux") and "glibc" in " ".join(__import__("platform").libc_ver()):
+        assert tune_malloc() is True
+    assert tune_malloc() == tune_malloc()          # once per process
+    old = os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    try:
+        assert "MALLOC_TRIM_THRESHOLD_" in _get_env_variables("distributed.nanny.pre-spawn-environ")  # Dask's default
+        with dask.config.set(WORKER_CONFIG):
+            env = _get_env_variables("distributed.nanny.pre-spawn-environ")
+        assert "MALLOC_TRIM_THRESHOLD_" not in env and env.get("OMP_NUM_THREADS") == "1"
+    finally:
+        if old is not None:
+            os.environ["MALLOC_TRIM_THRESHOLD_"] = old
 
 
 # ---------------------------------------------------------------------------------------------

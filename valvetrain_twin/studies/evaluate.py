@@ -162,8 +162,44 @@ def worker_name() -> str:
         return f"local:{os.getpid()}"
 
 
+#: glibc's M_MMAP_THRESHOLD and M_TRIM_THRESHOLD (mallopt parameter numbers, <malloc.h>)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MALLOC_TUNED: list[bool] = []
+
+
+def tune_malloc() -> bool:
+    """Keep the evaluation's large temporary arrays on the heap (glibc), once per process; True when set.
+
+    A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (Dask's default, to give
+    memory back to the OS). With it glibc returns freed memory above 64 KiB at once and also stops
+    raising its mmap threshold, so each of a design's arrays above 128 KiB (the cam at 200 001 points
+    of ``evo_delay``, the 7200-point lift and spectrum) is mapped and unmapped anew: measured here
+    22 000 page faults and ~25-35 ms of system CPU a 1dof design (about a fifth of its CPU) against
+    7 000 faults and ~15 ms in a plain process (``benchmarks/bench_explore.py``, docs/benchmarks.md).
+    mmap threshold 32 MiB (glibc's own upper limit of its dynamic threshold) and trim threshold
+    64 MiB: a worker keeps at most that much freed memory. No-op where glibc's mallopt is absent.
+    """
+    if _MALLOC_TUNED:
+        return _MALLOC_TUNED[0]
+    ok = False
+    try:
+        import ctypes
+        import ctypes.util
+
+        name = ctypes.util.find_library("c")
+        libc = ctypes.CDLL(name) if name else None
+        if libc is not None and hasattr(libc, "mallopt"):
+            ok = bool(libc.mallopt(_M_MMAP_THRESHOLD, 32 * 1024 * 1024)) and bool(
+                libc.mallopt(_M_TRIM_THRESHOLD, 64 * 1024 * 1024))
+    except (OSError, AttributeError, ValueError):
+        ok = False
+    _MALLOC_TUNED.append(ok)
+    return ok
+
+
 def run_batch(job: dict, batch: list[tuple[int, dict]], paths: dict) -> list[tuple[int, dict]]:
     """Evaluate a batch of designs [(index, values)] in this process (a Dask task)."""
+    tune_malloc()
     who = worker_name()
     out = []
     for i, values in batch:

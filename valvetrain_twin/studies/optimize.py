@@ -182,7 +182,9 @@ def run_optimize(st, spec: OptimizeSpec, *, client=None, serial: bool = True,
     worst = [-INFEASIBLE if d == "maximize" else INFEASIBLE for d in directions]
     trials: list[dict] = []
     job_f = client.scatter(job, broadcast=True) if client is not None else job
-    bs = max(1, st.batch_size)
+    from .batching import batch_size_for, n_workers
+
+    bs = batch_size_for(st, spec.population, 1 if client is None else n_workers(client))
     total = spec.population * spec.generations
     for g in range(spec.generations):
         asked = [study.ask() for _ in range(spec.population)]

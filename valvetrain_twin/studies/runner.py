@@ -2,12 +2,16 @@
 
 Executors: an embedded ``LocalCluster`` (processes, one thread each: the kernels are numba code that
 holds the GIL), an existing cluster by its scheduler address (``tcp://HOST:8786``), or in-process
-serial (no Dask). Each task evaluates ``batch_size`` consecutive designs; the study's ``job`` (base
-config and settings) is scattered to the workers once. Finished batches are written by the client as
-they arrive (:func:`valvetrain_twin.studies.store.write_batch`). A worker lost mid-task makes the
+serial (no Dask). Each task evaluates ``batch_size`` consecutive designs (``auto``: about
+:data:`TASK_TARGET_S` of work a task from the model's cost per design and speed, and at least
+:data:`MIN_TASKS_PER_WORKER` tasks a worker: :func:`auto_batch_size`); the study's ``job`` (base
+config and settings) is scattered to the workers once. The tasks are submitted before the store is
+created, so the workers compute while the client writes it; finished batches are written by the client as
+they arrive (:class:`valvetrain_twin.studies.store.BatchWriter`, the store's arrays opened once). A worker lost mid-task makes the
 scheduler run its task elsewhere (``retries``); a batch that still fails is left not ``done`` and
 reported, and ``--resume`` runs it again. The numba kernels load from their on-disk cache once per
-worker process (``cache=True``), not per task.
+worker process (``cache=True``), not per task; a worker's malloc is tuned once, on its first task
+(:func:`valvetrain_twin.studies.evaluate.tune_malloc`).
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from typing import Callable
 
 from ..errors import InputError, SimulationError
 from . import store
+from .batching import (DESIGN_COST_S, MIN_TASKS_PER_WORKER, TASK_TARGET_S, auto_batch_size,  # noqa: F401
+                       batch_size_for, design_cost_s, n_workers)
 from .designs import generate
 from .evaluate import run_batch
 
@@ -67,8 +73,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
 #: Dask's statistical profiler in every worker samples all thread stacks every 10 ms: measured here it
 #: made a design's evaluation ~20-30 % dearer in CPU (a 1dof design 150-180 ms without it, 204-212 with
 #: it, 154 in a plain process; benchmarks/bench_explore.py). The study's workers leave it off; for your
-#: own `dask worker` processes set DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False.
-WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+#: own `dask worker` processes set DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False. The nanny's
+#: MALLOC_TRIM_THRESHOLD_=65536 (Dask's default) is not set either: it tripled a design's page faults
+#: (evaluate.tune_malloc, which the first task of any worker runs, undoes it where it is set).
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
 
 def local_cluster(n: int):
@@ -83,8 +92,11 @@ def local_cluster(n: int):
                             silence_logs=logging.ERROR)
 
 
-def pending_batches(out: Path, st, designs: list[dict], resume: bool) -> tuple[list[tuple[int, int]], int]:
-    """Create the store (or check it on resume); the batches still to run and the batch size used."""
+def pending_batches(out: Path, st, designs: list[dict], resume: bool,
+                    batch_size: int | None = None) -> tuple[list[tuple[int, int]], int]:
+    """Create the store (or check it on resume); the batches still to run and the batch size used.
+
+    A new store takes ``batch_size`` (default: the study's, ``auto`` as for one worker)."""
     n = len(designs)
     if resume and Path(out).exists():
         ds = store.open_store(out)
@@ -95,8 +107,9 @@ def pending_batches(out: Path, st, designs: list[dict], resume: bool) -> tuple[l
         bs = int(ds.attrs["batch_size"])
         done = ds["done"].values
         return [(a, b) for a, b in batches(n, bs) if not done[a:b].all()], bs
-    store.create_store(out, store.empty_dataset(st, designs), st.batch_size)
-    return batches(n, st.batch_size), st.batch_size
+    bs = int(batch_size or batch_size_for(st, n, 1))
+    store.create_store(out, store.empty_dataset(st, designs), bs)
+    return batches(n, bs), bs
 
 
 def run_study(st, out: str | Path, *, scheduler: str | None = None, workers: int | None = None,
@@ -124,43 +137,50 @@ def run_study(st, out: str | Path, *, scheduler: str | None = None, workers: int
     else:  # connect (or start the local cluster) before the store is created: a bad --scheduler leaves nothing
         ctx = contextlib.nullcontext(client) if client is not None else dask_client(scheduler, workers)
     with ctx as cl:
-        if not existing:
-            todo, bs = pending_batches(out, st, designs, False)
-        total = len(batches(n, bs))
-        done0 = total - len(todo)
         job = st.job()
         paths = {f.name: f.path for f in st.factors}
         speeds = job["speeds_rpm"]
+        futs: dict = {}
         t0 = time.perf_counter()
+        if not existing:
+            bs = batch_size_for(st, n, 1 if cl is None else n_workers(cl))
+            todo = batches(n, bs)
+        total = len(batches(n, bs))
+        done0 = total - len(todo)
         failed: list[str] = []
         n_done = done0
         d_done = n - sum(b - a for a, b in todo)
-        if progress:
-            progress(d_done, n)
-
-        def finished(results):
-            nonlocal n_done, d_done
-            store.write_batch(out, speeds, results)
-            n_done += 1
-            d_done += len(results)
+        writer = None
+        try:
+            if todo and cl is not None:
+                # submitted first: the workers compute while this process creates the store
+                job_f = cl.scatter(job, broadcast=True)
+                for a, b in todo:
+                    f = cl.submit(run_batch, job_f, [(i, designs[i]) for i in range(a, b)], paths, pure=False,
+                                  retries=2, key=f"design-batch-{a}-{b}-{st.fingerprint()[:8]}-{time.time_ns()}")
+                    futs[f] = (a, b)
+            if not existing:
+                pending_batches(out, st, designs, False, bs)
+            writer = store.BatchWriter(out, speeds)
             if progress:
                 progress(d_done, n)
-            if on_batch:
-                on_batch(n_done, total)
 
-        if todo and cl is None:
-            for a, b in todo:
-                finished(run_batch(job, [(i, designs[i]) for i in range(a, b)], paths))
-        elif todo:
-            from distributed import as_completed
+            def finished(results):
+                nonlocal n_done, d_done
+                writer.write(results)
+                n_done += 1
+                d_done += len(results)
+                if progress:
+                    progress(d_done, n)
+                if on_batch:
+                    on_batch(n_done, total)
 
-            job_f = cl.scatter(job, broadcast=True)
-            futs = {}
-            for a, b in todo:
-                f = cl.submit(run_batch, job_f, [(i, designs[i]) for i in range(a, b)], paths, pure=False,
-                              retries=2, key=f"design-batch-{a}-{b}-{st.fingerprint()[:8]}-{time.time_ns()}")
-                futs[f] = (a, b)
-            try:
+            if todo and cl is None:
+                for a, b in todo:
+                    finished(run_batch(job, [(i, designs[i]) for i in range(a, b)], paths))
+            elif todo:
+                from distributed import as_completed
+
                 for fut in as_completed(list(futs)):
                     a, b = futs[fut]
                     try:
@@ -169,13 +189,15 @@ def run_study(st, out: str | Path, *, scheduler: str | None = None, workers: int
                         failed.append(f"designs {a}-{b - 1}: {type(exc).__name__}: {exc}")
                         continue
                     finished(res)
-            finally:
-                for fut in futs:
-                    fut.cancel()
+        finally:
+            for fut in futs:
+                fut.cancel()
+            if writer is not None:
+                writer.close()
     wall = time.perf_counter() - t0
     if failed:
         raise SimulationError(f"{len(failed)} of {total} batches failed ({failed[0][:200]})",
                               "the finished ones are in the store; run again with --resume to retry the rest")
     return {"designs": n, "batches": total, "batches_run": len(todo), "batches_before": done0, "wall_s": wall,
-            "designs_run": sum(b - a for a, b in todo)}
+            "designs_run": sum(b - a for a, b in todo), "batch_size": bs}
 

@@ -69,7 +69,7 @@ def empty_dataset(st, designs: list[dict]):
         "valve": st.valve,
         "model": st.model,
         "design_type": st.design_type,
-        "batch_size": st.batch_size,
+        "batch_size": st.batch_size or "auto",     # create_store puts the size it chunks by
         "rated_speed_rpm": st.rated_rpm if st.rated_rpm is not None else math.nan,
         "overspeed_rpm": st.overspeed_rpm if st.overspeed_rpm is not None else math.nan,
         "format_version": FORMAT_VERSION,
@@ -90,6 +90,7 @@ def create_store(out: Path, ds, batch_size: int) -> None:
     if out.exists():
         raise InputError(f"--out {str(out)!r} exists", "add --resume to continue that study, or remove it / choose "
                          "another path")
+    ds.attrs["batch_size"] = int(batch_size)   # resume runs the same batches
     enc = {}
     for v in ds.data_vars:
         enc[v] = {"chunks": (batch_size,) + ds[v].shape[1:]}
@@ -117,10 +118,8 @@ def open_store(out: Path):
     return ds
 
 
-def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict]]) -> None:
-    """Write one finished batch (contiguous design indices) into its region of the store."""
-    import xarray as xr
-
+def _batch_arrays(st_speeds: list[float], results: list[tuple[int, dict]]) -> tuple[slice, dict]:
+    """The design slice of one finished batch (contiguous design indices) and its values per array."""
     results = sorted(results, key=lambda r: r[0])
     idx = [i for i, _ in results]
     a, b = idx[0], idx[-1] + 1
@@ -129,40 +128,83 @@ def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict
     m, ns = len(idx), len(st_speeds)
     data = {}
     for k in RESPONSES:
-        data[k] = ("design", np.array([r["scalars"].get(k, math.nan) for _, r in results], dtype=float))
+        data[k] = np.array([r["scalars"].get(k, math.nan) for _, r in results], dtype=float)
     for k in PER_SPEED:
         arr = np.full((m, ns), np.nan)
         for j, (_, r) in enumerate(results):
             if r["per_speed"] is not None:
                 arr[j] = r["per_speed"][k]
-        data[k] = (("design", "speed_rpm"), arr)
-    data["valid"] = ("design", np.array([r["valid"] for _, r in results], dtype=bool))
-    data["reason"] = ("design", np.array([r["reason"][:500] for _, r in results], dtype=object))
-    data["eval_s"] = ("design", np.array([r.get("eval_s", math.nan) for _, r in results], dtype=float))
-    data["worker"] = ("design", np.array([str(r.get("worker", "")) for _, r in results], dtype=object))
-    vals = {k: (v.astype(str) if v.dtype == object else v) for k, (_, v) in data.items()}
-    try:    # straight into the arrays xarray created, all in one round trip of zarr's event loop: the
-        # client writes every batch, and xarray's to_zarr(region=...) took ~15 ms of CPU a design (a
-        # tenth of a 1dof design's evaluation, the 2-worker scaling's loss on 2 cores); see _write_arrays
-        from zarr.core.sync import sync
+        data[k] = arr
+    data["valid"] = np.array([r["valid"] for _, r in results], dtype=bool)
+    data["reason"] = np.array([r["reason"][:500] for _, r in results], dtype=object)
+    data["eval_s"] = np.array([r.get("eval_s", math.nan) for _, r in results], dtype=float)
+    data["worker"] = np.array([str(r.get("worker", "")) for _, r in results], dtype=object)
+    return slice(a, b), data
 
-        sync(_write_arrays(str(out), slice(a, b), vals))
-        sync(_write_arrays(str(out), slice(a, b), {"done": np.ones(m, dtype=bool)}))  # the flag last
-    except (ImportError, TypeError, ValueError, KeyError, AttributeError):   # another zarr: via xarray
-        _to_zarr(xr.Dataset(data), out, region={"design": slice(a, b)})
+
+class BatchWriter:
+    """Writes finished batches into an existing store (the client's side of a study).
+
+    With zarr 3 the store's arrays are opened once (their metadata read once, not per batch) and a
+    batch's arrays are written concurrently in one round trip of zarr's event loop: ~25 ms of client
+    CPU a batch of the 40 arrays against ~45 ms when each write opened the group and ~150 ms through
+    xarray's ``to_zarr(region=...)`` (docs/benchmarks.md). The ``done`` flag is written after the
+    data: a batch cut short before it is run again on ``--resume``. Another zarr: xarray's region writes.
+    """
+
+    def __init__(self, out: Path, st_speeds: list[float]):
+        self.out = str(out)
+        self.speeds = list(st_speeds)
+        self._arrays: dict | None = None
+        try:
+            from zarr.core.sync import sync
+
+            self._sync = sync
+            self._arrays = sync(_open_arrays(self.out))
+        except (ImportError, TypeError, ValueError, KeyError, AttributeError):   # another zarr: via xarray
+            self._arrays = None
+
+    def write(self, results: list[tuple[int, dict]]) -> None:
+        sel, data = _batch_arrays(self.speeds, results)
+        m = sel.stop - sel.start
+        if self._arrays is not None:
+            vals = {k: (v.astype(str) if v.dtype == object else v) for k, v in data.items()}
+            self._sync(_set_arrays(self._arrays, sel, vals))
+            self._sync(_set_arrays(self._arrays, sel, {"done": np.ones(m, dtype=bool)}))   # the flag last
+            return
+        import xarray as xr
+
+        dims = {k: ("design", "speed_rpm") if v.ndim == 2 else "design" for k, v in data.items()}
+        _to_zarr(xr.Dataset({k: (dims[k], v) for k, v in data.items()}), self.out, region={"design": sel})
         # the flag last: a batch cut short before it is run again on --resume
-        _to_zarr(xr.Dataset({"done": ("design", np.ones(m, dtype=bool))}), out, region={"design": slice(a, b)})
+        _to_zarr(xr.Dataset({"done": ("design", np.ones(m, dtype=bool))}), self.out, region={"design": sel})
+
+    def close(self) -> None:
+        self._arrays = None
 
 
-async def _write_arrays(out: str, sel: slice, vals: dict) -> None:
-    """Write ``vals`` (array name -> values) at ``sel`` of the store's arrays, concurrently (zarr 3)."""
+def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict]]) -> None:
+    """Write one finished batch (contiguous design indices) into its region of the store."""
+    BatchWriter(out, st_speeds).write(results)
+
+
+async def _open_arrays(out: str) -> dict:
+    """The store's arrays by name (zarr 3's asynchronous API)."""
     import asyncio
 
     import zarr.api.asynchronous as za
 
     g = await za.open_group(out, mode="r+")
-    arrays = await asyncio.gather(*[g.getitem(k) for k in vals])
-    await asyncio.gather(*[arr.setitem(sel, v) for arr, v in zip(arrays, vals.values())])
+    names = [k async for k in g.array_keys()]
+    arrays = await asyncio.gather(*[g.getitem(k) for k in names])
+    return dict(zip(names, arrays))
+
+
+async def _set_arrays(arrays: dict, sel: slice, vals: dict) -> None:
+    """Write ``vals`` (array name -> values) at ``sel`` of the opened arrays, concurrently."""
+    import asyncio
+
+    await asyncio.gather(*[arrays[k].setitem(sel, v) for k, v in vals.items()])
 
 
 def fill(ds, results: list[tuple[int, dict]]):

@@ -72,7 +72,7 @@ class Study:
     speeds_rpm: list[float]
     spacing_deg: float
     separation_resolution_rpm: float | None
-    batch_size: int
+    batch_size: int | None     # designs per task; None: auto (runner.auto_batch_size)
     design_type: str
     samples: int | None
     seed: int
@@ -187,7 +187,12 @@ def parse_study(data: Mapping, path: Path | None = None) -> Study:
         spacing = check_number(data.get("spacing_deg", 0.5), "spacing_deg", lo=0.01, hi=5.0, unit="cam deg")
         res = data.get("separation_resolution_rpm", None)
         res = None if res is None else check_number(res, "separation_resolution_rpm", lo=0.1, hi=1000.0, unit="rpm")
-        batch = int(check_number(data.get("batch_size", 8), "batch_size", lo=1, hi=10000, integer=True))
+        batch = data.get("batch_size", "auto")
+        if isinstance(batch, str) and batch != "auto":
+            raise ConfigError(f"batch_size = {brepr(batch)}: expected a number of designs per Dask task or auto",
+                              "leave it out (auto: sized from the model's cost a design)", path="batch_size")
+        # None: auto, sized per run from the model's cost a design and the workers (runner.auto_batch_size)
+        batch = None if batch == "auto" else int(check_number(batch, "batch_size", lo=1, hi=10000, integer=True))
     except ConfigError as exc:
         raise err(str(exc), key=exc.path) from None
     # design
