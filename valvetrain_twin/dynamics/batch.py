@@ -184,13 +184,21 @@ def simulate(vt, model: str = "1dof", rpm: float | Sequence[float] = 2100.0, cyc
                      max_settle_cycles=max_settle_cycles, settle_tol=settle_tol, max_step_deg=max_step_deg),
                      processes, progress)
     rpm = float(rpm)  # type: ignore[arg-type]  # one number here (a sequence returned above)
+    st = Stepper(vt, model, spacing_deg, max_step_deg=max_step_deg, speed_quantum=0.0)
+    return _settled_run(st, vt, model, rpm, cycles, spacing_deg, settle, max_settle_cycles, settle_tol)
+
+
+def _settled_run(st, vt, model: str, rpm: float, cycles: int, spacing_deg: float, settle: bool,
+                 max_settle_cycles: int, settle_tol: float):
+    """:func:`simulate` at one speed on the stepper ``st`` (of ``vt``, ``model``, ``spacing_deg``; exact
+    speeds): reset to rest at cam angle 0, so a stepper serves one speed after another with the
+    same result as a new one (its speed-independent set-up, the modes and their balancing, built once)."""
     if not (math.isfinite(rpm) and rpm > 0):
         raise InputError(f"rpm = {rpm!r}: engine speed must be > 0 rpm")
     cycles = int(cycles)
     if cycles < 1:
         raise InputError(f"cycles = {cycles}: must be >= 1")
     w = engine_rpm_to_cam_rad_s(rpm)
-    st = Stepper(vt, model, spacing_deg, max_step_deg=max_step_deg, speed_quantum=0.0)
     st.reset(0.0, w, 0.0)
     peak = max(float(vt.event.peak_valve_lift), 1e-6)
     prev = None
@@ -224,7 +232,13 @@ _CTX: dict = {}
 
 def _worker(rpm: float):
     c = _CTX
-    r = simulate(c["vt"], c["model"], rpm, **c["kw"])
+    kw = c["kw"]
+    st = c.get("stepper")      # one stepper a pool process (made there, after the fork), for all its speeds
+    if st is None:
+        st = c["stepper"] = Stepper(c["vt"], c["model"], kw.get("spacing_deg", 0.5),
+                                    max_step_deg=kw.get("max_step_deg", 0.25), speed_quantum=0.0)
+    r = _settled_run(st, c["vt"], c["model"], float(rpm), kw.get("cycles", 1), kw.get("spacing_deg", 0.5),
+                     kw.get("settle", True), kw.get("max_settle_cycles", 40), kw.get("settle_tol", 1e-4))
     if c.get("summary_only"):
         return r.summary()
     return r
@@ -234,8 +248,13 @@ def _many(vt, model, rpms: list, kw: dict, processes: int, progress, summary_onl
     processes = max(1, int(processes or 1))
     out = []
     if processes == 1 or len(rpms) < 2 or "fork" not in mp.get_all_start_methods():
+        # one stepper for all the speeds: its set-up (the model's modes, their balancing) is
+        # speed-independent, a third of a 1dof design's CPU when it was built per speed
+        st = Stepper(vt, model, kw.get("spacing_deg", 0.5), max_step_deg=kw.get("max_step_deg", 0.25),
+                     speed_quantum=0.0)
         for i, r in enumerate(rpms):
-            res = simulate(vt, model, r, **kw)
+            res = _settled_run(st, vt, model, float(r), kw.get("cycles", 1), kw.get("spacing_deg", 0.5),
+                               kw.get("settle", True), kw.get("max_settle_cycles", 40), kw.get("settle_tol", 1e-4))
             out.append(res.summary() if summary_only else res)
             if progress:
                 progress(i + 1, len(rpms))
