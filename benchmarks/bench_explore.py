@@ -2,7 +2,7 @@
 Dask LocalCluster of 1 and 2 worker processes and an external ``dask scheduler`` with 2 ``dask worker``
 processes, in one run, by wall time and by CPU time.
 
-    .venv/bin/python benchmarks/bench_explore.py [--designs 200] [--models 1dof ohc] [--batch-size 10]
+    .venv/bin/python benchmarks/bench_explore.py [--designs 200] [--models 1dof ohc] [--batch-size auto]
                                                  [--step-rpm 50] [--repeats 1]
 
 Modes: ``loop`` = :func:`valvetrain_twin.studies.evaluate.evaluate` per design in this process (no
@@ -31,6 +31,10 @@ per design, not the cluster's start. The modes alternate per repeat; the medians
   plus every process it started: workers, nannies, the pool, the external scheduler) per design
   against the loop's: Dask's overhead per design in CPU, which other jobs on a shared machine move
   far less than the wall time.
+
+Every process evaluates with the same malloc settings: the warm-up study at the start runs
+``run_batch`` here, which calls ``evaluate.tune_malloc`` (as each Dask worker's first task does), and the
+pools are forked from this process after it.
 
 Last, how the cost grows: the in-process loop at 100 and 25 rpm steps gives the cost per design
 (CPU time) as a fixed part (loading the valvetrain, the cam's lift area and harmonics) plus a part per speed;
@@ -155,6 +159,34 @@ def _external_cluster(workers: int = 2):
     return procs, addr
 
 
+def _open_cluster(mode: str, model: str):
+    """The cluster of a Dask mode, its workers warmed up (kernels loaded): (client, close(), pids)."""
+    from distributed import Client
+
+    if mode == "dask external":
+        procs, addr = _external_cluster(2)
+        client = Client(addr, timeout="60s")
+        client.wait_for_workers(2, timeout=60)
+        pids = [p.pid for p in procs]
+
+        def close():
+            client.close()
+            for p in procs:
+                p.terminate()
+            for p in procs:
+                p.wait(10)
+    else:
+        cl = local_cluster(1 if "1" in mode else 2)     # as run_study makes it (WORKER_CONFIG)
+        client = Client(cl)
+        pids = _dask_pids(client)
+
+        def close():
+            client.close()
+            cl.close()
+    client.run(warm, model)
+    return client, close, pids
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--designs", type=int, default=200)
@@ -167,29 +199,17 @@ def main() -> int:
     ap.add_argument("--cost-only", action="store_true", help="only the cost-growth runs (no Dask)")
     ap.add_argument("--no-external", action="store_true", help="skip the external dask scheduler mode")
     args = ap.parse_args()
-    from distributed import Client
-
     logging.getLogger("distributed").setLevel(logging.ERROR)
     tmp = Path(tempfile.mkdtemp(prefix="bench_explore_"))
     print(f"# bench_explore: {args.designs} designs (LHS), batch {args.batch_size}, speeds 1500-2700 rpm step "
           f"{args.step_rpm:g} + rated/overspeed; {os.cpu_count()} cpus; load average "
           f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
-    clusters = {}
     # imports and the first store of the process (xarray's and zarr's), outside the clock
     run_study(make_study(2, "1dof", 2, 600.0), tmp / "warm.zarr", serial=True)
     try:
         from concurrent.futures import ProcessPoolExecutor
 
         pool = ProcessPoolExecutor(2)
-        for k in (() if args.cost_only else (1, 2)):
-            cl = local_cluster(k)       # as run_study makes it (the workers' profiler off)
-            clusters[k] = (cl, Client(cl))
-        ext_procs: list = []
-        if not args.cost_only and not args.no_external:
-            ext_procs, addr = _external_cluster(2)
-            ext = Client(addr, timeout="60s")
-            ext.wait_for_workers(2, timeout=60)
-            clusters["external"] = (None, ext)
         import multiprocessing as mp
 
         sweep_pool = mp.get_context("fork").Pool(2) if "fork" in mp.get_all_start_methods() else None
@@ -198,8 +218,6 @@ def main() -> int:
             st = make_study(args.designs, model, args.batch_size, args.step_rpm)
             n_speeds = len(st.eval_speeds())
             warm(model)
-            for _, c in clusters.values():
-                c.run(warm, model)
             list(pool.map(warm, [model, model]))
             if sweep_pool is not None:
                 sweep_pool.map(warm, [model, model], chunksize=1)
@@ -209,22 +227,22 @@ def main() -> int:
                                              "2 plain processes": []}
             if sweep_pool is not None:
                 times["sweep pool"] = []
-            if "external" in clusters:
+            if not args.no_external:
                 times["dask external"] = []
             cpu: dict[str, list[float]] = {m: [] for m in times}
             # the processes each mode runs on (besides this one, which holds the loop, the client and a
-            # LocalCluster's scheduler); the idle clusters of the other modes are not counted
-            mode_pids = {"loop": [], "serial": [], "2 plain processes": [p.pid for p in pool._processes.values()],
-                         "dask 1 worker": _dask_pids(clusters[1][1]), "dask 2 workers": _dask_pids(clusters[2][1])}
+            # LocalCluster's scheduler and nannies); a Dask mode's cluster exists only during its run
+            # (started and warmed up before the clock), so no idle cluster's CPU is counted in another mode
+            mode_pids = {"loop": [], "serial": [], "2 plain processes": [p.pid for p in pool._processes.values()]}
             if sweep_pool is not None:
                 mode_pids["sweep pool"] = [p.pid for p in sweep_pool._pool]
-            if "external" in clusters:
-                mode_pids["dask external"] = [p.pid for p in ext_procs]
             busy: dict[str, list[float]] = {m: [] for m in times}
             bsz: dict[str, int] = {}
             for r in range(args.repeats):
                 for mode in times:
                     out = tmp / f"{model}_{mode.replace(' ', '_')}_{r}.zarr"
+                    if mode.startswith("dask"):
+                        client, close, mode_pids[mode] = _open_cluster(mode, model)
                     t0, c0 = time.perf_counter(), _cpu_of(mode_pids[mode])
                     if mode == "loop":
                         for d in designs:
@@ -238,10 +256,11 @@ def main() -> int:
                         sweep_pool.map(_pool_eval, [(model, args.designs, args.batch_size, args.step_rpm, i)
                                                     for i in range(len(designs))], chunksize=1)
                     else:
-                        key = "external" if mode == "dask external" else (1 if "1" in mode else 2)
-                        bsz[mode] = run_study(st, out, client=clusters[key][1])["batch_size"]
+                        bsz[mode] = run_study(st, out, client=client)["batch_size"]
                     times[mode].append(time.perf_counter() - t0)
                     cpu[mode].append(_cpu_of(mode_pids[mode]) - c0)
+                    if mode.startswith("dask"):
+                        close()
                     if mode not in ("loop", "2 plain processes", "sweep pool"):  # the workers' own time in evaluate() (eval_s)
                         from valvetrain_twin.studies import open_store
 
@@ -298,13 +317,6 @@ def main() -> int:
             pool.shutdown()
         if locals().get("sweep_pool") is not None:
             sweep_pool.close()
-        for cl, c in clusters.values():
-            c.close()
-            if cl is not None:
-                cl.close()
-        for p in locals().get("ext_procs", []):
-            p.terminate()
-            p.wait(10)
         shutil.rmtree(tmp, ignore_errors=True)
     return 0
 

@@ -16,7 +16,7 @@ MIN_TASKS_PER_WORKER = 8
 #: CPU seconds of one design: fixed (loading the valvetrain, its lift area and harmonics) + per speed
 #: (settling the cycle), the in-process loop of benchmarks/bench_explore.py on the 2-core development
 #: machine (docs/benchmarks.md, Design studies); 2dof taken between the two
-DESIGN_COST_S = {"1dof": (0.07, 0.003), "2dof": (0.07, 0.004), "ohc": (0.07, 0.005)}
+DESIGN_COST_S = {"1dof": (0.06, 0.0018), "2dof": (0.06, 0.003), "ohc": (0.06, 0.0045)}
 
 
 def design_cost_s(st) -> float:
