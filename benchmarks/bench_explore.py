@@ -170,11 +170,17 @@ def _open_cluster(mode: str, model: str):
         pids = [p.pid for p in procs]
 
         def close():
+            import subprocess
+
             client.close()
-            for p in procs:
+            for p in procs[::-1]:          # the workers first: without their scheduler they retry for a while
                 p.terminate()
-            for p in procs:
-                p.wait(10)
+            for p in procs[::-1]:
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(10)
     else:
         cl = local_cluster(1 if "1" in mode else 2)     # as run_study makes it (WORKER_CONFIG)
         client = Client(cl)
