@@ -156,6 +156,7 @@ def _external_cluster(workers: int = 2):
         procs.append(subprocess.Popen(cli + ["worker", addr, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
                                              "--no-dashboard", "--name", f"w{k}"],
                                       stdout=open(logdir / f"worker{k}.log", "w"), stderr=subprocess.STDOUT, env=env))
+    procs[0].logdir = logdir     # removed when the mode's cluster is closed
     return procs, addr
 
 
@@ -181,6 +182,7 @@ def _open_cluster(mode: str, model: str):
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait(10)
+            shutil.rmtree(procs[0].logdir, ignore_errors=True)
     else:
         cl = local_cluster(1 if "1" in mode else 2)     # as run_study makes it (WORKER_CONFIG)
         client = Client(cl)
