@@ -29,18 +29,19 @@ from benchmarks.code_metrics import measure, module_name, scan_imports
 
 PKG = Path(__file__).resolve().parent.parent / "valvetrain_twin"
 
-SHARED = {"errors", "config", "units", "contract", "schema"}
+SHARED = {"errors", "config", "units", "contract", "schema", "memory"}
 CORE = {"cam", "dynamics", "monitor", "analysis", "studies", "camshaft"}
 EDGE_CORES = {"crank_params", "crank_profile", "crank_input", "live_sim", "live_camshaft", "startup", "vt_params",
               "sim_config"}
 BELOW_ROS = SHARED | CORE | EDGE_CORES | {"record", "bench"}
 
 # what each package may import (besides itself). DESIGN: the shared modules form their own small order
-# (errors and units import nothing; config and contract only errors; schema the mechanism over config).
+# (errors, units and memory import nothing; config and contract only errors; schema the mechanism over config).
 ALLOWED: dict[str, set[str]] = {
     # shared
     "errors": set(),
     "units": set(),
+    "memory": set(),
     "config": {"errors"},
     "contract": {"errors"},
     "schema": {"config", "errors"},

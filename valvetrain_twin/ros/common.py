@@ -529,16 +529,9 @@ def tune_malloc(environ=None) -> bool:
     env = environ if environ is not None else os.environ
     if any(k in env for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")):
         return False
-    try:
-        import ctypes
+    from ..memory import set_malloc_thresholds
 
-        mallopt = ctypes.CDLL("libc.so.6").mallopt
-        mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    except (OSError, AttributeError):
-        return False
-    m_trim_threshold, m_mmap_threshold = -1, -3        # glibc malloc.h
-    return bool(mallopt(m_trim_threshold, TRIM_THRESHOLD_BYTES)) and bool(mallopt(m_mmap_threshold,
-                                                                                  MMAP_THRESHOLD_BYTES))
+    return set_malloc_thresholds(MMAP_THRESHOLD_BYTES, TRIM_THRESHOLD_BYTES)
 
 
 def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: str = "node",

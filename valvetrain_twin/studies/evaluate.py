@@ -162,8 +162,7 @@ def worker_name() -> str:
         return f"local:{os.getpid()}"
 
 
-#: glibc's M_MMAP_THRESHOLD and M_TRIM_THRESHOLD (mallopt parameter numbers, <malloc.h>)
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+#: the result of the first call in this process ([ok]; valvetrain_twin.memory sets the thresholds)
 _MALLOC_TUNED: list[bool] = []
 
 
@@ -181,18 +180,9 @@ def tune_malloc() -> bool:
     """
     if _MALLOC_TUNED:
         return _MALLOC_TUNED[0]
-    ok = False
-    try:
-        import ctypes
-        import ctypes.util
+    from ..memory import set_malloc_thresholds
 
-        name = ctypes.util.find_library("c")
-        libc = ctypes.CDLL(name) if name else None
-        if libc is not None and hasattr(libc, "mallopt"):
-            ok = bool(libc.mallopt(_M_MMAP_THRESHOLD, 32 * 1024 * 1024)) and bool(
-                libc.mallopt(_M_TRIM_THRESHOLD, 64 * 1024 * 1024))
-    except (OSError, AttributeError, ValueError):
-        ok = False
+    ok = set_malloc_thresholds(32 * 1024 * 1024, 64 * 1024 * 1024)
     _MALLOC_TUNED.append(ok)
     return ok
 
