@@ -260,14 +260,20 @@ def test_demo_config_and_set_reach_sim_node(tmp_path, ros_env):
     (["--set", "valvetrains.exhaust.valve.mas_kg=0.3"], "did you mean 'mass_kg'"),
     (["--set", "valvetrains.exhaust.valve.mass_kg=-0.3"], "valvetrains.exhaust.valve.mass_kg"),
     (["--config", "/nonexistent/x.yaml"], "does not exist"),
+    (["--camshaft", "/nonexistent/cam.yaml"], "does not exist"),
+    (["--camshaft", "--set", "camshaft.lobes.c3_exhaust.valvetrain=nosuch"], "camshaft.lobes.c3_exhaust.valvetrain"),
+    (["--camshaft", "--config", "config/dmu_engine.yaml"], "names its valvetrain config"),
+    (["--camshaft", "--spacing-deg", "0"], "--spacing-deg"),
 ])
 def test_demo_refuses_a_bad_config_before_starting_anything(tmp_path, args, needle):
+    """Single valve and camshaft: one error line, exit 2, no traceback, no run folder."""
     out = tmp_path / "run"
     p = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "demo", "--out", str(out), *args],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2, p.stdout + p.stderr
     err = p.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("valvetrain-twin: error:") and needle in err[0], p.stderr
+    assert "Traceback" not in p.stdout + p.stderr
     assert not out.exists(), "a refused config must not leave a run folder behind"
 
 
@@ -365,22 +371,6 @@ def test_camshaft_summary_names_every_lobe_live_beside_offline():
     assert "per lobe" in text and "found 4 of the 4" in text
     # the per lobe statuses are in the lobe lines, not repeated below as "other statuses"
     assert not any(ln.startswith("monitor_node: c5_exhaust") for ln in lines)
-
-
-@pytest.mark.parametrize("args, needle", [
-    (["--camshaft", "/nonexistent/cam.yaml"], "does not exist"),
-    (["--camshaft", "--set", "camshaft.lobes.c3_exhaust.valvetrain=nosuch"], "camshaft.lobes.c3_exhaust.valvetrain"),
-    (["--camshaft", "--config", "config/dmu_engine.yaml"], "names its valvetrain config"),
-    (["--camshaft", "--spacing-deg", "0"], "--spacing-deg"),
-])
-def test_camshaft_demo_refuses_bad_input_before_starting_anything(tmp_path, args, needle):
-    out = tmp_path / "run"
-    p = subprocess.run([sys.executable, "-m", "valvetrain_twin.cli", "demo", "--out", str(out), *args],
-                       capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2, p.stdout + p.stderr
-    err = p.stderr.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("valvetrain-twin: error:") and needle in err[0], p.stderr
-    assert "Traceback" not in p.stdout + p.stderr and not out.exists()
 
 
 @pytest.mark.ros
