@@ -71,7 +71,8 @@ def test_camshaft_live_every_lobe_contiguous_matches_offline_and_weak_lobe_float
         derived = col.sub("valvetrain/derived", String, "latched", lambda m: json.loads(m.data))
         js = col.sub("valvetrain/joint_states", JointState, "sensor", lambda m: list(m.name))
         diag = col.sub("diagnostics", DiagnosticArray, "diagnostics",
-                       lambda m: {s.name: level_name(s.level) for s in m.status})
+                       lambda m: {**{s.name: level_name(s.level) for s in m.status},
+                                  **{f"{s.name} message": s.message for s in m.status if s.name.endswith(": camshaft")}})
         sim = spawn("sim", ros_env, {"camshaft_config": str(cam_file), "spacing_deg": SPACING})
         mon = spawn("monitor", ros_env, {"camshaft_mode": True})
         # both up: sim publishes the camshaft stream, the monitor (and we) subscribe it
@@ -157,6 +158,12 @@ def test_camshaft_live_every_lobe_contiguous_matches_offline_and_weak_lobe_float
     assert "ERROR" in levels[f"monitor_node: {WEAK}"]
     assert "ERROR" not in levels["monitor_node: c1_exhaust"] | levels["monitor_node: c1_intake"]
     assert "ERROR" in levels["monitor_node: camshaft"]
+    # the head's one-line message lists the lobes not OK worst first (a cut list keeps the ERROR lobes)
+    sev = {"WARN": 1, "STALE": 2, "ERROR": 3}
+    for msg in levels["monitor_node: camshaft message"]:
+        if "lobes, " in msg and "all OK" not in msg:
+            lv = [sev[p.split()[-1]] for p in msg.split("lobes, ", 1)[1].split(", ") if p.split()[-1] in sev]
+            assert lv == sorted(lv, reverse=True), msg
     assert js and js[-1][1] == ["camshaft", *names]
 
 

@@ -338,7 +338,9 @@ class MonitorNode(Node):
             if _SEVERITY.get(st.level, 3) > _SEVERITY.get(worst, 3):
                 worst = st.level
             if st.level != "OK":
-                bad.append(f"{name} {st.level}")
+                bad.append((st.level, name))
+        # the worst first (a long list is cut in a one-line summary: the ERROR lobes must not be what is cut)
+        bad = [f"{name} {lv}" for lv, name in sorted(bad, key=lambda b: -_SEVERITY.get(b[0], 3))]
         if not self.lobe_mons:
             worst = "STALE"
         msg = (f"{len(self.lobe_mons)} lobes, " + (", ".join(bad) if bad else "all OK")) if self.lobe_mons \
