@@ -171,18 +171,18 @@ def test_camshaft_rrd_every_lobe_moves(cam_bag, cam_analysis, tmp_path):
 
 
 def test_analyze_cli_on_a_camshaft_bag(cam_bag, tmp_path, capsys):
-    """The CLI writes summary.txt/json, camshaft.png and analysis.rrd; --model says in one line that it is
-    single-valve only, and the analysis still runs."""
+    """The CLI writes summary.txt/json, camshaft.png and analysis.rrd; --model with a single-valve config
+    says in one warning line why the model is left out, and the analysis still runs."""
     import json
 
-    from valvetrain_twin.analysis.camshaft_analysis import MODEL_NOTE
     from valvetrain_twin.cli import main as cli_main
 
     out = tmp_path / "out"
     rc = cli_main(["analyze", str(cam_bag[0]), "--out", str(out), "--model", "config/dmu_engine.yaml"])
     assert rc == 0
     txt = capsys.readouterr().out
-    assert txt.count(MODEL_NOTE) == 1 and f"warning: {MODEL_NOTE}" in txt
+    warn = [ln for ln in txt.splitlines() if ln.startswith("warning: --model config/dmu_engine.yaml")]
+    assert len(warn) == 1 and "no camshaft: section" in warn[0] and "without the model" in warn[0], txt
     for f in ("summary.txt", "summary.json", "camshaft.png", "analysis.rrd"):
         assert (out / f).stat().st_size > 1000, f
     assert not (out / "cycles.png").exists()
@@ -190,3 +190,34 @@ def test_analyze_cli_on_a_camshaft_bag(cam_bag, tmp_path, capsys):
     assert d["mode"] == "camshaft" and d["model_comparison"]["skipped"] is True
     assert d["lobes_with_events"]["float"] == [WEAK]
     assert math.isfinite(d["drive_torque"]["peak_n_m"])
+
+
+def test_analyze_model_resimulates_the_camshaft_per_lobe(cam_bag, tmp_path, capsys):
+    """``analyze --model CAMSHAFT.yaml``: the whole camshaft re-simulated on the bag's drive trace and
+    compared per lobe. The camshaft that made the bag gives it back to a fraction of a micrometre (the
+    bag was made at another speed quantum); every lobe as 2dof differs by micrometres and its
+    acceleration decorrelates (the second mass's train mode); the CLI prints a line per lobe."""
+    import json
+
+    from valvetrain_twin.analysis.recording import analyze_bag
+    from valvetrain_twin.cli import main as cli_main
+    from valvetrain_twin.live_camshaft import run_camshaft_on_trace
+
+    cam_file = cam_bag[0].parent / "cam3.yaml"
+    same = analyze_bag(cam_bag[0], model_config=str(cam_file), camshaft_runner=run_camshaft_on_trace)
+    other = analyze_bag(cam_bag[0], model_config=str(cam_file), model="2dof", camshaft_runner=run_camshaft_on_trace)
+    n = same.summary["samples"]
+    for name in LOBES:
+        a, b = same.summary["model_comparison"]["lobes"][name], other.summary["model_comparison"]["lobes"][name]
+        assert a["compared_samples"] == b["compared_samples"] and a["compared_samples"] >= 0.99 * n
+        assert a["valve_lift"]["rms_diff"] < 1e-3                       # mm: < 1 µm
+        assert a["valve_acceleration"]["correlation"] > 0.99
+        assert b["valve_lift"]["rms_diff"] > 3 * a["valve_lift"]["rms_diff"] and b["valve_lift"]["rms_diff"] > 1e-3
+        assert b["valve_acceleration"]["correlation"] < a["valve_acceleration"]["correlation"]
+    out = tmp_path / "out"
+    assert cli_main(["analyze", str(cam_bag[0]), "--out", str(out), "--model", str(cam_file), "--no-rrd",
+                     "--no-plots"]) == 0
+    txt = capsys.readouterr().out
+    assert "model vs bag: camshaft model of" in txt and all(f"  {name}: valve_lift rms" in txt for name in LOBES)
+    d = json.loads((out / "summary.json").read_text())
+    assert set(d["model_comparison"]["lobes"]) == set(LOBES)

@@ -163,6 +163,39 @@ def lobe_major(rows: np.ndarray, n_lobes: int) -> np.ndarray:
     return np.ascontiguousarray(rows.reshape(n, n_lobes, -1).transpose(1, 0, 2))
 
 
+def run_camshaft_on_trace(drive: np.ndarray, blocks, config_path: str, overrides=(), model: str | None = None,
+                          speed_quantum: float = 1e-3) -> tuple[np.ndarray, list[str]]:
+    """``analyze --model`` of a camshaft bag: the whole camshaft of ``config_path`` (a camshaft file, its
+    ``overrides``; ``model`` replaces every lobe's) driven by a recording's drive trace, as sim_node drives
+    it: started on its settled cycle at the first sample's speed (half a spacing before it), then advanced
+    to the last sample of every recorded block at that sample's drive angle, speed and time (ω constant
+    within a call). ``drive``: (N, 14) rows on the drive's angle (``camshaft_analysis.drive_samples``),
+    ``blocks``: the recorded blocks' row ranges [(a, b)]. Returns ((L, M, 17) rows in the contract's
+    layout, lobe names)."""
+    ci = CHANNEL_INDEX
+    th = drive[:, ci["cam_angle"]]
+    if th.size < 2:
+        raise SimulationError("the recording has fewer than 2 samples: nothing to re-simulate")
+    spacing = float(np.median(np.diff(th)))
+    cc = CamshaftConfig(config_path, overrides, spacing_deg=math.degrees(spacing), model=model)
+    st = CamshaftStepper(cc.camshaft, speed_quantum=speed_quantum)
+    w0, t0 = float(drive[0, ci["cam_speed"]]), float(drive[0, ci["time"]])
+    if not (math.isfinite(w0) and w0 > 0):
+        raise SimulationError("the recording's first sample has no positive drive speed: cannot drive the model")
+    st.reset_settled(float(th[0]) - 0.5 * spacing, w0, t0)
+    out = []
+    for _a, b in blocks:
+        r = drive[b - 1]
+        w = float(r[ci["cam_speed"]])
+        if not (math.isfinite(w) and w > 0):
+            continue
+        rows = st.advance(float(r[ci["cam_angle"]]), w, float(r[ci["time"]]))
+        if rows.size:
+            out.append(rows)
+    flat = np.vstack(out) if out else np.zeros((0, st.width))
+    return lobe_major(flat, st.n_lobes), list(st.lobe_names)
+
+
 class CamshaftConfig:
     """sim_node's configuration in camshaft mode: the camshaft file (+ ``set`` overrides of its merged
     document), spacing and coupling; the same attributes sim_node reads of a
@@ -171,7 +204,7 @@ class CamshaftConfig:
     Raises ConfigError (one line, naming the lobe or key) for a bad file."""
 
     def __init__(self, path: str, overrides=(), spacing_deg: float = 0.5, coupling_samples: int = 0,
-                 max_step_deg: float = 0.25):
+                 max_step_deg: float = 0.25, model: str | None = None):
         from .camshaft import build_camshaft, load_camshaft_config
         from .config import load_yaml
         from .sim_config import check_spacing
@@ -182,7 +215,7 @@ class CamshaftConfig:
         cs = int(coupling_samples) or auto_coupling_samples(spacing_deg)
         self.coupling_samples = cs
         self.camshaft = build_camshaft(self.doc, spacing_deg=spacing_deg, max_step_deg=min(max_step_deg, spacing_deg),
-                                       coupling_samples=cs)
+                                       coupling_samples=cs, model=model)
         base = load_yaml(self.path).get("base_config")
         self.base_config = str((Path(self.path).parent / base).resolve()) if isinstance(base, str) else str(self.path)
         self.cfg = {"config_file": str(self.path), "valve": "camshaft", "model": "per lobe",

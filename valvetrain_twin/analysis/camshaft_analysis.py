@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 
 from ..contract import CHANNEL_NAMES, N_CHANNELS
+from ..errors import InputError
 from ..units import cam_rad_s_to_engine_rpm
 from .bag_analysis import (CAM_CI, TWO_PI, Analysis, BagData, analyze_data, completeness, live_verdicts,
                            monitor_setup)
 
 #: the one line ``analyze --model`` gives for a camshaft bag
-MODEL_NOTE = ("--model: re-simulating the recorded speed trace is single-valve only; this camshaft bag is "
-              "analysed without it (`valvetrain-twin simulate --camshaft` runs the coupled model)")
+MODEL_NOTE = ("--model: no camshaft re-simulation was given (model_runner), so this camshaft bag is analysed "
+              "without the model; `valvetrain-twin analyze BAG --model CAMSHAFT.yaml` runs it")
 #: keys of a lobe's analysis summary that belong to the whole bag (kept once, at the top)
 _BAG_KEYS = ("bag", "recovered", "warnings", "topics", "completeness", "live_diagnostics", "channels_present")
 _NAME = re.compile(r"^c(\d+)_(.+)$")
@@ -88,11 +89,20 @@ def _drive_torque_summary(cs, lobe_samples: np.ndarray, th_drive: np.ndarray) ->
     return out
 
 
+def _camshaft_of(bag: BagData):
+    """The bag's ``camshaft/samples`` (a bag of sim_node's camshaft mode; raises for any other)."""
+    cs = bag.camshaft
+    if cs is None:
+        raise InputError(f"bag {bag.path}: no camshaft/samples (not a recording of sim_node's camshaft mode)",
+                         "analyse it as a single-valve bag (analysis.recording.analyze_bag chooses)")
+    return cs
+
+
 def drive_samples(bag: BagData) -> np.ndarray:
     """Lobe 0's 14 contract channels of ``bag.camshaft`` on the drive's angle (its cam angle + its phase,
     from ``valvetrain/derived``): the one stream whose completeness is checked (sim_node's restart events
     carry the drive angle). A copy (n × 14)."""
-    cs = bag.camshaft
+    cs = _camshaft_of(bag)
     off0 = math.radians(float(_lobe_infos(bag.derived, cs.lobes)[cs.lobes[0]].get("offset_cam_deg") or 0.0))
     drive = np.ascontiguousarray(cs.samples[0, :, :N_CHANNELS])
     drive[:, CAM_CI["cam_angle"]] += off0
@@ -105,7 +115,7 @@ def camshaft_completeness(bag: BagData, spacing_rad: float | None = None, publis
     (:func:`drive_samples`); ``published``: the publishers' counts where known better than the bag's
     diagnostics (e.g. what the demo heard live)."""
     d = drive_samples(bag) if drive is None else drive
-    return completeness(dataclasses.replace(bag, samples=d, blocks=list(bag.camshaft.blocks), camshaft=None),
+    return completeness(dataclasses.replace(bag, samples=d, blocks=list(_camshaft_of(bag).blocks), camshaft=None),
                         spacing_rad, published=published)
 
 
@@ -125,20 +135,64 @@ def compare_lobe_events(live: list[dict], a: Analysis, tol_rad: float | None = N
     return out
 
 
+def compare_camshaft_with_model(bag: BagData, runner, config_path: str, overrides=None,
+                                model: str | None = None) -> dict:
+    """``analyze --model CAMSHAFT.yaml`` of a camshaft bag: ``runner(drive, blocks, config_path, overrides,
+    model)`` re-simulates the whole camshaft on the bag's drive trace
+    (:func:`valvetrain_twin.live_camshaft.run_camshaft_on_trace`, given by the caller: this layer does not
+    build camshafts) and returns ((L, M, 17) rows, lobe names); each lobe of the bag is compared with the
+    model's lobe of the same name, row by row on its own cam-angle grid (:func:`.model_compare.grid_match`,
+    :func:`.model_compare.diff_metrics`). A JSON-able dict: per lobe the differences, and a ``text`` line."""
+    from ..errors import TwinError
+    from .model_compare import diff_metrics, grid_match
+
+    cs = _camshaft_of(bag)
+    drive = drive_samples(bag)
+    try:
+        rows, names = runner(drive, list(cs.blocks), config_path, overrides or (), model)
+    except TwinError as exc:     # e.g. a single-valve config for a camshaft bag: the rest of the analysis stands
+        return {"skipped": True, "text": f"--model {config_path}: {' '.join(str(exc).split())}; the camshaft "
+                                         "bag is analysed without the model"}
+    th = drive[:, CAM_CI["cam_angle"]]
+    spacing = float(np.median(np.diff(th))) if th.size > 1 else math.radians(1.0)
+    res: dict[str, Any] = {"config": str(config_path), "model": model or "per lobe (the file's)", "lobes": {}}
+    worst = (None, -1.0)
+    for j, name in enumerate(cs.lobes):
+        if name not in names:
+            res["lobes"][name] = {"text": "no lobe of this name in the model's camshaft"}
+            continue
+        s = cs.samples[j, :, :N_CHANNELS]
+        m = rows[names.index(name), :, :N_CHANNELS]
+        common, ib, im = grid_match(s, m, spacing)
+        metrics, parts = diff_metrics(s, m, ib, im)
+        res["lobes"][name] = {"compared_samples": int(common.size), **metrics,
+                              "text": "; ".join(parts) or "no sample of the model coincides with the bag's"}
+        lift = metrics.get("valve_lift", {}).get("rms_diff", -1.0)
+        if lift > worst[1]:
+            worst = (name, lift)
+    missing = [n for n in names if n not in cs.lobes]
+    if missing:
+        res["model_lobes_not_in_the_bag"] = missing
+    res["text"] = (f"camshaft model of {config_path} ({res['model']}) on the recorded drive trace: "
+                   + (f"largest valve-lift rms difference {worst[1]:.3g} mm ({worst[0]})" if worst[0] else
+                      "no lobe compared"))
+    return res
+
+
 def analyze_camshaft(bag: BagData, monitor_config=None, model_config: str | None = None,
-                     published: dict | None = None) -> Analysis:
+                     published: dict | None = None, model_overrides=None, model: str | None = None,
+                     model_runner=None) -> Analysis:
     """Per lobe analysis of ``bag.camshaft`` (module docstring); ``published``: the publishers' counts for
     the completeness check (:func:`camshaft_completeness`). ``Analysis.summary`` has ``mode``
     'camshaft', the whole-bag keys of the single valve (speed, cycles, completeness, the events of every
     lobe tagged with ``lobe``/``cylinder``/``valvetrain``), ``lobe_summaries`` (per lobe: identity, the
     single-valve summary of its slice) and ``drive_torque`` / ``twist``; ``Analysis.lobes`` the per lobe
     :class:`~.bag_analysis.Analysis` (for the plots and the Rerun view)."""
-    cs = bag.camshaft
-    assert cs is not None, "analyze_camshaft: the bag has no camshaft/samples"
+    cs = _camshaft_of(bag)
     names = cs.lobes
     infos = _lobe_infos(bag.derived, names)
     warnings = list(bag.warnings)
-    if model_config:
+    if model_config and model_runner is None:
         warnings.insert(0, MODEL_NOTE)
     n = cs.samples.shape[1]
     summary: dict[str, Any] = {
@@ -147,8 +201,13 @@ def analyze_camshaft(bag: BagData, monitor_config=None, model_config: str | None
         "samples": int(n), "blocks": len(cs.blocks), "lobes": list(names), "channels_present": cs.channels_present,
         "derived": bag.derived,
     }
-    if model_config:
+    if model_config and model_runner is None:
         summary["model_comparison"] = {"skipped": True, "text": MODEL_NOTE}
+    elif model_config and n >= 2:
+        summary["model_comparison"] = mc = compare_camshaft_with_model(bag, model_runner, model_config,
+                                                                       model_overrides, model)
+        if mc.get("skipped"):
+            warnings.insert(0, mc["text"])
     if n < 2:
         summary["note"] = "fewer than 2 samples per lobe: only the recorded events are reported"
         summary["live_events"] = bag.live_events
@@ -279,6 +338,11 @@ def camshaft_summary_text(a: Analysis) -> str:
         if c.get("live"):
             L.append(f"      live monitor: {c['live']} events recorded, {c['matched']} found again offline, "
                      f"{c['offline_only']} offline only")
+    mc = s.get("model_comparison") or {}
+    if mc and not mc.get("skipped"):
+        L.append(f"model vs bag: {mc['text']}")
+        for name, r in (mc.get("lobes") or {}).items():
+            L.append(f"  {name}: {r.get('text', '')}")
     counts = s.get("lobes_with_events") or {}
     L.append("events: " + ("; ".join(f"{k} in {', '.join(v)}" for k, v in counts.items()) if counts else "none in any lobe"))
     st = s.get("status") or {}

@@ -59,17 +59,12 @@ def grid_match(samples: np.ndarray, model: np.ndarray, spacing: float):
     return np.intersect1d(ks, km, return_indices=True)
 
 
-def compare_with_model(bag, cyc, config_path: str, overrides=None, model: str | None = None) -> dict:
-    """Differences model − bag (see module docstring) as a JSON-able dict with a ``text`` line."""
-    spacing = cyc.spacing
-    m, model, valve = run_model_on_trace(bag, spacing, config_path, overrides, model)
-    s = bag.samples
-    common, ib, im = grid_match(s, m, spacing)
-    res = {"model": model, "valve": valve, "config": str(config_path), "compared_samples": int(common.size)}
-    if common.size == 0:
-        res["text"] = "no sample of the model coincides with the bag's"
-        return res
-    parts = []
+def diff_metrics(s: np.ndarray, m: np.ndarray, ib: np.ndarray, im: np.ndarray) -> tuple[dict, list[str]]:
+    """model − bag of valve lift [mm], acceleration [m/s²] and contact force [N] on paired rows
+    (``s[ib]``, ``m[im]``): per channel RMS, largest |difference|, the bag's range and the correlation;
+    and the text parts."""
+    res: dict = {}
+    parts: list[str] = []
     for ch, scale, unit in (("valve_lift", 1e3, "mm"), ("valve_acceleration", 1.0, "m/s^2"),
                             ("contact_force", 1.0, "N")):
         x, y = s[ib, CI[ch]], m[im, CI[ch]]
@@ -82,6 +77,21 @@ def compare_with_model(bag, cyc, config_path: str, overrides=None, model: str | 
         res[ch] = {"rms_diff": rms, "max_abs_diff": float(np.max(np.abs(dlt))), "unit": unit,
                    "bag_range": [float(np.min(x[ok]) * scale), float(np.max(x[ok]) * scale)], "correlation": cor}
         parts.append(f"{ch} rms {rms:.3g} {unit} (max {np.max(np.abs(dlt)):.3g}, r={cor:.3f})")
+    return res, parts
+
+
+def compare_with_model(bag, cyc, config_path: str, overrides=None, model: str | None = None) -> dict:
+    """Differences model − bag (see module docstring) as a JSON-able dict with a ``text`` line."""
+    spacing = cyc.spacing
+    m, model, valve = run_model_on_trace(bag, spacing, config_path, overrides, model)
+    s = bag.samples
+    common, ib, im = grid_match(s, m, spacing)
+    res = {"model": model, "valve": valve, "config": str(config_path), "compared_samples": int(common.size)}
+    if common.size == 0:
+        res["text"] = "no sample of the model coincides with the bag's"
+        return res
+    metrics, parts = diff_metrics(s, m, ib, im)
+    res.update(metrics)
     # per-cycle peaks
     cyc_b = np.floor(s[ib, CI["cam_angle"]] / (2 * math.pi)).astype(int)
     peaks = []

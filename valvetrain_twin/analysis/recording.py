@@ -17,14 +17,18 @@ from .camshaft_analysis import analyze_camshaft, camshaft_summary_text
 
 
 def analyze_bag(path: str | Path, monitor_config=None, model_config: str | None = None,
-                model_overrides=None, model: str | None = None, published: dict | None = None) -> Analysis:
+                model_overrides=None, model: str | None = None, published: dict | None = None,
+                camshaft_runner=None) -> Analysis:
     """Analyse a bag (see the module docstring; the arguments are
     :func:`valvetrain_twin.analysis.bag_analysis.analyze_bag`'s; ``published``: the publishers' counts
-    for the completeness check where known better than the bag's diagnostics, e.g. what the demo heard)."""
+    for the completeness check where known better than the bag's diagnostics, e.g. what the demo heard;
+    ``camshaft_runner``: the camshaft re-simulation for ``model_config`` on a camshaft bag,
+    :func:`valvetrain_twin.live_camshaft.run_camshaft_on_trace`, given by the caller)."""
     bag = load_bag(path)
     if bag.camshaft is not None:
         if bag.samples.shape[0] == 0:
-            return analyze_camshaft(bag, monitor_config, model_config=model_config, published=published)
+            return analyze_camshaft(bag, monitor_config, model_config=model_config, published=published,
+                                    model_overrides=model_overrides, model=model, model_runner=camshaft_runner)
         bag.warnings.append("the bag holds both valvetrain/samples and camshaft/samples: only the single valve "
                             "(valvetrain/samples) is analysed")
     a = analyze_data(bag, monitor_config, model_config, model_overrides, model)

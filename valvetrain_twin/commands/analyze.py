@@ -25,8 +25,11 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder (default: <BAG>_analysis)")
     p.add_argument("--json", action="store_true", help="print the JSON summary on stdout instead of the text")
     p.add_argument("--model", metavar="CONFIG", help="run the model of CONFIG on the bag's speed trace and "
-                                                      "report the differences against the recorded lift/acceleration (single valve only)")
-    p.add_argument("--model-kind", metavar="NAME", help="dynamics model for --model (1dof, 2dof, ohc; default: config's)")
+                                                      "report the differences against the recorded lift/acceleration "
+                                                      "(a camshaft bag: CONFIG a camshaft file, every lobe re-simulated "
+                                                      "on the coupled shaft and compared per lobe)")
+    p.add_argument("--model-kind", metavar="NAME", help="dynamics model for --model (1dof, 2dof, ohc, pushrod; default: "
+                                                        "the config's; a camshaft: every lobe's)")
     p.add_argument("--monitor-params", metavar="FILE",
                    help="monitor thresholds: a YAML mapping of monitor parameters or a ROS params file "
                         "(config/monitor_node.yaml); default: the live monitor's settings recorded on "
@@ -68,8 +71,10 @@ def run(args) -> int:
 
     mon = _monitor_config(args.monitor_params)
     out = Path(args.out) if args.out else Path(str(Path(args.bag).resolve()).rstrip("/") + "_analysis")
+    from ..live_camshaft import run_camshaft_on_trace
+
     a = analyze_bag(args.bag, monitor_config=mon, model_config=args.model, model_overrides=args.overrides,
-                    model=args.model_kind)
+                    model=args.model_kind, camshaft_runner=run_camshaft_on_trace)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -234,7 +234,7 @@ def _contacts(cam: tuple, seat: tuple, coil_bind: tuple | None = None) -> tuple[
     """(ca, calpha, cbeta, ck, cc) of the named contacts (a, α, β, k, c), contact i at its ``CONTACT_*``
     index; ``coil_bind`` None: no stop (the model has two contacts)."""
     named = {CONTACT_CAM: cam, CONTACT_SEAT: seat, CONTACT_COIL_BIND: coil_bind}
-    rows = [named[i] for i in sorted(named) if named[i] is not None]
+    rows: list[tuple] = [r for _i, r in sorted(named.items()) if r is not None]
     return (np.array([r[0] for r in rows], dtype=float), np.array([r[1] for r in rows], dtype=float),
             np.array([r[2] for r in rows], dtype=float), np.array([r[3] for r in rows], dtype=float),
             np.array([r[4] for r in rows], dtype=float))
