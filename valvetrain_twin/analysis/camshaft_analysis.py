@@ -11,8 +11,8 @@ shaft [N·m]; ``shaft_twist`` φ_j [rad] and ``shaft_drive_torque`` (the torque 
 whole shaft, the same in every lobe's rows) [N·m] are summarised once for the shaft.
 
 The completeness of the recording is checked once, on the drive's angle (lobe 0's cam angle + its
-phase), against the publishers' counts. ``--model`` re-simulation is single-valve only (see
-:data:`MODEL_NOTE`). ROS-free (numpy).
+phase), against the publishers' counts. ``--model``: the whole camshaft re-simulated on the drive trace
+by the caller's runner and compared per lobe (:func:`compare_camshaft_with_model`). ROS-free (numpy).
 """
 
 from __future__ import annotations
