@@ -151,7 +151,8 @@ def check(vt, kernel_base) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--baseline", default="main", help="git revision (or integrator.py file) of the baseline")
+    ap.add_argument("--baseline", default="4934008", help="git revision (or integrator.py file) of the baseline "
+                    "(default 4934008: the last commit with the hand-kept kernels)")
     ap.add_argument("--new", default="", help="git revision (or integrator.py file) in place of this tree's")
     ap.add_argument("--rounds", type=int, default=12, help="alternating rounds per kernel")
     ap.add_argument("--calls", type=int, default=0, help="calls per round (0: about 0.08 s of CPU)")
