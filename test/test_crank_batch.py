@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from valvetrain_twin.contract import (CRANK_READING_CHANNELS, CRANK_TOPICS, TOPIC_BY_NAME, crank_batch_label,
-                                      parse_crank_batch)
+from valvetrain_twin.contract import (CRANK_READING_CHANNELS, CRANK_TOPICS, TOPIC_BY_NAME, crank_batch_from_cdr,
+                                      crank_batch_label, parse_crank_batch)
 
 
 class _Dim:
@@ -86,7 +86,7 @@ def test_encoder_batches_on_the_grid_and_the_last_partial_batch_is_sent(monkeypa
         assert node.topic == "crank_readings"
         clock = FakeClock()
         monkeypatch.setattr(mod, "time", clock)
-        node.pub, node.pub_diag = FakePub(lambda m: parse_crank_batch(m).copy()), FakePub()
+        node.pub, node.pub_diag = FakePub(lambda m: crank_batch_from_cdr(m).copy()), FakePub()   # bytes, as published
         node._start()
         assert node._k_wake() == 5                       # sleeps to the 5th instant, not the 1st
         clock.t = 100.0051
@@ -133,7 +133,7 @@ def test_partial_batch_at_shutdown_is_published(monkeypatch):
     try:
         node._stop.set()
         node._thread.join(5)
-        node.pub = type("P", (), {"publish": lambda self, m: sent.append(parse_crank_batch(m).copy())})()
+        node.pub = type("P", (), {"publish": lambda self, m: sent.append(crank_batch_from_cdr(m).copy())})()
         node._epoch0_ns = 0
         for k in (1, 2, 3):
             node._publish(k * 1e-3)
