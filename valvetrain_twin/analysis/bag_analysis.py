@@ -870,17 +870,24 @@ def live_verdicts(diags: list[tuple[float, str, str]]) -> dict:
     return {"final": strip(final), "worst": strip(worst), "ended_stale": bool(mine) and mine[-1][1] == "STALE"}
 
 
+def summary_head_lines(s: dict) -> list[str]:
+    """The first lines of a summary text (the single valve's and the camshaft's): the bag, whether it was
+    recovered, and its first 8 warnings."""
+    L = [f"bag: {s['bag']}" + (" (recovered: not closed cleanly)" if s["recovered"] else "")]
+    for w in s["warnings"][:8]:
+        L.append(f"warning: {w}")
+    if len(s["warnings"]) > 8:
+        L.append(f"... {len(s['warnings']) - 8} more warnings in summary.json")
+    return L
+
+
 def summary_text(a: Analysis) -> str:
     """The human summary printed by ``analyze`` (and written to summary.txt); the findings are grouped
     by kind with the same formatter as the demo's report (:mod:`valvetrain_twin.analysis.findings`)."""
     from .findings import findings_lines, valvetrain_line, verdict_lines
 
     s = a.summary
-    L = [f"bag: {s['bag']}" + (" (recovered: not closed cleanly)" if s["recovered"] else "")]
-    for w in s["warnings"][:8]:
-        L.append(f"warning: {w}")
-    if len(s["warnings"]) > 8:
-        L.append(f"... {len(s['warnings']) - 8} more warnings in summary.json")
+    L = summary_head_lines(s)
     L += valvetrain_line(s.get("derived"))
     comp = (s.get("completeness") or {}).get("lines") or []
     if not s["samples"]:

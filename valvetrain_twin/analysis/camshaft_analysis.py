@@ -28,7 +28,7 @@ from ..contract import CHANNEL_NAMES, N_CHANNELS
 from ..errors import InputError
 from ..units import cam_rad_s_to_engine_rpm
 from .bag_analysis import (CAM_CI, TWO_PI, Analysis, BagData, analyze_data, completeness, live_verdicts,
-                           monitor_setup)
+                           monitor_setup, summary_head_lines)
 
 #: the one line ``analyze --model`` gives for a camshaft bag
 MODEL_NOTE = ("--model: no camshaft re-simulation was given (model_runner), so this camshaft bag is analysed "
@@ -282,11 +282,7 @@ def camshaft_summary_text(a: Analysis) -> str:
     from .findings import findings_lines
 
     s = a.summary
-    L = [f"bag: {s['bag']}" + (" (recovered: not closed cleanly)" if s["recovered"] else "")]
-    for w in s["warnings"][:8]:
-        L.append(f"warning: {w}")
-    if len(s["warnings"]) > 8:
-        L.append(f"... {len(s['warnings']) - 8} more warnings in summary.json")
+    L = summary_head_lines(s)
     d = s.get("derived") or {}
     L.append(f"camshaft: {len(s['lobes'])} lobes on one stream (camshaft/samples)"
              + (f", {d['camshaft_config']}" if d.get("camshaft_config") else "")
