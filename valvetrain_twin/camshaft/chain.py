@@ -103,8 +103,9 @@ class TorsionChain:
     def step_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Φ, Γ0, Γ1) of the exact first-order-hold step of length h [s] (cached per h)."""
         key = round(h * 1e15)
-        hit = self._steps.get(key)
+        hit = self._steps.pop(key, None)
         if hit is not None:
+            self._steps[key] = hit               # to the end: the least recently used goes first
             return hit
         n = self.n
         m = 2 * n
@@ -117,7 +118,7 @@ class TorsionChain:
         Ga = E[:m, m:m + n]          # response to a constant T over the step
         Gb = E[:m, m + n:]           # response to a ramp T·τ/h
         out = (np.ascontiguousarray(Phi), np.ascontiguousarray(Ga - Gb), np.ascontiguousarray(Gb))
-        while len(self._steps) >= STEP_CACHE:     # oldest first (dicts keep insertion order)
+        while len(self._steps) >= STEP_CACHE:     # least recently used first (dicts keep insertion order)
             del self._steps[next(iter(self._steps))]
         self._steps[key] = out
         return out

@@ -200,7 +200,8 @@ def stamp_to_sec(stamp) -> float:
 def clock_now_s(node) -> float:
     """The node's clock now [s]: ``time.time()`` while it is system time (what rclpy's ROS clock reads
     without ``use_sim_time``), its ``now()`` while ``/clock`` drives it. A message path reads it once a
-    message: rclpy's ``Clock.now()`` builds a Time object each call (~10 µs, 1.5 % of twin_node's samples)."""
+    message: rclpy's ``Clock.now()`` builds a Time object each call (7 µs against 2.4 µs here, 1.5 % of twin_node's
+    profile samples)."""
     clock = node.get_clock()
     try:
         sim = clock.ros_time_is_active
@@ -522,7 +523,7 @@ def tune_malloc(environ=None) -> bool:
     when it is written or arrives and frees it when it leaves. A sample block of 2520 x 14 doubles is
     282 kB, above glibc's default 128 kB mmap threshold: each publish was an mmap, ~70 page faults and
     an munmap. Measured (``benchmarks/bench_ros_overheads.py`` with the equivalent
-    ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_``): 1150-1250 -> 700-800 µs a published block.
+    ``--malloc default|tuned``): 1030-1490 -> 520-830 µs a published block (docs/benchmarks.md §7i).
     Larger allocations (a flooding peer's huge messages) are still mapped and unmapped at once. A
     setting of the user's (the ``MALLOC_*_`` environment variables) is left alone. False where there is
     no glibc."""
