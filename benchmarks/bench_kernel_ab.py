@@ -2,7 +2,8 @@
 
 Issue 12: one kernel source for every model with no loss of speed (within 5 % of the hand-kept kernels).
 For each model (1dof, 2dof, ohc) and cam output spacing (0.1°, 0.25°; step = spacing) at 2100 rpm, the
-arguments of one run_block call over one cam revolution are captured from a Stepper and the call is
+arguments of one run_block call over one cam revolution are captured from a Stepper (its ``run_pieces``
+call made through :func:`pieces_via`, which makes the same run_block call) and the call is
 replayed with the baseline kernel and this tree's kernel in alternating rounds (ABBA order), each round
 ``--calls`` calls (default about 0.08 s of CPU) timed by ``time.process_time`` (CPU time of this process: the machine is shared).
 Printed: ns per sample, median [min-max] over the rounds of each kernel, and the ratio this/baseline
@@ -37,6 +38,7 @@ from valvetrain_twin.config import load_config
 from valvetrain_twin.dynamics import Stepper, load_valvetrain
 from valvetrain_twin.dynamics import stepper as stepper_mod
 from valvetrain_twin.dynamics.integrator import run_block as run_block_new
+from valvetrain_twin.dynamics.integrator import run_pieces as RUN_PIECES
 from valvetrain_twin.units import engine_rpm_to_cam_rad_s
 
 REPO = Path(__file__).resolve().parents[1]
@@ -78,6 +80,26 @@ def _stepper(vt, model, spacing, rpm, special=True):
     return st
 
 
+def pieces_via(kern):
+    """A stand-in for ``integrator.run_pieces`` that makes the one :func:`run_block` call of a Stepper.advance
+    target with ``kern`` (this tree's run_block or a baseline's), so that a Stepper runs either kernel."""
+    def run_pieces(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out, row, mode, N, n_sub, lmax, h,
+                   omq, dth, cscale, has_tor, landed, t_last, t_last_ok, special, ths, oms, ts, p0, p1, node,
+                   th_prev, t_prev, periodic):
+        assert p1 - p0 == 1, "Stepper.advance makes one target a call"
+        th1, om, t1 = float(ths[p0]), float(oms[p0]), float(ts[p0])
+        k1 = int(math.floor(th1 / dth + 1e-9))
+        n_out = k1 // n_sub - node // n_sub
+        mode, rows, nsw, landed, tl, tl_ok = kern(
+            z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out[row:row + n_out], mode,
+            node % N if periodic else 0, N, k1 - node, n_sub, node % n_sub, node, lmax, h, omq, om, dth, t_prev,
+            th_prev, (t1 - t_prev) / (th1 - th_prev), cscale, has_tor, landed, t_last if t_last_ok else 0.0,
+            t_last_ok, special)
+        failed = p0 if (rows < 0 or rows != n_out) else -1
+        return mode, row + max(rows, 0), nsw, landed, tl, tl_ok, k1, th1, t1, failed, p0
+    return run_pieces
+
+
 def capture_call(vt, model: str, spacing: float, rpm: float) -> tuple:
     """The arguments of the run_block call of one cam revolution (after one revolution to settle)."""
     st = _stepper(vt, model, spacing, rpm)
@@ -89,11 +111,11 @@ def capture_call(vt, model: str, spacing: float, rpm: float) -> tuple:
         got.append(tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args))
         return run_block_new(*args)
 
-    stepper_mod.run_block = rec
+    stepper_mod.run_pieces = pieces_via(rec)
     try:
         st.advance(4 * math.pi, w)
     finally:
-        stepper_mod.run_block = run_block_new
+        stepper_mod.run_pieces = RUN_PIECES
     (args,) = got
     return args
 
@@ -126,7 +148,7 @@ def check(vt, kernel_base) -> float:
             for special in ((True, False) if model == "1dof" else (True,)):
                 res = []
                 for kern in (kernel_base, run_block_new):
-                    stepper_mod.run_block = kern
+                    stepper_mod.run_pieces = pieces_via(kern)
                     try:
                         st = _stepper(vt, model, 0.25, rpm, special)
                         w = engine_rpm_to_cam_rad_s(rpm)
@@ -135,7 +157,7 @@ def check(vt, kernel_base) -> float:
                                               for i, c in enumerate(cuts)])
                         res.append((out, st.state.copy(), st._mode, st.switches))
                     finally:
-                        stepper_mod.run_block = run_block_new
+                        stepper_mod.run_pieces = RUN_PIECES
                 (a, za, ma, sa), (b, zb, mb, sb) = res
                 scale = np.maximum(np.abs(a).max(axis=0), 1e-300)
                 d = max(float((np.abs(a - b).max(axis=0) / scale).max()),

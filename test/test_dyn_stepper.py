@@ -273,3 +273,64 @@ def test_torsion_step_kept_per_speed_gives_the_rebuilt_result(vt, monkeypatch):
     assert len(st0._tor_cache) == 0
     assert np.array_equal(kept, rebuilt)
     assert np.ptp(kept[:, C["drive_torque"]]) > 1.0   # the torsion channel moves (the test can see it)
+
+
+def _targets(rng, th, t, w, n):
+    """n advance targets from (θ, t): steps of 0.5 µrad … 0.06 rad, some zero or backwards (no-ops), the
+    speed rippled by 3 % (several propagator bins) with a little noise."""
+    ths, oms, ts = [], [], []
+    for _ in range(n):
+        r = rng.random()
+        d = (0.0 if r < 0.05 else -1e-3 if r < 0.1 else 5e-7 if r < 0.15 else rng.uniform(0.002, 0.06))
+        om = w * (1.0 + 0.03 * math.sin(3.0 * th)) * (1.0 + 1e-3 * rng.standard_normal())
+        th += d
+        t += abs(d) / om + 1e-7
+        ths.append(th)
+        oms.append(om)
+        ts.append(t)
+    return ths, oms, ts, th, t
+
+
+@pytest.mark.parametrize("model, special", [("1dof", True), ("1dof", False), ("2dof", True), ("ohc", True)])
+@pytest.mark.parametrize("sp", [0.1, 0.7])
+def test_advance_many_is_advance_one_by_one_bit_for_bit(vt, model, special, sp):
+    """advance_many (one numba loop per speed bin, issue 17) against the same targets given to advance one
+    at a time: every sample, the state, the mode, the switch count and the propagator cache identical."""
+    rng = np.random.default_rng(11)
+    a, b = Stepper(vt, model, sp), Stepper(vt, model, sp)
+    for st in (a, b):
+        st._special = special
+        st.reset(cam_angle=0.3, cam_speed=W, time=0.0)
+    th, t, rows = 0.3, 0.0, 0
+    for _ in range(25):
+        ths, oms, ts, th, t = _targets(rng, th, t, W, int(rng.integers(1, 45)))
+        one = [a.advance(x, w, tt) for x, w, tt in zip(ths, oms, ts)]
+        one = np.concatenate(one) if one else np.zeros((0, N_CHANNELS))
+        many = b.advance_many(ths, oms, ts)
+        assert many.shape == one.shape
+        assert np.array_equal(many, one)
+        rows += len(many)
+        assert np.array_equal(a.state, b.state)
+        assert (a.cam_angle, a._theta_prev, a._t_prev, a._mode, a._landed, a._t_last, a.switches) == \
+               (b.cam_angle, b._theta_prev, b._t_prev, b._mode, b._landed, b._t_last, b.switches)
+        assert list(a._cache) == list(b._cache) and a.builds == b.builds
+    assert rows > 1000 and a.switches > 0 and a.builds > 3      # the case exercised contacts and speed bins
+
+
+def test_advance_many_faults_are_advances(vt):
+    """advance_many raises as advance does: a non-finite target, a stopped cam, unequal lengths; nothing
+    before reset. A batch with a fault is stepped one target at a time, so the targets before it count."""
+    st = Stepper(vt, "1dof", 0.5)
+    with pytest.raises(SimulationError, match="before reset"):
+        st.advance_many([0.1], [W], [0.001])
+    st.reset(cam_angle=0.0, cam_speed=W, time=0.0)
+    with pytest.raises(SimulationError, match="one of each"):
+        st.advance_many([0.1, 0.2], [W], [0.001, 0.002])
+    with pytest.raises(SimulationError, match="not finite"):
+        st.advance_many([0.1, float("nan")], [W, W], [0.001, 0.002])
+    assert st.cam_angle == pytest.approx(0.1, abs=st.dtheta)   # the target before the fault was stepped
+    with pytest.raises(SimulationError, match="must be > 0"):
+        st.advance_many([0.2], [0.0], [0.003])
+    with pytest.raises(SimulationError, match="revolutions"):
+        st.advance_many([0.3, 0.3 + 500 * 2 * math.pi], [W, W], [0.004, 10.0])
+    assert st.advance_many([], [], []).shape == (0, N_CHANNELS)

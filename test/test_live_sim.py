@@ -236,3 +236,66 @@ def test_a_first_reading_without_speed_starts_settled_at_the_next(vt):
     assert r1.restart.cam_speed_rad_s == pytest.approx(w / 2)
     r2 = live.feed(0.002, w * 0.002, None)
     assert r2.blocks and not r2.error
+
+
+def test_deferred_readings_give_the_same_samples_and_restarts(vt):
+    """feed(defer=True) + flush() per message of 20 readings (sim_node's crank batches, issue 17) against
+    feed() one reading at a time, over a stream with the firing-order ripple, a late span, a jump back,
+    a NaN angle, a gap and a model change: the same samples bit for bit, in the same order, and the same
+    restarts (the deferred pieces before a restart come out in ``before``)."""
+    from valvetrain_twin import crank_profile as cp
+
+    sig = cp.CrankSignal(cp.sweep(1800.0, 2400.0, 4.0), [3.0, 6.0], [0.15, 0.05])
+    readings = []
+    t = 0.0
+    while t < 3.0:
+        s = sig.sample(t)
+        readings.append([s.time, s.angle, s.speed])
+        t += 0.03 if 1.0 < t < 1.1 else 0.001            # late spans (30 ms readings)
+    readings = np.array(readings)
+    readings[900, 1] -= 0.3                              # a jump back
+    readings[1400, 1] = np.nan                           # a NaN angle
+    readings = np.delete(readings, np.s_[1800:2500], axis=0)   # a gap (0.7 s): restarts
+    out = {}
+    for defer in (False, True):
+        live = LiveSim(Stepper(vt, "ohc", 0.25), CrankInputGuard(gap_s=0.5))
+        samples, restarts = [], []
+        for i, (tt, phi, w) in enumerate(readings.tolist()):
+            if i == 2000:
+                live.reconfigure(model="2dof")            # between messages
+            r = live.feed(tt, phi, w, defer=defer)
+            samples.extend(r.before)
+            if r.restart is not None:
+                restarts.append((r.restart.reason, r.restart.time_s))
+            samples.extend(r.blocks)
+            assert not r.error
+            if defer and (i % 20 == 19 or i == 1999):
+                blocks, err = live.flush()
+                assert not err
+                samples.extend(blocks)
+        if defer:
+            samples.extend(live.flush()[0])
+        out[defer] = (np.vstack(samples), restarts, dict(live.counts))
+    a, b = out[False], out[True]
+    assert a[0].shape == b[0].shape and len(a[0]) > 50_000
+    assert np.array_equal(a[0], b[0])
+    assert a[1] == b[1]
+    reasons = [r for r, _ in a[1]]
+    assert {"first_reading", "jump_back", "gap", "model_change"} <= set(reasons), reasons
+    assert a[2] == b[2] and a[2]["late"] >= 1
+
+
+def test_a_deferred_step_that_fails_restarts_at_the_next_reading(vt):
+    """A failing step at flush (here: a NaN target slipped past the guard) is reported once, its pieces are
+    dropped, and the next reading restarts on the settled cycle, as a failed step in feed() does."""
+    live = LiveSim(Stepper(vt, "1dof", 0.25))
+    w = 2000 * RPM
+    for k in range(5):
+        assert not live.feed(k * 1e-3, w * k * 1e-3, w).error
+    live.feed(5e-3, w * 5e-3, w, defer=True)
+    live._pend[0][-1] = float("nan")
+    blocks, err = live.flush()
+    assert blocks == [] and "not finite" in err
+    r = live.feed(6e-3, w * 6e-3, w)
+    assert r.restart is not None and r.restart.reason == "sim_error" and r.restart.settled
+    assert live.feed(7e-3, w * 7e-3, w).blocks

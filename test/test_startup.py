@@ -165,10 +165,10 @@ except OSError:
     writable = False
 from valvetrain_twin.dynamics import integrator, warmup
 out = {"writable": writable, "file": integrator.__file__, "NUMBA_CACHE_DIR": os.environ.get("NUMBA_CACHE_DIR"),
-       "cache_path": integrator.run_block.stats.cache_path}
+       "cache_path": integrator.run_pieces.stats.cache_path}
 if sys.argv[2] == "run":
     out.update(warmup.warm_up(models=("1dof",)))
-    out["hits"] = sum(integrator.run_block.stats.cache_hits.values())
+    out["hits"] = sum(integrator.run_pieces.stats.cache_hits.values())
 print(json.dumps(out))
 """
 
@@ -231,7 +231,7 @@ def test_read_only_package_caches_in_a_per_user_dir_and_a_second_process_loads_i
     assert first["NUMBA_CACHE_DIR"] == str(want) and Path(first["cache_path"]).is_relative_to(want)
     assert first["compiled"] > 0 and first["loaded"] == 0, first          # cold: compiled here
     index = sorted(p.name for p in want.rglob("*.nbi"))
-    assert any(n.startswith("integrator.run_block-") for n in index), index
+    assert any(n.startswith("integrator.run_pieces-") for n in index), index
     second = _probe(readonly_copy, "run", HOME=str(home), XDG_CACHE_HOME=str(xdg))
     assert second["compiled"] == 0 and second["loaded"] >= len(warmup.ENTRY_KERNELS) and second["hits"] >= 1, second
     print(f"read-only package: cold {first['seconds']:.1f} s ({first['compiled']} kernels compiled), "

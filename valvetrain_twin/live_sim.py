@@ -29,7 +29,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from .crank_input import AngleTracker, CrankInputGuard, Decision
-from .errors import TwinError
+from .errors import SimulationError, TwinError
 from .units import DEG, cam_rad_s_to_engine_rpm
 
 #: largest piece of a late span [rad cam] (bounds the rows of one Stepper call: 360 000 at 0.001°)
@@ -71,12 +71,16 @@ class Restart:
 @dataclass
 class FeedResult:
     """What one reading produced: the guard's ``decision``, sample ``blocks`` (each n × C, in cam-angle
-    order), a ``restart`` (or None) that happened before the blocks, and ``error`` text of a failed step."""
+    order), a ``restart`` (or None) that happened before the blocks, and ``error`` text of a failed step;
+    ``before``: the deferred samples of earlier readings that had to be stepped first (they come before
+    the restart)."""
 
     decision: Decision
     blocks: list = field(default_factory=list)
     restart: Restart | None = None
     error: str = ""
+    #: samples of earlier readings fed with ``defer=True``, stepped at this reading before its restart
+    before: list = field(default_factory=list)
 
 
 class LiveSim:
@@ -120,11 +124,14 @@ class LiveSim:
         self._prev: tuple[float, float, float] | None = None     # (t [s], θ [rad], ω [rad/s]) advanced to
         self._why = ""                                           # reason for the next restart if forced
         self._model = getattr(stepper, "model_name", None)
+        self._pend: tuple[list, list, list] = ([], [], [])     # deferred stepper targets (θ, ω, t), in order
 
     # ------------------------------------------------------------------ configuration
     def reconfigure(self, valvetrain=None, model=None, spacing_deg=None) -> None:
         """Change the valvetrain, model or spacing from the next reading (see :meth:`Stepper.reconfigure`).
         A new model has other coordinates: it restarts on its own settled cycle at the next reading."""
+        if self._pend[0]:
+            raise SimulationError("LiveSim.reconfigure with deferred readings: call flush() first")
         self.stepper.reconfigure(valvetrain=valvetrain, model=model, spacing_deg=spacing_deg)
         if model is not None and model != self._model and self.started:
             self._why = "model_change"
@@ -132,14 +139,25 @@ class LiveSim:
             self._model = model
 
     # ------------------------------------------------------------------ input
-    def feed(self, t: float, phi: float, w: float | None, wall: float | None = None) -> FeedResult:
+    def feed(self, t: float, phi: float, w: float | None, wall: float | None = None,
+             defer: bool = False) -> FeedResult:
         """One crank reading: stamp ``t`` [s], crank angle ``phi`` [rad], crank speed ``w`` [rad/s] (None:
-        from the angle steps). Never raises on input data; a failed step is reported in ``error``."""
+        from the angle steps). Never raises on input data; a failed step is reported in ``error``.
+
+        ``defer``: the reading's pieces wait, and the stepper runs them with those of the next readings
+        in one :meth:`Stepper.advance_many` call at :meth:`flush` (a crank message's readings: one call
+        instead of ~40, issue 17); the samples are the same. A reading that restarts steps the waiting
+        pieces first (their samples in ``before``)."""
         d = self.guard.check(t, phi, w, wall=wall)
         out = FeedResult(d)
         if d.action == "advance" and self.started and not self._why:
             measured = w is not None and d.fault != "speed_spike"
             d.cam_angle, d.cam_speed = self.tracker.update(d.time, d.cam_angle, d.cam_speed, measured)
+        elif self._pend[0] and (d.action == "resync" or d.action == "advance"):
+            out.before, out.error = self._step_pending()     # the stepper restarts: what waits goes first
+            if out.error:
+                self._failed(out.error)
+                return out
         try:
             if d.action == "resync":
                 if self.settle and not (math.isfinite(d.cam_speed) and d.cam_speed > 0.0):
@@ -159,16 +177,48 @@ class LiveSim:
                     out.restart = self._restart(d, self._why)
                     self._why = ""
                 else:
-                    out.blocks = self._advance(d)
+                    self._advance(d)
         except TwinError as exc:
             out.error = str(exc)
         except Exception as exc:  # noqa: BLE001 - never crash on input
             out.error = f"{type(exc).__name__}: {exc}"
+        if not defer and not out.error and self._pend[0]:
+            out.blocks, out.error = self._step_pending()
         if out.error:
-            self.guard.sim_error(out.error)
-            self._why = "sim_error"
-            self._prev = None
+            self._failed(out.error)
         return out
+
+    def flush(self) -> tuple[list, str]:
+        """Step the readings fed with ``defer=True`` so far: (sample blocks in order, error text or "").
+        After an error the next reading restarts (as after a failed step in :meth:`feed`)."""
+        if not self._pend[0]:
+            return [], ""
+        blocks, err = self._step_pending()
+        if err:
+            self._failed(err)
+        return blocks, err
+
+    def _step_pending(self) -> tuple[list, str]:
+        ths, oms, ts = self._pend
+        self._pend = ([], [], [])
+        st = self.stepper
+        try:
+            many = getattr(st, "advance_many", None)
+            if many is not None:
+                b = many(ths, oms, ts)
+                return ([b] if len(b) else []), ""
+            blocks = [st.advance(cam_angle=a, cam_speed=w, time=t) for a, w, t in zip(ths, oms, ts)]
+            return [b for b in blocks if len(b)], ""
+        except TwinError as exc:
+            return [], str(exc)
+        except Exception as exc:  # noqa: BLE001 - never crash on input
+            return [], f"{type(exc).__name__}: {exc}"
+
+    def _failed(self, error: str) -> None:
+        self.guard.sim_error(error)
+        self._why = "sim_error"
+        self._prev = None
+        self._pend = ([], [], [])
 
     def _restart(self, d: Decision, reason: str) -> Restart:
         st = self.stepper
@@ -190,19 +240,24 @@ class LiveSim:
         self.counts["restarts"] += 1
         return r
 
-    def _advance(self, d: Decision) -> list:
-        st = self.stepper
+    def _advance(self, d: Decision) -> None:
+        """The reading's stepper targets (pieces), queued for :meth:`_step_pending`."""
+        ths, oms, ts = self._pend
         t1, th1, om1 = d.time, d.cam_angle, d.cam_speed
         prev = self._prev
         self._prev = (t1, th1, om1)
         if prev is None:
-            b = st.advance(cam_angle=th1, cam_speed=om1, time=t1)
-            return [b] if len(b) else []
+            ths.append(th1)
+            oms.append(om1)
+            ts.append(t1)
+            return
         t0, th0, om0 = prev
         dt, dth = t1 - t0, th1 - th0
         if dt <= 0.0 or dth <= 0.0:
-            b = st.advance(cam_angle=th1, cam_speed=om1, time=t1)
-            return [b] if len(b) else []
+            ths.append(th1)
+            oms.append(om1)
+            ts.append(t1)
+            return
         if dt > self.late_s:
             self.counts["late"] += 1
             self.late_max_s = max(self.late_max_s, dt)
@@ -217,12 +272,13 @@ class LiveSim:
             var = _hermite_speed_range(om0, om1v, mean)
             n = max(1, int(math.ceil(var / (self.speed_tol * mean))), int(math.ceil(dth / LONG_PIECE_RAD)))
         if n == 1:  # one piece: at the mean speed of the step (the physics takes the time the stamps give)
-            b = st.advance(cam_angle=th1, cam_speed=mean, time=t1)
-            return [b] if len(b) else []
+            ths.append(th1)
+            oms.append(mean)
+            ts.append(t1)
+            return
         # the angle on the cubic Hermite of the two readings (angle and speed at both ends), each piece
         # at its own mean speed, so that angle, speed and time agree with both readings
         n = min(n, 1_000_000)
-        blocks = []
         th_prev = th0
         for k in range(1, n + 1):
             s = k / n
@@ -230,11 +286,10 @@ class LiveSim:
             if th <= th_prev:          # a non-monotonic cubic (inconsistent speeds): the straight line
                 th = th0 + dth * s
             om = (th - th_prev) / (dt / n)
-            b = st.advance(cam_angle=th, cam_speed=om if om > 0.0 else mean, time=t0 + s * dt)
+            ths.append(th)
+            oms.append(om if om > 0.0 else mean)
+            ts.append(t0 + s * dt)
             th_prev = th
-            if len(b):
-                blocks.append(b)
-        return blocks
 
     # ------------------------------------------------------------------ status
     def status_values(self) -> dict:

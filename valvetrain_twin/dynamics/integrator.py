@@ -868,3 +868,54 @@ def run_block(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
     return _run_block_any(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
                           mode, idx, N, K, n_sub, cnt, k0, lmax, h, omq, om, dth, t_prev, th_prev, slope,
                           cscale, has_tor, landed, t_last, t_last_ok)
+
+
+@njit(cache=True, error_model="numpy")
+def run_pieces(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out, row,
+               mode, N, n_sub, lmax, h, omq, dth, cscale, has_tor, landed, t_last, t_last_ok, special,
+               ths, oms, ts, p0, p1, node, th_prev, t_prev, periodic):
+    """Pieces ``p0 … p1−1`` of consecutive :meth:`Stepper.advance` calls (targets: cam angle ``ths`` [rad],
+    speed ``oms`` [rad/s], stamp ``ts`` [s]) in one call, all at the tables of one quantised speed
+    ``omq``: for each, exactly the :func:`run_block` call that ``Stepper.advance`` made before (a target that
+    crosses no node only moves θ_prev, t_prev on), the rows written from ``row`` on in ``out``. Periodic
+    table (idx = node mod N) or, ``periodic`` False, the slice of the one target (idx 0). Saves the Python and dispatch cost of one call a piece (~8 µs here).
+    Returns (mode, row, switches, landed, t_last, t_last_ok, node, th_prev, t_prev, failed piece or −1,
+    last piece run or −1)."""
+    nsw = 0
+    last = -1
+    for p in range(p0, p1):
+        th1 = ths[p]
+        t1 = ts[p]
+        k1 = int(math.floor(th1 / dth + 1e-9))
+        if th1 <= th_prev or k1 <= node:
+            if th1 > th_prev:
+                th_prev = th1
+                t_prev = t1
+            continue
+        n_out = k1 // n_sub - node // n_sub
+        seg = out[row:row + n_out]
+        ia = 0
+        if periodic:
+            ia = node % N
+        cnt = node % n_sub
+        K = k1 - node
+        om = oms[p]
+        slope = (t1 - t_prev) / (th1 - th_prev)
+        tl_in = t_last
+        if not t_last_ok:
+            tl_in = 0.0
+        mode, rows, s, landed, tl, tl_ok = run_block(
+            z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, seg, mode,
+            ia, N, K, n_sub, cnt, node, lmax, h, omq, om, dth,
+            t_prev, th_prev, slope, cscale, has_tor, landed, tl_in, t_last_ok, special)
+        if rows < 0 or rows != n_out:
+            return mode, row, nsw, landed, t_last, t_last_ok, node, th_prev, t_prev, p, last
+        nsw += s
+        t_last = tl
+        t_last_ok = tl_ok
+        row += n_out
+        node = k1
+        th_prev = th1
+        t_prev = t1
+        last = p
+    return mode, row, nsw, landed, t_last, t_last_ok, node, th_prev, t_prev, -1, last

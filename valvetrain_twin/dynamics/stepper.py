@@ -18,7 +18,7 @@ import numpy as np
 
 from ..contract import CHANNEL_INDEX, N_CHANNELS
 from ..errors import SimulationError
-from .integrator import LMAX, NPOLY, balance_modes, build_tables, hermite_maps_into, run_block
+from .integrator import LMAX, NPOLY, balance_modes, build_tables, hermite_maps_into, run_pieces
 from .models import CONTACT_CAM, build_model, model_names
 
 TWO_PI = 2.0 * math.pi
@@ -198,6 +198,7 @@ class Stepper:
         self.cache_size = int(cache_size)
         self.cache_bytes = int(cache_bytes)
         self._pending: dict[str, Any] | None = None
+        self._one = np.zeros((3, 1))       # advance()'s one target (cam angle, speed, time) for run_pieces
         self._special = True           # 1dof: the kernel's 2-state instance (False: the generic one, same arithmetic; tests)
         self.max_step_deg = float(max_step_deg)
         self._configure(vt, model, spacing_deg)
@@ -499,28 +500,124 @@ class Stepper:
         block = np.empty((n_out, N_CHANNELS))
         if self._table_all is not None:
             T = self._table_all
-            idx = k0 % T.shape[1]
             N = T.shape[1]
         else:
             T = np.ascontiguousarray(np.stack(self.tables.at_nodes(k0, k1)))
-            idx, N = 0, nsteps + 1
+            N = nsteps + 1
         if self._has_tor and omq != self._tor_om:   # at the cached speed, as the propagators
             self._torsion_table(omq)
         tl = self._t_last
-        mode, rows, nsw, self._landed, tl, tl_ok = run_block(
+        one = self._one
+        one[0, 0], one[1, 0], one[2, 0] = th1, om, t1
+        (mode, row, nsw, landed, tl, tl_ok, node, _, _, failed, _) = run_pieces(
             self._z, self._ty, tab.Phi, tab.H, tab.E0, tab.PE, self._MR, self._CV, self._ca, self._outf, self._tor, T,
-            _OUT_COLS, block, self._mode, idx, N, nsteps, n_sub, k0 % n_sub, k0, LMAX, tab.h, omq, om, dtheta,
-            t0, th0, (t1 - t0) / (th1 - th0), self.model.contact_scale, self._has_tor, self._landed,
-            0.0 if tl is None else tl, tl is not None, self._special)
-        if rows < 0 or rows != n_out:
+            _OUT_COLS, block, 0, self._mode, N, n_sub, LMAX, tab.h, omq, dtheta, self.model.contact_scale,
+            self._has_tor, self._landed, 0.0 if tl is None else tl, tl is not None, self._special,
+            one[0], one[1], one[2], 0, 1, k0, th0, t0, self._table_all is not None)
+        if failed >= 0 or row != n_out:
             raise SimulationError(f"model {self.model_name}: non-finite state at cam angle "
                                   f"{math.degrees(th1):.2f} deg", "check the parameters (stiffness, masses)")
+        self._landed = landed
         self._t_last = tl if tl_ok else None
         self._mode = mode
         self.switches += nsw
         self._node = k1
         self._theta_prev, self._t_prev = th1, t1
         return block
+
+    def advance_many(self, cam_angles, cam_speeds, times) -> np.ndarray:
+        """Consecutive :meth:`advance` calls in one: the targets ``cam_angles`` [rad, unwrapped],
+        ``cam_speeds`` [rad/s] and ``times`` [s] (equal lengths; times required), the samples of all of
+        them in order. The result, the state and the propagator cache are exactly those of calling
+        ``advance(cam_angles[i], cam_speeds[i], times[i])`` for each i in turn (bit for bit; tested):
+        the same kernel calls, made from one numba loop per run of targets at one quantised speed
+        (:func:`~valvetrain_twin.dynamics.integrator.run_pieces`) instead of one Python call each.
+
+        LiveSim feeds a crank message's pieces (2 a 1 kHz reading at 2100 rpm, 0.1°) through this:
+        ~8 µs of Python and dispatch a piece saved (issue 17). Anything the loop does not cover (a
+        non-periodic cam table, a non-finite or non-positive value, a jump near the per-call limit)
+        goes through :meth:`advance` one by one, which raises as it does.
+        """
+        ths = np.asarray(cam_angles, dtype=float).ravel()
+        oms = np.asarray(cam_speeds, dtype=float).ravel()
+        ts = np.asarray(times, dtype=float).ravel()
+        n = len(ths)
+        if not (len(oms) == n and len(ts) == n):
+            raise SimulationError(f"advance_many: {n} cam angles, {len(oms)} speeds and {len(ts)} times: "
+                                  "give one of each per target")
+        if n == 0:
+            return np.zeros((0, N_CHANNELS))
+        if self._z is None:
+            raise SimulationError("advance before reset: call reset(cam_angle, cam_speed, time) first")
+        if self._pending:
+            self._apply_pending()
+        th0 = self._theta_prev
+        if (self._table_all is None or not (np.isfinite(ths).all() and np.isfinite(ts).all()
+                                            and np.isfinite(oms).all() and (oms > 0.0).all())
+                or (float(ths.max()) - th0) > 0.5 * MAX_REVS_PER_CALL * TWO_PI):
+            return self._advance_each(ths, oms, ts)
+        dtheta = self.dtheta
+        # which targets cross a node (the others only move θ_prev on): θ_prev is the running maximum
+        # and its node the highest reached (advance's test: θ1 > θ_prev and k1 > node)
+        prev = np.maximum.accumulate(np.concatenate(([th0], ths)))[:-1]
+        k1 = np.floor(ths / dtheta + 1e-9)
+        run_it = (ths > prev) & (k1 > np.maximum.accumulate(np.concatenate(([float(self._node)], k1)))[:-1])
+        if not run_it.any():
+            for a, t in zip(ths.tolist(), ts.tolist()):
+                if a > self._theta_prev:
+                    self._theta_prev, self._t_prev = a, t
+            return np.zeros((0, N_CHANNELS))
+        n_sub = self.n_sub
+        k_end = int(k1[run_it].max())
+        block = np.empty((k_end // n_sub - self._node // n_sub, N_CHANNELS))
+        # runs of targets at one quantised speed (a target that crosses no node joins the next run)
+        q = self.speed_quantum
+        idx = np.flatnonzero(run_it).tolist()
+        om_list = oms.tolist()
+        if q > 0:
+            keys = [round(math.log(om_list[i]) / q) for i in idx]
+        else:
+            keys = [om_list[i] for i in idx]
+        starts = [0] + [j for j in range(1, len(idx)) if keys[j] != keys[j - 1]]
+        T = self._table_all
+        N = T.shape[1]
+        row, node, th_prev, t_prev = 0, self._node, self._theta_prev, self._t_prev
+        mode, landed = self._mode, self._landed
+        tl = self._t_last
+        tl_ok = tl is not None
+        tl = 0.0 if tl is None else tl
+        for r, j in enumerate(starts):
+            p0 = 0 if r == 0 else idx[j]
+            p1 = n if r + 1 == len(starts) else idx[starts[r + 1]]
+            tab, omq = self._tables_for(om_list[idx[j]])
+            if self._has_tor and omq != self._tor_om:
+                self._torsion_table(omq)
+            (mode, row, nsw, landed, tl, tl_ok, node, th_prev, t_prev, failed, last) = run_pieces(
+                self._z, self._ty, tab.Phi, tab.H, tab.E0, tab.PE, self._MR, self._CV, self._ca, self._outf,
+                self._tor, T, _OUT_COLS, block, row, mode, N, n_sub, LMAX, tab.h, omq, dtheta,
+                self.model.contact_scale, self._has_tor, landed, tl, tl_ok, self._special,
+                ths, oms, ts, p0, p1, node, th_prev, t_prev, True)
+            self.switches += nsw
+            if last >= 0:
+                self._omega = om_list[last]
+            if failed >= 0:
+                raise SimulationError(f"model {self.model_name}: non-finite state at cam angle "
+                                      f"{math.degrees(ths[failed]):.2f} deg", "check the parameters (stiffness, masses)")
+            self._mode, self._landed = mode, landed
+            self._t_last = tl if tl_ok else None
+            self._node, self._theta_prev, self._t_prev = node, th_prev, t_prev
+        if row != len(block):
+            raise SimulationError(f"advance_many: {row} rows written of {len(block)} (internal error)",
+                                  "report it; advance() one target at a time avoids it")
+        return block
+
+    def _advance_each(self, ths, oms, ts) -> np.ndarray:
+        """:meth:`advance_many` one target at a time (the general path)."""
+        blocks = [self.advance(cam_angle=a, cam_speed=w, time=t) for a, w, t in zip(ths.tolist(), oms.tolist(), ts.tolist())]
+        blocks = [b for b in blocks if len(b)]
+        if not blocks:
+            return np.zeros((0, N_CHANNELS))
+        return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
 
     def _torsion_table(self, omega: float) -> None:
         """Exact first-order-hold step of the torsion cascade I1 φ̈ + c_t φ̇ + k_t φ = −T_load at the

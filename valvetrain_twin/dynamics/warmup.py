@@ -19,7 +19,7 @@ import time
 from .cachedir import PACKAGE_DIR, ensure_cache_dir, user_cache_dir  # noqa: F401 - re-exported
 
 #: kernels called from Python by the Stepper (the others are compiled into these)
-ENTRY_KERNELS = ("run_block", "build_tables", "hermite_maps_into")
+ENTRY_KERNELS = ("run_pieces", "build_tables", "hermite_maps_into")
 
 
 def _dispatchers() -> dict:
@@ -33,7 +33,7 @@ def _dispatchers() -> dict:
 
 def cache_dir() -> str:
     """The directory numba caches the integrator's kernels in."""
-    d = _dispatchers()["run_block"]
+    d = _dispatchers()["run_pieces"]
     return str(d.stats.cache_path)
 
 

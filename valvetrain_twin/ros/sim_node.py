@@ -453,6 +453,10 @@ class SimNode(Node):
         rows: list = []          # the message's samples, added to the batch at once (one add, not one a piece)
         for t, phi, w in a.tolist():
             self._feed(t, phi, None if w != w else w, rows)   # NaN speed: from the angle steps
+        blocks, err = self.live.flush()     # the message's pieces, stepped in one call (LiveSim defer)
+        rows.extend(blocks)
+        if err:
+            self._sim_failed(err, rows)
         self._add_rows(rows)
         self._after_input(batch=True)
 
@@ -460,8 +464,10 @@ class SimNode(Node):
         """One reading into the dynamics; its samples to the batch (``rows`` given: collected there, in
         order, for :meth:`_add_rows` at the end of the message; a restart or a failed step adds or drops
         what was collected first, as a block never spans a restart)."""
-        r = self.live.feed(t, phi, w, wall=time.monotonic())
+        r = self.live.feed(t, phi, w, wall=time.monotonic(), defer=rows is not None)
         self._last_stamp = t
+        if r.before and rows is not None:   # the message's earlier readings (deferred), stepped first
+            rows.extend(r.before)
         d = r.decision
         if d.fault:
             self._log_once(d.fault, f"{d.fault}: {self.guard.last_fault_detail or d.detail}; "
@@ -478,10 +484,14 @@ class SimNode(Node):
             for block in r.blocks:
                 self._add(block)
         if r.error:
-            self._log_once("sim_error", f"dynamics failed ({r.error}); restarting at the next reading")
-            if rows is not None:
-                rows.clear()
-            self.batch.clear()
+            self._sim_failed(r.error, rows)
+
+    def _sim_failed(self, error: str, rows: list | None) -> None:
+        """A failed step: logged; the samples collected and pending are dropped (the next reading restarts)."""
+        self._log_once("sim_error", f"dynamics failed ({error}); restarting at the next reading")
+        if rows is not None:
+            rows.clear()
+        self.batch.clear()
 
     def _add_rows(self, rows: list | None) -> None:
         """Add the collected samples as one block (and empty the list)."""
