@@ -511,3 +511,25 @@ def test_level_is_the_status_level_after_every_block():
         now[0] += 10.0
         assert mon.level() == mon.status().level == "STALE"
     assert seen >= {"OK", "ERROR", "WARN"}, seen
+
+
+def test_kinematic_acceleration_uniform_spacing_is_the_general_formula():
+    """The uniform-spacing shortcut of kinematic_acceleration (issue 17: 12× cheaper gradients) gives what
+    numpy's non-uniform central differences give, to 1e-9 of the largest value; angles with jitter take the
+    general path unchanged (bit for bit)."""
+    from valvetrain_twin.monitor.resonance import kinematic_acceleration
+
+    n = 7200
+    th = 3.0 + np.arange(n) * math.radians(0.1)
+    w = 110.0 * (1.0 + 0.03 * np.sin(3.0 * th))
+    kin = 0.013 * np.maximum(0.0, np.sin(th)) ** 3
+
+    def general(theta):
+        x1 = np.gradient(kin, theta)
+        return w ** 2 * np.gradient(x1, theta) + w * np.gradient(w, theta) * x1
+
+    a = kinematic_acceleration(th, w, kin)
+    ref = general(th)
+    assert np.abs(a - ref).max() <= 1e-9 * np.abs(ref).max()
+    jit = th + np.random.default_rng(2).uniform(-1e-4, 1e-4, n) * math.radians(0.1)
+    assert np.array_equal(kinematic_acceleration(jit, w, kin), general(jit))
