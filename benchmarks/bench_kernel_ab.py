@@ -83,10 +83,12 @@ def _stepper(vt, model, spacing, rpm, special=True):
 def pieces_via(kern):
     """A stand-in for ``integrator.run_pieces`` that makes the one :func:`run_block` call of a Stepper.advance
     target with ``kern`` (this tree's run_block or a baseline's), so that a Stepper runs either kernel."""
-    def run_pieces(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out, row, mode, N, n_sub, lmax, h,
-                   omq, dth, cscale, has_tor, landed, t_last, t_last_ok, special, ths, oms, ts, p0, p1, node,
+    def run_pieces(z, ty, Phis, Hs, E0s, PEs, hs, omqs, tors, slots, MR, CV, ca, outf, tab, cols, out, row, mode, N,
+                   n_sub, lmax, dth, cscale, has_tor, landed, t_last, t_last_ok, special, ths, oms, ts, p0, p1, node,
                    th_prev, t_prev, periodic):
         assert p1 - p0 == 1, "Stepper.advance makes one target a call"
+        k = int(slots[p0])
+        Phi, H, E0, PE, tor, h, omq = Phis[k], Hs[k], E0s[k], PEs[k], tors[k], float(hs[k]), float(omqs[k])
         th1, om, t1 = float(ths[p0]), float(oms[p0]), float(ts[p0])
         k1 = int(math.floor(th1 / dth + 1e-9))
         n_out = k1 // n_sub - node // n_sub

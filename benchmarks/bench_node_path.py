@@ -21,7 +21,8 @@ import sys
 import time
 
 
-def run(n_per_msg: int, spacing: float, model: str, profile: bool, engine_s: float = 10.0) -> dict:
+def run(n_per_msg: int, spacing: float, model: str, profile: bool, engine_s: float = 10.0,
+        ripple: bool = False) -> dict:
     import numpy as np
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -39,11 +40,21 @@ def run(n_per_msg: int, spacing: float, model: str, profile: bool, engine_s: flo
     lay = [MultiArrayDimension(label="reading", size=n_per_msg, stride=3 * n_per_msg),
            MultiArrayDimension(label=crank_batch_label(), size=3, stride=3)]
 
+    sig = None
+    if ripple:      # the mock crank's default firing-order fluctuation (crank_params: orders 3, 6)
+        from valvetrain_twin import crank_profile as cp
+
+        sig = cp.CrankSignal(cp.constant(2100.0), [3.0, 6.0], [0.15, 0.05])
+
     def batch(k: int):
         m = Float64MultiArray()
         m.layout.dim = lay
         ts = (k * n_per_msg + np.arange(n_per_msg)) * 1e-3
-        m.data = np.column_stack([t0 + ts, w * ts, np.full(n_per_msg, w)]).ravel().tolist()
+        if sig is None:
+            m.data = np.column_stack([t0 + ts, w * ts, np.full(n_per_msg, w)]).ravel().tolist()
+        else:
+            rs = [sig.sample(float(x)) for x in ts]
+            m.data = np.array([[t0 + r.time, r.angle, r.speed] for r in rs]).ravel().tolist()
         return m
 
     n_msgs = int(engine_s * 1000 / n_per_msg)
@@ -79,6 +90,8 @@ def main(argv=None) -> int:
     ap.add_argument("--spacing", type=float, default=0.1, help="sample spacing [cam deg]")
     ap.add_argument("--model", default="ohc")
     ap.add_argument("--profile", action="store_true", help="also print a cProfile of the timed part")
+    ap.add_argument("--ripple", action="store_true", help="readings with the mock crank's default firing-order "
+                    "fluctuation (orders 3 and 6, 0.15 / 0.05 deg) instead of a constant speed")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -89,10 +102,10 @@ def main(argv=None) -> int:
     use_twin_dds_profile()
     rclpy.init()
     try:
-        print(f"twin_node's callback path in process, 2100 rpm, {args.spacing:g} cam deg, {args.model}, "
-              "10 engine s a case (CPU of this process, no DDS reception)")
+        print(f"twin_node's callback path in process, 2100 rpm{' with the firing-order ripple' if args.ripple else ''}, "
+              f"{args.spacing:g} cam deg, {args.model}, 10 engine s a case (CPU of this process, no DDS reception)")
         for n in args.readings_per_message:
-            r = run(n, args.spacing, args.model, args.profile)
+            r = run(n, args.spacing, args.model, args.profile, ripple=args.ripple)
             print(f"  {n:3d} readings a message: {r['us_per_message']:6.0f} µs CPU a message = "
                   f"{r['pct_core']:4.1f} % of one core per engine second ({r['blocks']} blocks)")
     finally:

@@ -334,3 +334,26 @@ def test_advance_many_faults_are_advances(vt):
     with pytest.raises(SimulationError, match="revolutions"):
         st.advance_many([0.3, 0.3 + 500 * 2 * math.pi], [W, W], [0.004, 10.0])
     assert st.advance_many([], [], []).shape == (0, N_CHANNELS)
+
+
+def test_advance_many_with_a_cache_of_one_bin_keeps_the_batch_tables(vt):
+    """A propagator cache of one entry (every new speed bin evicts the last, its pool slot freed): the slots of
+    a batch's earlier pieces are not reused before the batch's kernel call, so advance_many still equals
+    advance one by one; a table evicted while a caller holds it keeps its own copy of the numbers."""
+    rng = np.random.default_rng(5)
+    a, b = Stepper(vt, "ohc", 0.25, cache_bytes=1), Stepper(vt, "ohc", 0.25, cache_bytes=1)
+    for st in (a, b):
+        st.reset(cam_angle=0.0, cam_speed=W, time=0.0)
+    held, _ = b._tables_for(W * 1.2)
+    before = held.PE.copy()
+    for k in (1, 2):                      # two new bins: held evicted, then its slot reused
+        b.advance(0.01 * k, W * (1.0 + 0.01 * k), 0.01 * k / W)
+    assert held.slot in [tab.slot for tab in b._cache.values()]
+    b.reset(cam_angle=0.0, cam_speed=W, time=0.0)
+    th, t = 0.0, 0.0
+    for _ in range(10):
+        ths, oms, ts, th, t = _targets(rng, th, t, W, 30)
+        one = [a.advance(x, w, tt) for x, w, tt in zip(ths, oms, ts)]
+        assert np.array_equal(b.advance_many(ths, oms, ts), np.concatenate(one))
+    assert len(b._cache) == 1 and b.builds == a.builds + 3 > 20
+    assert np.array_equal(held.PE, before)

@@ -871,14 +871,16 @@ def run_block(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out,
 
 
 @njit(cache=True, error_model="numpy")
-def run_pieces(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out, row,
-               mode, N, n_sub, lmax, h, omq, dth, cscale, has_tor, landed, t_last, t_last_ok, special,
+def run_pieces(z, ty, Phis, Hs, E0s, PEs, hs, omqs, tors, slots, MR, CV, ca, outf, tab, cols, out, row,
+               mode, N, n_sub, lmax, dth, cscale, has_tor, landed, t_last, t_last_ok, special,
                ths, oms, ts, p0, p1, node, th_prev, t_prev, periodic):
     """Pieces ``p0 … p1−1`` of consecutive :meth:`Stepper.advance` calls (targets: cam angle ``ths`` [rad],
-    speed ``oms`` [rad/s], stamp ``ts`` [s]) in one call, all at the tables of one quantised speed
-    ``omq``: for each, exactly the :func:`run_block` call that ``Stepper.advance`` made before (a target that
-    crosses no node only moves θ_prev, t_prev on), the rows written from ``row`` on in ``out``. Periodic
-    table (idx = node mod N) or, ``periodic`` False, the slice of the one target (idx 0). Saves the Python and dispatch cost of one call a piece (~8 µs here).
+    speed ``oms`` [rad/s], stamp ``ts`` [s]) in one call: for each, exactly the :func:`run_block` call that
+    ``Stepper.advance`` made before, with the tables of its quantised speed from slot ``slots[p]`` of the
+    Stepper's table pool (``Phis``, ``Hs``, ``E0s``, ``PEs``, step ``hs`` [s], speed ``omqs`` [rad/s], torsion
+    coefficients ``tors``); a target that crosses no node only moves θ_prev, t_prev on. The rows are written
+    from ``row`` on in ``out``. Periodic cam table (idx = node mod N) or, ``periodic`` False, the slice of the
+    one target (idx 0). Saves the Python and dispatch cost of one call a piece (~8 µs here).
     Returns (mode, row, switches, landed, t_last, t_last_ok, node, th_prev, t_prev, failed piece or −1,
     last piece run or −1)."""
     nsw = 0
@@ -904,6 +906,14 @@ def run_pieces(z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, out, row
         tl_in = t_last
         if not t_last_ok:
             tl_in = 0.0
+        k = slots[p]
+        Phi = Phis[k]
+        H = Hs[k]
+        E0 = E0s[k]
+        PE = PEs[k]
+        tor = tors[k]
+        h = hs[k]
+        omq = omqs[k]
         mode, rows, s, landed, tl, tl_ok = run_block(
             z, ty, Phi, H, E0, PE, MR, CV, ca, outf, tor, tab, cols, seg, mode,
             ia, N, K, n_sub, cnt, node, lmax, h, omq, om, dth,

@@ -11,6 +11,7 @@ so the physics is piecewise-constant in speed between calls (the ω̇·x' term i
 from __future__ import annotations
 
 import math
+import sys
 from collections import OrderedDict
 from typing import Any
 
@@ -35,23 +36,90 @@ _OUT_COLS = np.array([CHANNEL_INDEX[c] for c in ("time", "cam_angle", "cam_speed
 CACHE_BYTES = 64 * 2 ** 20
 
 
+class _TablePool:
+    """The propagator tables of every cached speed bin in one set of arrays (a slot a bin), so that one
+    numba call can step pieces at different speeds (:func:`~.integrator.run_pieces` takes a slot a
+    piece): the firing-order ripple puts nearly every 3° piece of a crank message in a bin of its own.
+
+    Arrays (slot first): Phi (S, LMAX+1, modes, m, m), H (S, LMAX+1, modes, NPOLY, m, inputs), E0
+    (S, modes, m, 7), PE (S, modes, m, m+7) = [Φ(h) | E0], h (S,) [s], omq (S,) [rad/s], tor (S, 10)
+    (the torsion cascade's step coefficients at omq, then k_t, c_t). Capacity doubles when full (the
+    live tables are re-bound to the new arrays); a freed slot is reused only after :meth:`unpin`
+    (a batch being assembled keeps the slots of its pieces).
+    """
+
+    def __init__(self, bal):
+        As, Bs, _ = bal
+        self.nm, self.m, self.nb = As.shape[0], As.shape[1], Bs.shape[2]
+        self.cap = 0
+        self.free: list[int] = []
+        self.held: list[int] = []          # freed while pinned
+        self.pinned = False
+        self.live: dict[int, "_SpeedTables"] = {}
+        self.Phi = self.H = self.E0 = self.PE = self.h = self.omq = self.tor = None
+        self._grow()
+
+    def _grow(self) -> None:
+        cap = max(4, 2 * self.cap)
+        nm, m, nb = self.nm, self.m, self.nb
+        new = dict(Phi=np.zeros((cap, LMAX + 1, nm, m, m)), H=np.zeros((cap, LMAX + 1, nm, NPOLY, m, nb)),
+                   E0=np.zeros((cap, nm, m, 7)), PE=np.zeros((cap, nm, m, m + 7)), h=np.ones(cap),
+                   omq=np.ones(cap), tor=np.zeros((cap, 10)))
+        for k, a in new.items():
+            old = getattr(self, k)
+            if old is not None:
+                a[:self.cap] = old
+            setattr(self, k, a)
+        self.free.extend(range(cap - 1, self.cap - 1, -1))
+        self.cap = cap
+        for tab in self.live.values():
+            tab.bind(self)
+
+    def take(self) -> int:
+        if not self.free:
+            self._grow()
+        return self.free.pop()
+
+    def release(self, slot: int) -> None:
+        self.live.pop(slot, None)
+        (self.held if self.pinned else self.free).append(slot)
+
+    def unpin(self) -> None:
+        self.pinned = False
+        self.free.extend(self.held)
+        self.held.clear()
+
+
 class _SpeedTables:
-    """Propagator ladders of every contact mode at one step h (built by the numba kernel build_tables)."""
+    """Propagator ladders of every contact mode at one step h (built by the numba kernel build_tables),
+    in slot ``slot`` of the Stepper's :class:`_TablePool` (the attributes are views of it)."""
 
-    __slots__ = ("h", "Phi", "H", "E0", "PE", "nbytes")
+    __slots__ = ("h", "Phi", "H", "E0", "PE", "nbytes", "slot", "omq")
 
-    def __init__(self, bal, h: float):
+    def __init__(self, bal, h: float, pool: _TablePool | None = None, omq: float = math.nan):
         As, Bs, sc = bal
-        nm, m = As.shape[0], As.shape[1]
+        if pool is None:                   # a table of its own (a pool of one)
+            pool = _TablePool(bal)
+        self.slot = pool.take()
         self.h = h
-        self.Phi = np.empty((LMAX + 1, nm, m, m))
-        self.H = np.empty((LMAX + 1, nm, NPOLY, m, Bs.shape[2]))
-        self.E0 = np.empty((nm, m, 7))
+        self.omq = omq
+        pool.h[self.slot] = h
+        pool.omq[self.slot] = omq
+        self.bind(pool)
         T = np.empty((NPOLY, 4, 7))
         hermite_maps_into(h, T)
         build_tables(As, Bs, sc, h, LMAX, T, self.Phi, self.H, self.E0)
-        self.PE = np.ascontiguousarray(np.concatenate([self.Phi[0], self.E0], axis=2))   # [Φ(h) | E0]
+        self.PE[...] = np.concatenate([self.Phi[0], self.E0], axis=2)   # [Φ(h) | E0]
         self.nbytes = self.Phi.nbytes + self.H.nbytes + self.E0.nbytes + self.PE.nbytes
+        pool.live[self.slot] = self
+
+    def bind(self, pool: _TablePool) -> None:
+        k = self.slot
+        self.Phi, self.H, self.E0, self.PE = pool.Phi[k], pool.H[k], pool.E0[k], pool.PE[k]
+
+    def detach(self) -> None:
+        """Own copies of the arrays (the slot is about to be reused; a holder keeps valid tables)."""
+        self.Phi, self.H, self.E0, self.PE = self.Phi.copy(), self.H.copy(), self.E0.copy(), self.PE.copy()
 
 
 #: output spacing range [cam deg] (sim_node's spacing_deg parameter uses the same)
@@ -199,6 +267,7 @@ class Stepper:
         self.cache_bytes = int(cache_bytes)
         self._pending: dict[str, Any] | None = None
         self._one = np.zeros((3, 1))       # advance()'s one target (cam angle, speed, time) for run_pieces
+        self._slot1 = np.zeros(1, dtype=np.int64)   # and its table slot
         self._special = True           # 1dof: the kernel's 2-state instance (False: the generic one, same arithmetic; tests)
         self.max_step_deg = float(max_step_deg)
         self._configure(vt, model, spacing_deg)
@@ -222,6 +291,7 @@ class Stepper:
         self._bal = balance_modes(self.A, self.B)      # speed-independent part of the propagator build
         self._cache: OrderedDict = OrderedDict()
         self._cache_nbytes = 0
+        self._pool = _TablePool(self._bal)             # the cached tables' arrays (one slot a speed bin)
         self._last = (None, None, None)                # (key, tables, ω_q) of the previous call
         self.builds = 0                                # propagator tables built (cache misses)
         self._derived: dict[str, Any] | None = None
@@ -447,12 +517,20 @@ class Stepper:
         cache = self._cache
         tab = cache.get(key)
         if tab is None:
-            tab = _SpeedTables(self._bal, self.dtheta / omq)
+            pool = self._pool
+            tab = _SpeedTables(self._bal, self.dtheta / omq, pool, omq)
+            if self._has_tor:                      # the torsion step at ω_q, kept with the propagators
+                self._torsion_table(omq)
+                pool.tor[tab.slot] = self._tor
             self.builds += 1
             cache[key] = tab
             self._cache_nbytes += tab.nbytes
             while len(cache) > 1 and (len(cache) > self.cache_size or self._cache_nbytes > self.cache_bytes):
-                self._cache_nbytes -= cache.popitem(last=False)[1].nbytes
+                old = cache.popitem(last=False)[1]
+                self._cache_nbytes -= old.nbytes
+                pool.release(old.slot)
+                if sys.getrefcount(old) > 2:       # held elsewhere (a caller's list): give it its own arrays
+                    old.detach()
         else:
             cache.move_to_end(key)
         self._last = (key, tab, omq)
@@ -504,16 +582,17 @@ class Stepper:
         else:
             T = np.ascontiguousarray(np.stack(self.tables.at_nodes(k0, k1)))
             N = nsteps + 1
-        if self._has_tor and omq != self._tor_om:   # at the cached speed, as the propagators
-            self._torsion_table(omq)
         tl = self._t_last
         one = self._one
         one[0, 0], one[1, 0], one[2, 0] = th1, om, t1
+        slot = self._slot1
+        slot[0] = tab.slot
+        pool = self._pool
         (mode, row, nsw, landed, tl, tl_ok, node, _, _, failed, _) = run_pieces(
-            self._z, self._ty, tab.Phi, tab.H, tab.E0, tab.PE, self._MR, self._CV, self._ca, self._outf, self._tor, T,
-            _OUT_COLS, block, 0, self._mode, N, n_sub, LMAX, tab.h, omq, dtheta, self.model.contact_scale,
-            self._has_tor, self._landed, 0.0 if tl is None else tl, tl is not None, self._special,
-            one[0], one[1], one[2], 0, 1, k0, th0, t0, self._table_all is not None)
+            self._z, self._ty, pool.Phi, pool.H, pool.E0, pool.PE, pool.h, pool.omq, pool.tor, slot,
+            self._MR, self._CV, self._ca, self._outf, T, _OUT_COLS, block, 0, self._mode, N, n_sub, LMAX, dtheta,
+            self.model.contact_scale, self._has_tor, self._landed, 0.0 if tl is None else tl, tl is not None,
+            self._special, one[0], one[1], one[2], 0, 1, k0, th0, t0, self._table_all is not None)
         if failed >= 0 or row != n_out:
             raise SimulationError(f"model {self.model_name}: non-finite state at cam angle "
                                   f"{math.degrees(th1):.2f} deg", "check the parameters (stiffness, masses)")
@@ -530,8 +609,9 @@ class Stepper:
         ``cam_speeds`` [rad/s] and ``times`` [s] (equal lengths; times required), the samples of all of
         them in order. The result, the state and the propagator cache are exactly those of calling
         ``advance(cam_angles[i], cam_speeds[i], times[i])`` for each i in turn (bit for bit; tested):
-        the same kernel calls, made from one numba loop per run of targets at one quantised speed
-        (:func:`~valvetrain_twin.dynamics.integrator.run_pieces`) instead of one Python call each.
+        the same kernel calls, made from one numba loop over the targets
+        (:func:`~valvetrain_twin.dynamics.integrator.run_pieces`, each target with its speed bin's slot of
+        the table pool) instead of one Python call each.
 
         LiveSim feeds a crank message's pieces (2 a 1 kHz reading at 2100 rpm, 0.1°) through this:
         ~8 µs of Python and dispatch a piece saved (issue 17). Anything the loop does not cover (a
@@ -570,42 +650,40 @@ class Stepper:
         n_sub = self.n_sub
         k_end = int(k1[run_it].max())
         block = np.empty((k_end // n_sub - self._node // n_sub, N_CHANNELS))
-        # runs of targets at one quantised speed (a target that crosses no node joins the next run)
+        # the table slot of every target: its quantised speed's (a target that crosses no node: any valid one)
         q = self.speed_quantum
         idx = np.flatnonzero(run_it).tolist()
         om_list = oms.tolist()
-        if q > 0:
-            keys = [round(math.log(om_list[i]) / q) for i in idx]
-        else:
-            keys = [om_list[i] for i in idx]
-        starts = [0] + [j for j in range(1, len(idx)) if keys[j] != keys[j - 1]]
-        T = self._table_all
-        N = T.shape[1]
-        row, node, th_prev, t_prev = 0, self._node, self._theta_prev, self._t_prev
-        mode, landed = self._mode, self._landed
-        tl = self._t_last
-        tl_ok = tl is not None
-        tl = 0.0 if tl is None else tl
-        for r, j in enumerate(starts):
-            p0 = 0 if r == 0 else idx[j]
-            p1 = n if r + 1 == len(starts) else idx[starts[r + 1]]
-            tab, omq = self._tables_for(om_list[idx[j]])
-            if self._has_tor and omq != self._tor_om:
-                self._torsion_table(omq)
+        slots = np.zeros(n, dtype=np.int64)   # a target that crosses no node: slot 0, never read
+        pool = self._pool
+        pool.pinned = True                 # no slot of this batch is reused before its kernel call
+        try:
+            last_key, slot = None, -1
+            for i in idx:
+                om = om_list[i]
+                key = round(math.log(om) / q) if q > 0 else om
+                if key != last_key:        # as _tables_for's own test of the previous call's key
+                    slot = self._tables_for(om)[0].slot
+                    last_key = key
+                slots[i] = slot
+            T = self._table_all
+            tl = self._t_last
             (mode, row, nsw, landed, tl, tl_ok, node, th_prev, t_prev, failed, last) = run_pieces(
-                self._z, self._ty, tab.Phi, tab.H, tab.E0, tab.PE, self._MR, self._CV, self._ca, self._outf,
-                self._tor, T, _OUT_COLS, block, row, mode, N, n_sub, LMAX, tab.h, omq, dtheta,
-                self.model.contact_scale, self._has_tor, landed, tl, tl_ok, self._special,
-                ths, oms, ts, p0, p1, node, th_prev, t_prev, True)
-            self.switches += nsw
-            if last >= 0:
-                self._omega = om_list[last]
-            if failed >= 0:
-                raise SimulationError(f"model {self.model_name}: non-finite state at cam angle "
-                                      f"{math.degrees(ths[failed]):.2f} deg", "check the parameters (stiffness, masses)")
-            self._mode, self._landed = mode, landed
-            self._t_last = tl if tl_ok else None
-            self._node, self._theta_prev, self._t_prev = node, th_prev, t_prev
+                self._z, self._ty, pool.Phi, pool.H, pool.E0, pool.PE, pool.h, pool.omq, pool.tor, slots,
+                self._MR, self._CV, self._ca, self._outf, T, _OUT_COLS, block, 0, self._mode, T.shape[1], n_sub,
+                LMAX, dtheta, self.model.contact_scale, self._has_tor, self._landed, 0.0 if tl is None else tl,
+                tl is not None, self._special, ths, oms, ts, 0, n, self._node, self._theta_prev, self._t_prev, True)
+        finally:
+            pool.unpin()
+        self.switches += nsw
+        if last >= 0:
+            self._omega = om_list[last]
+        if failed >= 0:
+            raise SimulationError(f"model {self.model_name}: non-finite state at cam angle "
+                                  f"{math.degrees(ths[failed]):.2f} deg", "check the parameters (stiffness, masses)")
+        self._mode, self._landed = mode, landed
+        self._t_last = tl if tl_ok else None
+        self._node, self._theta_prev, self._t_prev = node, th_prev, t_prev
         if row != len(block):
             raise SimulationError(f"advance_many: {row} rows written of {len(block)} (internal error)",
                                   "report it; advance() one target at a time avoids it")
