@@ -144,3 +144,36 @@ def test_a_backlog_of_messages_does_not_starve_ticks(ctx):
     finally:
         pub_node.destroy_node()
         node.destroy_node()
+
+
+def test_a_tick_set_at_a_time_runs_then_and_not_at_its_period(ctx):
+    """Tick.at (sim_node's tail flush as an alarm): a 10 ms tick pushed 0.3 s ahead does not run in between
+    (the loop is not woken at its period: ~0.1 ms of CPU a wake-up), and runs once that time has come."""
+    from valvetrain_twin.ros.common import spin_until
+    from valvetrain_twin.ros.ticks import create_tick, soft_ticks
+
+    node = rclpy.create_node("tick_at_probe", context=ctx)
+    try:
+        hits: list[float] = []
+        with soft_ticks():
+            tick = create_tick(node, 0.01, lambda: hits.append(time.monotonic()))
+        ex = _executor(ctx, node)
+        t0 = time.monotonic()
+        tick.at(t0 + 0.3)
+        assert spin_until(ex, stop=lambda: bool(hits), timeout=30.0, context=ctx)
+        assert hits[0] - t0 >= 0.3 - 1e-6
+    finally:
+        node.destroy_node()
+
+
+def test_block_batcher_due_at_is_the_first_rows_wait():
+    import numpy as np
+
+    from valvetrain_twin.sim_config import BlockBatcher
+
+    b = BlockBatcher(1000, 5000, 0.05)
+    assert b.due_at() == float("inf")
+    b.add(np.zeros((10, 14)), 100.0)
+    assert b.due_at() == pytest.approx(100.05, abs=1e-5) and not b.due(100.04) and b.due(b.due_at())
+    b.flush()
+    assert b.due_at() == float("inf")

@@ -180,6 +180,11 @@ class BlockBatcher:
         """Rows are pending and the first waited ``max_delay_s``."""
         return bool(self._parts) and now - self._since >= self.max_delay_s
 
+    def due_at(self) -> float:
+        """When the pending rows are due [s, the clock of ``add``'s ``now``]; inf when none are pending.
+        (1 µs late, so that :meth:`due` holds then despite the rounding of ``now − since``.)"""
+        return self._since + self.max_delay_s + 1e-6 if self._parts else math.inf
+
     def pending_span(self, column: int) -> float:
         """Last minus first value of ``column`` over the pending rows (0 when none)."""
         if not self._parts:

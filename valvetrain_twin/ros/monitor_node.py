@@ -506,9 +506,9 @@ class MonitorNode(Node):
                 self._last_level = level
             self._last_pub = now
             return
+        if not force and self.mon.level(now) == self._last_level and now - self._last_pub < self.period:
+            return          # (the level alone: status() builds its key-values, ~50 µs, 20 times a second)
         st = self.mon.status(now)
-        if not force and st.level == self._last_level and now - self._last_pub < self.period:
-            return
         values = dict(st.values)
         if self.crank_status:
             values["crank speed [rpm]"] = (f"{rad_s_to_rpm(self._crank_speed):.1f}" if math.isfinite(self._crank_speed)

@@ -251,7 +251,8 @@ class SimNode(Node):
         self.blocks_published = 0
         self._logged: set[str] = set()
         self._last_level = ""
-        create_tick(self, max(self.block_delay, 0.02), self._flush_if_old)  # input stopped: the rest goes out
+        # input stopped: the rest goes out; as an alarm at the pending rows' due time (set after each message)
+        self._flush_tick = create_tick(self, max(self.block_delay, 0.02), self._flush_if_old)
         create_tick(self, 1.0 / diag_rate, self._publish_diagnostics)
         self._diag_period = 1.0 / diag_rate
         self._diag_next = 0.0           # when the next diagnostics are due (monotonic) [s]
@@ -511,6 +512,8 @@ class SimNode(Node):
                     batch or self.batch.pending_span(_I["time"]) >= self.block_delay):
                 self._flush()
         now = time.monotonic()
+        # the tail flush runs when the pending rows fall due, at the latest in a second (not at 50 Hz)
+        self._flush_tick.at(min(self.batch.due_at(), now + 1.0))
         # also when the timer is overdue: an executor busy with a backlog of crank messages runs its
         # timers late, and the counts and the lag WARN must reach the demo and the bench anyway
         if self._restarted or self.guard.level(now) != self._last_level or now > self._diag_next + 0.5 * self._diag_period:

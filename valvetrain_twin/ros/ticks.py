@@ -44,6 +44,14 @@ class Tick:
         self.executor = None        # set by the loop that runs it (spin_until): poke() wakes it
         self.timer = timer          # the rclpy timer instead, outside soft_ticks()
 
+    def at(self, when: float) -> None:
+        """Run next at ``when`` [s monotonic] (not before), instead of one period after the last run: a tick
+        that is only needed when something becomes due (sim_node's tail flush) wakes the loop then and
+        not at every period (a wake-up of the EventsExecutor's ``spin_once`` costs ~0.1 ms of CPU here).
+        An rclpy timer keeps its period."""
+        if self.timer is None:
+            self.next = when
+
     def poke(self) -> None:
         """Make the tick due now and wake the loop running it where its executor can be woken (any thread)."""
         if self.timer is not None:
