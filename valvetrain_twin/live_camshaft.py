@@ -54,8 +54,11 @@ class CamshaftStepper:
 
     model_name = "camshaft"
 
-    def __init__(self, cam, speed_quantum: float = 1e-3):
+    def __init__(self, cam, speed_quantum: float = 1e-3, direct_rows: bool = True):
         self.cam = cam
+        #: the kernel writes the flat rows itself (Camshaft.advance_rows); False: the per-lobe block
+        #: transposed into them (the form before; the same samples, test/test_camshaft.py)
+        self.direct_rows = bool(direct_rows)
         self.speed_quantum = float(speed_quantum)
         self.lobe_names = [lb.name for lb in cam.lobes]
         self.n_lobes = len(self.lobe_names)
@@ -141,16 +144,12 @@ class CamshaftStepper:
         alpha = 0.0
         if self._om_prev is not None and t1 > t0:
             alpha = (om - self._om_prev) / (t1 - t0)
-        b = self.cam.advance(th1, self._quantise(om), alpha)
+        # the kernel writes every lobe's channels and twist into the flat rows themselves (Camshaft.advance_rows)
+        rows, b = self.cam.advance_rows(th1, self._quantise(om), alpha, N_CAM_CHANNELS, self.direct_rows)
         self._theta_prev, self._t_prev, self._om_prev = th1, t1, om
         n = b.theta.size
-        L = self.n_lobes
-        rows = np.empty((n, L, N_CAM_CHANNELS))
         if n == 0:
             return rows.reshape(0, self.width)
-        rows[:, :, :N_CHANNELS] = b.lobes.transpose(1, 0, 2)
-        rows[:, :, _TW] = b.twist.T
-        rows[:, :, _TWR] = b.twist_rate.T
         rows[:, :, _SDT] = b.drive_torque[:, None]
         rows[:, :, CHANNEL_INDEX["time"]] = (t0 + (b.theta - th0) * ((t1 - t0) / (th1 - th0)))[:, None]
         rows[:, :, CHANNEL_INDEX["cam_speed"]] = om

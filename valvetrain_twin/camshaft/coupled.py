@@ -116,8 +116,15 @@ class Camshaft:
     """
 
     def __init__(self, lobes: list[Lobe], chain: TorsionChain | None, spacing_deg: float = 0.25,
-                 max_step_deg: float = 0.25, coupling_samples: int = 1, feedback: bool = True, fast: bool = True):
+                 max_step_deg: float = 0.25, coupling_samples: int = 1, feedback: bool = True, fast: bool = True,
+                 stacked: bool | None = None):
         self.fast = bool(fast)
+        #: the kernel's lobe inputs as stacked arrays when the lobes allow it (None / True), or as numba typed
+        #: lists (False: the form before; the same samples, test/test_camshaft.py)
+        self.stacked = stacked
+        self._fl_cache: OrderedDict = OrderedDict()
+        self._fl_last: tuple = (None, None)
+        self._zs = None
         if not lobes:
             raise InputError("camshaft: no lobes given")
         if chain is not None and chain.n != len(lobes):
@@ -273,11 +280,8 @@ class Camshaft:
                 "lobes": [st.state for st in self.steppers]}
 
     # ------------------------------------------------------------------ stepping
-    def advance(self, theta: float, omega: float, alpha: float = 0.0) -> CamBlock:
-        """Advance to drive angle ``theta`` [rad] at drive speed ``omega`` [rad/s]; the samples crossed (at
-        every spacing of drive angle). ``alpha`` [rad/s²]: the drive's angular acceleration θ̈_d over the
-        call; the chain feels its inertia torque J·θ̈_d (a crank speed ripple), the lobes run at the
-        constant ``omega`` within the call (the Stepper's convention)."""
+    def _begin(self, theta: float, omega: float, alpha: float) -> tuple[int, float]:
+        """Check a call's input; (the last integrator node to reach, ω); the drive's inertia torque set."""
         if self._y is None and self.chain is not None:
             raise SimulationError("camshaft: advance before reset")
         om = float(omega)
@@ -286,10 +290,39 @@ class Camshaft:
         k_end = int(math.floor(theta / self.spacing + 1e-9)) * self.n_sub
         if not math.isfinite(alpha):
             raise SimulationError(f"camshaft: drive acceleration {alpha!r} rad/s² is not finite")
-        L = self.n_lobes
-        self._e = self.chain.J * float(alpha) if self.chain is not None else np.zeros(L)
+        self._e = self.chain.J * float(alpha) if self.chain is not None else np.zeros(self.n_lobes)
+        return k_end, om
+
+    def advance_rows(self, theta: float, omega: float, alpha: float, width: int,
+                     direct: bool = True) -> tuple[np.ndarray, CamBlock]:
+        """:meth:`advance`, the samples written straight into flat rows: ``(rows (n, L, width), block)``,
+        rows[:, j, :N_CHANNELS] lobe j's channels and the next two columns its twist [rad] and twist rate
+        [rad/s] (the rest zeros, for the caller), ``block`` the drive angles and drive torque (its lobe arrays
+        views of ``rows``). The same numbers as :meth:`advance`: the kernel writes them where they go instead
+        of into per-lobe arrays transposed after (~20 µs a live call of 12 lobes); ``direct`` False, or
+        ``fast`` False: built from :meth:`advance` (the form before, kept as the reference)."""
+        if width < N_CHANNELS + 2:
+            raise InputError(f"advance_rows: width {width} < {N_CHANNELS + 2}")
+        if not (self.fast and direct):
+            b = self.advance(theta, omega, alpha)
+            rows = np.zeros((b.theta.size, self.n_lobes, width))
+            rows[:, :, :N_CHANNELS] = b.lobes.transpose(1, 0, 2)
+            rows[:, :, N_CHANNELS] = b.twist.T
+            rows[:, :, N_CHANNELS + 1] = b.twist_rate.T
+            return rows, b
+        k_end, om = self._begin(theta, omega, alpha)
+        rows = np.zeros((max(0, (k_end - self._node) // self.n_sub), self.n_lobes, width))
+        return rows, self._advance_fast(k_end, om, rows)
+
+    def advance(self, theta: float, omega: float, alpha: float = 0.0) -> CamBlock:
+        """Advance to drive angle ``theta`` [rad] at drive speed ``omega`` [rad/s]; the samples crossed (at
+        every spacing of drive angle). ``alpha`` [rad/s²]: the drive's angular acceleration θ̈_d over the
+        call; the chain feels its inertia torque J·θ̈_d (a crank speed ripple), the lobes run at the
+        constant ``omega`` within the call (the Stepper's convention)."""
+        k_end, om = self._begin(theta, omega, alpha)
         if self.fast:
             return self._advance_fast(k_end, om)
+        L = self.n_lobes
         blocks, thetas, tw, twd, tq = [], [], [], [], []
         h = self.spacing / om
         chain = self.chain
@@ -352,83 +385,135 @@ class Camshaft:
                         np.concatenate(twd, axis=1), np.concatenate(tq))
 
 
-    def _fast_lists(self, om: float):
-        """numba typed lists of every lobe's propagator tables at speed ω and of its speed-independent
-        arrays, and ω_q, the quantised speed the tables are for [rad/s].
-
-        The lists are kept per set of tables (an LRU of ``FAST_LISTS_CACHE``): live, the crank's firing-order
-        ripple moves ω across a few dozen speed bins every revolution, and building the lists of 12 lobes
-        anew at each bin change (4 × 12 ``List.append`` from Python) was a third of sim_node's time."""
-        List = _typed_list()
-        got = [st._tables_for(om) for st in self.steppers]
-        tabs = [g[0] for g in got]
-        key = tuple(id(t) for t in tabs)
-        cache = self.__dict__.setdefault("_fl_cache", OrderedDict())
-        hit = cache.get(key)
-        if hit is not None and all(a is b for a, b in zip(hit[1], tabs)):   # the same tables (no id reuse)
-            cache.move_to_end(key)
-            self._fl = hit[0]
+    def _fast_setup(self) -> None:
+        """Once per camshaft: the speed-independent kernel inputs of every lobe and whether they can be
+        handed to the kernel as stacked arrays (every lobe's arrays of the same shapes: one model of one
+        state dimension, as in the shipped files) instead of numba typed lists; ``stacked`` False (mixed
+        models) keeps the typed lists. The same kernel source runs either way (numba compiles one instance
+        per argument types; a lobe's ``PHI[j]`` is a C-contiguous array in both), so the samples are the same
+        to the bit (test/test_camshaft.py)."""
+        S = self.steppers
+        shapes = {tuple(getattr(st, a).shape for a in ("_MR", "_CV", "_ca", "_outf", "_z", "_ty")) for st in S}
+        self._stacked = self.stacked is not False and len(shapes) == 1 and all(st._z is not None for st in S)
+        if self._stacked:
+            self._fl_const = [np.ascontiguousarray(np.stack([getattr(st, a) for st in S]))
+                              for a in ("_MR", "_CV", "_ca", "_outf")]
         else:
-            lists = [List() for _ in range(4)]
-            for t in tabs:
-                for lst, a in zip(lists, (t.Phi, t.H, t.E0, t.PE)):
-                    lst.append(a)
-            cache[key] = (lists, tabs)            # the tables held: their ids stay theirs
-            while len(cache) > FAST_LISTS_CACHE:
-                cache.popitem(last=False)
-            self._fl = lists
-        self._fl_omq = got[0][1]
-        if getattr(self, "_fl_const", None) is None:
+            List = _typed_list()
             const = [List() for _ in range(4)]
-            for st in self.steppers:
+            for st in S:
                 for lst, a in zip(const, (st._MR, st._CV, st._ca, st._outf)):
                     lst.append(a)
             self._fl_const = const
-            self._cscale = np.array([st.model.contact_scale for st in self.steppers], dtype=float)
-            if self.chain is None:
-                self._kd = self._cd = np.zeros(0)
-                self._jd = np.zeros(0, dtype=np.int64)
-        return self._fl, self._fl_const
+        self._cscale = np.array([st.model.contact_scale for st in S], dtype=float)
+        L = self.n_lobes
+        if self.chain is None:
+            self._kd = self._cd = np.zeros(0)
+            self._jd = np.zeros(0, dtype=np.int64)
+            self._nochain = (np.zeros((2 * L, 2 * L)), np.zeros((2 * L, L)), np.zeros((2 * L, L)))
+        self._tor0 = np.zeros(10)       # the lobes' own torsion cascade is off: read, never written
+        self._zs = None
 
-    def _advance_fast(self, k_end: int, om: float) -> CamBlock:
-        List = _typed_list()
+    def _fast_lists(self, om: float):
+        """The kernel inputs at speed ω [rad/s] (the lobes' quantised speed): (PHI, HH, E0S, PES) of every lobe's
+        propagator tables (stacked arrays, or typed lists, see :meth:`_fast_setup`), ω_q the speed they are
+        for [rad/s], and the chain's step (Φ, Γ0, Γ1) at h = spacing/ω_q (as the single valve's torsion
+        cascade, Stepper._torsion_table; an expm of the 4L × 4L augmented matrix, ~0.4 ms at 12 lobes).
+
+        Kept per speed (an LRU of ``FAST_LISTS_CACHE`` in ``_fl_cache``): live, the crank's firing-order
+        ripple moves ω across a few dozen speed bins every revolution, and asking 12 lobes' caches for their
+        tables and building the lists anew at each bin change was a third of sim_node's time; a hit is one
+        dict lookup. The arrays are copies of the tables (stacked) or hold them (lists), so what a lobe's own
+        cache evicts does not matter (it would build the same table again)."""
+        if om == self._fl_last[0]:
+            return self._fl_last[1]
+        cache = self._fl_cache
+        hit = cache.get(om)
+        if hit is not None:
+            cache.move_to_end(om)
+        else:
+            got = [st._tables_for(om) for st in self.steppers]
+            tabs = [g[0] for g in got]
+            omq = got[0][1]
+            names = ("Phi", "H", "E0", "PE")
+            if self._stacked and len({tuple(getattr(t, a).shape for a in names) for t in tabs}) == 1:
+                arrs = [np.ascontiguousarray(np.stack([getattr(t, a) for t in tabs])) for a in names]
+            else:
+                if self._stacked:     # tables of different shapes: the typed lists of everything (not expected)
+                    self.stacked = False
+                    self._fast_setup()
+                    self._fl_cache.clear()
+                    return self._fast_lists(om)
+                List = _typed_list()
+                arrs = [List() for _ in range(4)]
+                for t in tabs:
+                    for lst, a in zip(arrs, names):
+                        lst.append(getattr(t, a))
+            step = self.chain.step_matrices(self.spacing / omq) if self.chain is not None else self._nochain
+            hit = (tuple(arrs), omq, step, tabs)      # the tables held: a list refers to them
+            cache[om] = hit
+            while len(cache) > FAST_LISTS_CACHE:
+                cache.popitem(last=False)
+        self._fl_last = (om, hit)
+        return hit
+
+    def _fast_state(self):
+        """The lobe states (z, torsion state) as the kernel takes them, sharing the steppers' memory (the
+        kernel updates them in place): stacked (L, m) arrays whose rows become the steppers' ``_z`` / ``_ty``,
+        or typed lists of the steppers' arrays. Rebuilt when a stepper holds other arrays than these (a reset
+        or set_state replaces them)."""
+        zs = self._zs
+        S = self.steppers
+        if zs is not None and all(st._z is z and st._ty is ty for st, z, ty in zip(S, zs[2], zs[3])):
+            return zs[0], zs[1]
+        if self._stacked:
+            Z = np.ascontiguousarray(np.stack([st._z for st in S]))
+            TY = np.ascontiguousarray(np.stack([st._ty for st in S]))
+            zv, tv = list(Z), list(TY)
+            for st, z, ty in zip(S, zv, tv):
+                st._z, st._ty = z, ty
+        else:
+            List = _typed_list()
+            Z, TY = List(), List()
+            for st in S:
+                Z.append(st._z)
+                TY.append(st._ty)
+            zv, tv = [st._z for st in S], [st._ty for st in S]
+        self._zs = (Z, TY, zv, tv)       # the arrays held: their ids stay theirs
+        return Z, TY
+
+    def _advance_fast(self, k_end: int, om: float, out: np.ndarray | None = None) -> CamBlock | None:
+        """The samples up to node ``k_end`` at speed ``om`` through the coupled kernel. ``out`` None: a
+        :class:`CamBlock`; else ``out`` (nsamp, L, C ≥ N_CHANNELS + 2) gets the lobes' channels in its first
+        N_CHANNELS columns and the twist and its rate in the next two, written by the kernel in place (the
+        flat rows of :class:`valvetrain_twin.live_camshaft.CamshaftStepper`), and the drive torque and the
+        sample angles are returned in a CamBlock whose ``lobes``, ``twist``, ``twist_rate`` are views of
+        ``out``."""
         L = self.n_lobes
         ns = self.n_sub
         nsamp = max(0, (k_end - self._node) // ns)
-        lobes_out = np.zeros((L, nsamp, N_CHANNELS))
-        tw, twd = np.zeros((L, nsamp)), np.zeros((L, nsamp))
+        if out is None:
+            lobes_out = np.zeros((L, nsamp, N_CHANNELS))
+            tw, twd = np.zeros((L, nsamp)), np.zeros((L, nsamp))
+        else:
+            lobes_out = out[:nsamp, :, :N_CHANNELS].transpose(1, 0, 2)
+            tw, twd = out[:nsamp, :, N_CHANNELS].T, out[:nsamp, :, N_CHANNELS + 1].T
         dq, th = np.zeros(nsamp), np.zeros(nsamp)
         if nsamp == 0:
             return CamBlock(th, lobes_out, tw, twd, dq)
-        (PHI, HH, E0S, PES), (MRS, CVS, CAS, OUTFS) = self._fast_lists(om)
-        # the lobe states as numba typed lists: they share the arrays' memory (the kernel updates them in
-        # place), so they are kept while the steppers hold the same arrays (a reset replaces them). Building
-        # them anew cost ~100 µs per lobe and call: live, with a call per crank reading, it was most of the time
-        held = getattr(self, "_zl_held", None)      # the arrays the lists were built of (held: no id reuse)
-        if held is None or not all(z is st._z and ty is st._ty for (z, ty), st in zip(held, self.steppers)):
-            Z = List()
-            TY = List()
-            for st in self.steppers:
-                Z.append(st._z)
-                TY.append(st._ty)
-            self._zl, self._zl_held = (Z, TY), [(st._z, st._ty) for st in self.steppers]
-        Z, TY = self._zl
-        modes = np.array([st._mode for st in self.steppers], dtype=np.int64)
-        landed = np.array([1 if st._landed else 0 for st in self.steppers], dtype=np.int64)
+        if not hasattr(self, "_stacked"):
+            self._fast_setup()
+        (PHI, HH, E0S, PES), omq, (Phi, G0, G1), _ = self._fast_lists(om)
+        MRS, CVS, CAS, OUTFS = self._fl_const
+        Z, TY = self._fast_state()
+        S = self.steppers
+        modes = np.array([st._mode for st in S], dtype=np.int64)
+        landed = np.array([1 if st._landed else 0 for st in S], dtype=np.int64)
         sw = np.zeros(L, dtype=np.int64)
-        if self.chain is not None:
-            # the chain's step at the quantised speed the lobes' propagators are for (as the single valve's
-            # torsion cascade, Stepper._torsion_table): cached per speed bin, where an expm of the 4L × 4L
-            # augmented matrix at every call's own speed (~0.4 ms at 12 lobes) was a sixth of sim_node's time
-            Phi, G0, G1 = self.chain.step_matrices(self.spacing / self._fl_omq)
-            y = self._y
-        else:
-            Phi = G0 = G1 = np.zeros((2 * L, 2 * L))
-            G0 = G1 = np.zeros((2 * L, L))
-            y = np.zeros(2 * L)
-        t0 = self.steppers[0]._t_prev
+        y = self._y if self.chain is not None else np.zeros(2 * L)
+        t0 = S[0]._t_prev
         err = kernels.run_coupled(
-            Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, np.zeros(10), modes, landed, self._cscale, sw, LMAX,
+            Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, self._tor0, modes, landed, self._cscale, sw, LMAX,
             self.tabs, self.vidx, self.offsets, self.ratio, self.lash, self.dtheta, self.ngrid, Phi, G0, G1, y,
             self._T, self._Tprev, self._e, self._kd, self._cd, self._jd, self.chain is not None, self.feedback,
             self._node, nsamp, self.coupling_samples, ns, om, t0, _OUT_COLS, C["contact_force"], C["drive_torque"],
@@ -438,13 +523,15 @@ class Camshaft:
                                   "check the parameters (stiffness, masses)")
         k1 = self._node + nsamp * ns
         t1 = t0 + (k1 - self._node) * self.dtheta / om
-        for j, st in enumerate(self.steppers):
-            # st._z: updated in place through Z[j] (the same memory)
-            st._mode = int(modes[j])
-            st._landed = bool(landed[j])
-            st.switches += int(sw[j])
+        th1 = k1 * self.dtheta
+        for st, md, ld, s in zip(S, modes.tolist(), landed.tolist(), sw.tolist()):
+            # st._z: updated in place (the same memory)
+            st._mode = md
+            st._landed = ld != 0
+            if s:
+                st.switches += s
             st._node = k1
-            st._theta_prev = k1 * self.dtheta
+            st._theta_prev = th1
             st._t_prev = t1
             st._omega = om
         self._node = k1
