@@ -83,3 +83,73 @@ def test_mixed_models_fall_back_to_typed_lists_and_restart_cleanly():
     assert new2.cam._stacked
     again = _run(new2, cp.constant(2100.0), 150)   # a new LiveSim: restart on the settled cycle, new states
     np.testing.assert_array_equal(first, again)
+
+
+# ------------------------------------------------------------------ a new speed bin's cost (issue 16 §3)
+def test_chain_modal_steps_equal_the_block_exponential():
+    """The chain's steps from its eigendecomposition against the block exponential (Van Loan), the reference,
+    from 300 to 5000 rpm at 0.25°: within 1e-13 of each matrix's largest entry (they are used when within
+    chain.MODAL_RTOL at the first step)."""
+    from valvetrain_twin.camshaft import chain as chain_mod
+    from valvetrain_twin.units import RPM
+
+    cam = CamshaftConfig(QSK, [], 0.25, 0).camshaft
+    ch = cam.chain
+    ch.step_matrices(cam.spacing / (2100 * RPM / 2))
+    assert ch._modal, "the shipped chain is diagonalisable: its steps come from the modes"
+    for rpm in (300.0, 900.0, 2100.0, 5000.0):
+        h = cam.spacing / (rpm * RPM / 2)
+        for a, b in zip(ch._modal_steps(h), ch._expm_steps(h)):
+            assert np.abs(a - b).max() <= 1e-13 * np.abs(b).max()
+    # where they would not agree, the block exponential stays
+    ch2 = CamshaftConfig(QSK, [], 0.25, 0).camshaft.chain
+    old = chain_mod.MODAL_RTOL
+    try:
+        chain_mod.MODAL_RTOL = -1.0
+        h = cam.spacing / (2100 * RPM / 2)
+        got = ch2.step_matrices(h)
+    finally:
+        chain_mod.MODAL_RTOL = old
+    assert ch2._modal is False
+    for a, b in zip(got, ch2._expm_steps(h)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_ramp_samples_with_modal_steps_agree_with_the_block_exponential():
+    """Over a speed ramp (every call a new bin) the samples with the modal chain steps agree with those of
+    the block exponential within 1e-9 of each channel's range over the run (measured: ≤ 5e-10, the twist
+    rate of the pushrod camshaft; the lift ≤ 3e-13), and the contact flags are the same."""
+    prof = cp.ramp(1500.0, 2100.0, 0.4, 0.1)
+    a_st = CamshaftStepper(CamshaftConfig(QSK, [], 0.5, 0).camshaft)
+    b_st = CamshaftStepper(CamshaftConfig(QSK, [], 0.5, 0).camshaft)
+    b_st.cam.chain._modal = False           # the block exponential for every step
+    a, b = _run(a_st, prof, 500), _run(b_st, prof, 500)
+    assert a_st.cam.chain._modal
+    assert a.shape == b.shape
+    rng = np.ptp(b, axis=0)
+    rng[rng == 0] = 1.0
+    assert (np.abs(a - b) / rng).max() <= 1e-9
+    from valvetrain_twin.contract import CHANNEL_INDEX as C
+    from valvetrain_twin.live_camshaft import N_CAM_CHANNELS
+
+    for name in ("contact_lost", "seated"):
+        cols = [j * N_CAM_CHANNELS + C[name] for j in range(a_st.n_lobes)]
+        np.testing.assert_array_equal(a[:, cols], b[:, cols])
+
+
+def test_a_new_speed_bin_builds_each_distinct_lobe_table_once():
+    """12 lobes of two valvetrains (intake, exhaust) and one model: a new speed bin builds 2 table sets,
+    not 12; a lobe with its own overrides is its own valvetrain and builds its own."""
+    from valvetrain_twin.units import RPM
+
+    def builds_per_bin(overrides=()):
+        st = CamshaftStepper(CamshaftConfig(QSK, list(overrides), 1.0, 0).camshaft)
+        st.reset_settled(0.0, 2000 * RPM / 2, 0.0)
+        before = sum(s.builds for s in st.cam.steppers)
+        th = st._theta_prev
+        for k in range(1, 6):                       # 5 calls, each at a new speed (5 bins)
+            st.advance(th + 0.1 * k, (2000 + 20 * k) * RPM / 2, 0.01 * k)
+        return (sum(s.builds for s in st.cam.steppers) - before) / 5
+
+    assert builds_per_bin() == 2
+    assert builds_per_bin(["+camshaft.lobes.c3_exhaust.overrides={valve: {mass_kg: 0.25}}"]) == 3

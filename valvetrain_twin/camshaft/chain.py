@@ -33,6 +33,9 @@ from ..errors import ConfigError
 
 #: step lengths whose (Φ, Γ0, Γ1) a chain keeps (live: one per speed bin the crank ripple visits)
 STEP_CACHE = 256
+#: the modal steps are used when they reproduce the block exponential's within this share of each matrix's
+#: largest entry (at the first step; measured 1e-14–1e-13 for the shipped chains, test/test_camshaft_fastpath.py)
+MODAL_RTOL = 1e-11
 
 
 @dataclass
@@ -60,6 +63,7 @@ class TorsionChain:
         self.C = self._assemble(self.c)
         self.drive_rows = [(i, j) for i, (a, b) in enumerate(self.ends) for j in (a, b) if -1 in (a, b) and j != -1]
         self._steps: dict = {}
+        self._modal = None            # None: not decided yet; False: the block exponential; else (λ, V, V⁻¹, V⁻¹B)
         self.Jinv = 1.0 / self.J
         self.A = np.zeros((2 * n, 2 * n))
         self.A[:n, n:] = np.eye(n)
@@ -101,12 +105,28 @@ class TorsionChain:
 
     # ------------------------------------------------------------------ stepping
     def step_matrices(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Φ, Γ0, Γ1) of the exact first-order-hold step of length h [s] (cached per h)."""
+        """(Φ, Γ0, Γ1) of the exact first-order-hold step of length h [s] (cached per h).
+
+        From the chain's eigendecomposition (:meth:`_modal_steps`, done once: a step is then a few 2n × 2n
+        products, ~0.05 ms at 12 lobes) when it reproduces the block exponential to :data:`MODAL_RTOL`
+        at the first step asked for, else the block exponential itself (:meth:`_expm_steps`). Live, every
+        speed bin of the crank needs its own step: the 4n × 4n expm took 0.2 ms on a free core and 5–27 ms
+        with OpenBLAS's threads on a loaded 2-core machine (docs/benchmarks.md §7j)."""
         key = round(h * 1e15)
         hit = self._steps.pop(key, None)
         if hit is not None:
             self._steps[key] = hit               # to the end: the least recently used goes first
             return hit
+        if self._modal is None:                  # first step: decide (and check) the way
+            self._modal = self._modal_setup(h)
+        out = self._modal_steps(h) if self._modal else self._expm_steps(h)
+        while len(self._steps) >= STEP_CACHE:     # least recently used first (dicts keep insertion order)
+            del self._steps[next(iter(self._steps))]
+        self._steps[key] = out
+        return out
+
+    def _expm_steps(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Φ, Γ0, Γ1) from the block exponential of the augmented matrix (Van Loan 1978)."""
         n = self.n
         m = 2 * n
         M = np.zeros((m + 2 * n, m + 2 * n))
@@ -117,11 +137,51 @@ class TorsionChain:
         Phi = E[:m, :m]
         Ga = E[:m, m:m + n]          # response to a constant T over the step
         Gb = E[:m, m + n:]           # response to a ramp T·τ/h
-        out = (np.ascontiguousarray(Phi), np.ascontiguousarray(Ga - Gb), np.ascontiguousarray(Gb))
-        while len(self._steps) >= STEP_CACHE:     # least recently used first (dicts keep insertion order)
-            del self._steps[next(iter(self._steps))]
-        self._steps[key] = out
-        return out
+        return np.ascontiguousarray(Phi), np.ascontiguousarray(Ga - Gb), np.ascontiguousarray(Gb)
+
+    def _modal_setup(self, h: float):
+        """A = V Λ V⁻¹ (complex eigendecomposition, any damping) as (λ, V, V⁻¹, V⁻¹B), kept when its steps
+        at ``h`` agree with :meth:`_expm_steps` within :data:`MODAL_RTOL` of each matrix's largest entry;
+        False otherwise (e.g. a critically damped mode: a defective A, ill-conditioned V)."""
+        try:
+            lam, V = np.linalg.eig(self.A)
+            if not np.all(np.isfinite(lam)) or np.linalg.cond(V) > 1e10:
+                return False
+            Vi = np.linalg.inv(V)
+        except np.linalg.LinAlgError:
+            return False
+        self._modal = (lam, V, Vi, Vi @ self.B)
+        got, ref = self._modal_steps(h), self._expm_steps(h)
+        ok = all(np.abs(a - b).max() <= MODAL_RTOL * np.abs(b).max() for a, b in zip(got, ref))
+        return self._modal if ok else False
+
+    def _modal_steps(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Φ, Γ0, Γ1) in the chain's modes: Φ = V e^{Λh} V⁻¹, Γ_a = V h φ1(Λh) V⁻¹B (constant torque over
+        the step), Γ_b = V h φ2(Λh) V⁻¹B (the ramp T·τ/h), Γ0 = Γ_a − Γ_b, Γ1 = Γ_b; φ1(z) = (e^z − 1)/z,
+        φ2(z) = (e^z − 1 − z)/z² (Hochbruck & Ostermann 2010, "Exponential integrators", §2), from expm1
+        (relative error ~ε/|z| in φ2) and by their Taylor series where |z| < 0.01."""
+        lam, V, Vi, VB = self._modal
+        z = lam * h
+        ez = np.exp(z)
+        em1 = np.expm1(z)
+        small = np.abs(z) < 0.01
+        zs = np.where(small, 1.0, z)
+        p1 = em1 / zs
+        p2 = (em1 - z) / (zs * zs)
+        if small.any():
+            zz = z[small]
+            s1 = np.zeros_like(zz)
+            s2 = np.zeros_like(zz)
+            term = np.ones_like(zz)          # z^k / k!
+            for k in range(10):              # |z| < 0.01: 0.01^10 / 10! is far below the double's epsilon
+                s1 += term / (k + 1)         # Σ z^k / (k+1)!
+                s2 += term / ((k + 1) * (k + 2))   # Σ z^k / (k+2)!
+                term = term * zz / (k + 1)
+            p1[small], p2[small] = s1, s2
+        Phi = ((V * ez) @ Vi).real
+        Ga = ((V * (h * p1)) @ VB).real
+        Gb = ((V * (h * p2)) @ VB).real
+        return np.ascontiguousarray(Phi), np.ascontiguousarray(Ga - Gb), np.ascontiguousarray(Gb)
 
     def acceleration(self, y: np.ndarray, T: np.ndarray) -> np.ndarray:
         """φ̈ [rad/s²] at state y under lobe torques T (constant drive speed)."""

@@ -413,6 +413,19 @@ class Camshaft:
             self._nochain = (np.zeros((2 * L, 2 * L)), np.zeros((2 * L, L)), np.zeros((2 * L, L)))
         self._tor0 = np.zeros(10)       # the lobes' own torsion cascade is off: read, never written
         self._zs = None
+        # lobes whose propagator tables are the same (one valvetrain object, one model, the same node step and
+        # the same speed-independent matrices): a new speed bin builds each once (12 lobes: 2 builds, not 12)
+        src: list[int] = []
+        for j, st in enumerate(S):
+            for i in range(j):
+                o = S[i]
+                if (self.lobes[i].vt is self.lobes[j].vt and o.model_name == st.model_name and o.dtheta == st.dtheta
+                        and all(np.array_equal(a, b) for a, b in zip(o._bal, st._bal))):
+                    src.append(src[i])
+                    break
+            else:
+                src.append(j)
+        self._tab_src = src
 
     def _fast_lists(self, om: float):
         """The kernel inputs at speed ω [rad/s] (the lobes' quantised speed): (PHI, HH, E0S, PES) of every lobe's
@@ -432,9 +445,12 @@ class Camshaft:
         if hit is not None:
             cache.move_to_end(om)
         else:
-            got = [st._tables_for(om) for st in self.steppers]
-            tabs = [g[0] for g in got]
-            omq = got[0][1]
+            built: dict = {}
+            for i in self._tab_src:        # each distinct table set once (the lobes' steppers: speed_quantum 0)
+                if i not in built:
+                    built[i] = self.steppers[i]._tables_for(om)
+            tabs = [built[i][0] for i in self._tab_src]
+            omq = built[self._tab_src[0]][1]
             names = ("Phi", "H", "E0", "PE")
             if self._stacked and len({tuple(getattr(t, a).shape for a in names) for t in tabs}) == 1:
                 arrs = [np.ascontiguousarray(np.stack([getattr(t, a) for t in tabs])) for a in names]
