@@ -13,10 +13,10 @@ nodes do it:
 * **sim**: every reading into :class:`~valvetrain_twin.live_sim.LiveSim` (guard, pieces, the camshaft's
   advance: ``dyn``), the rows joined, turned lobe-major and serialised to the bytes sim_node publishes
   (``pack``);
-* **monitor**: the bytes deserialised as rclpy does for monitor_node (when rclpy is importable, else a
-  numpy view), the block unpacked and each lobe's slice fed to its own
-  :class:`~valvetrain_twin.monitor.StreamMonitor` (``mon``; the derived quantities and cam orders of
-  its valvetrain, as monitor_node sets them).
+* **monitor**: the bytes deserialised as rclpy does for monitor_node, the block unpacked and handed to
+  monitor_node's own ``feed_camshaft_block`` (each lobe's slice to its own
+  :class:`~valvetrain_twin.monitor.StreamMonitor`, with the derived quantities and cam orders of its
+  valvetrain; the lobes' levels before and after), on a stand-in for the node (no ROS node, no DDS).
 
 Prints per part the mean, p50, p99 and max wall time per message [ms], the same of the thread's CPU time
 (what another process's load does not add) and its CPU share (per second of crank), the worst messages and what they did; ``--profile`` runs cProfile over one side and
@@ -94,46 +94,59 @@ class SimSide:
         return data, flat
 
 
+class _Publisher:
+    def publish(self, msg) -> None:
+        pass
+
+
 class MonitorSide:
-    """monitor_node's camshaft-mode work per block (no ROS node: its feed_camshaft_block's steps)."""
+    """monitor_node's camshaft-mode work per block without a ROS node: the node's own
+    ``feed_camshaft_block`` and ``_level`` (MonitorNode's functions, bound to this object), one
+    StreamMonitor per lobe with the derived quantities and cam orders of its valvetrain, as the node sets
+    them from ``valvetrain/derived``."""
 
     def __init__(self, conf: CamshaftConfig):
         from valvetrain_twin.contract import unpack_camshaft_block
-        from valvetrain_twin.monitor import MonitorConfig, StreamMonitor, cam_orders_from_derived
+        from valvetrain_twin.monitor import MonitorConfig, StreamMonitor
+        from valvetrain_twin.ros.monitor_node import MonitorNode
 
+        for f in ("feed_camshaft_block", "_level", "_lobe_monitor", "_lobe_derived", "_stagger_estimates"):
+            setattr(self, f, getattr(MonitorNode, f).__get__(self))
         self.unpack = unpack_camshaft_block
-        self.mons, self.names = [], []
-        cache = {}
-        for info in conf.derived()["lobes"]:
-            mon = StreamMonitor(MonitorConfig(), clock=time.monotonic)
-            mon.set_derived(info)
-            key = (info["config_file"], info["valve"])
-            if key not in cache:
-                cache[key] = cam_orders_from_derived(info)
-            mon.set_cam_orders(*cache[key])
-            self.mons.append(mon)
-            self.names.append(info["lobe"])
-        try:
-            from rclpy.serialization import deserialize_message
-            from std_msgs.msg import Float64MultiArray
+        self.camshaft = True
+        self.mon = StreamMonitor(MonitorConfig(), clock=time.monotonic)
+        self.config_roots = None
+        self.lobe_mons, self.lobe_info = {}, {}
+        self.bad_blocks = self.events_published = 0
+        self._last_level = "OK"
+        self.pub_events = _Publisher()
+        for info in conf.derived()["lobes"]:      # as MonitorNode._on_derived
+            self.lobe_info[info["lobe"]] = info
+            self._lobe_derived(self._lobe_monitor(info["lobe"]), info)
+        self._stagger_estimates()
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import Float64MultiArray
 
-            self.deser = lambda b: deserialize_message(b, Float64MultiArray)
-            self.how = "rclpy deserialize_message"
-        except ImportError:
-            self.deser = None
-            self.how = "no rclpy: the block handed over as an array"
-        self.events = 0
+        self.deser = lambda b: deserialize_message(b, Float64MultiArray)
+        self.how = "rclpy deserialize_message + MonitorNode.feed_camshaft_block"
+
+    # what feed_camshaft_block calls on its node
+    def _publish_status(self, force: bool = False) -> None:
+        self._last_level = self._level()
+
+    def _log_event(self, ev, prefix: str = "") -> None:
+        pass
+
+    def _warn_once(self, key: str, text: str) -> None:
+        print(f"monitor: {text}")
+
+    @property
+    def events(self) -> int:
+        return self.events_published
 
     def message(self, data: bytes, flat: np.ndarray) -> None:
-        if self.deser is not None:
-            block, _lobes, channels = self.unpack(self.deser(data))
-        else:
-            block, channels = lobe_major(flat, len(self.mons)), CAMSHAFT_CHANNELS
-        for j, mon in enumerate(self.mons):
-            self.events += len(mon.feed(block[j], channels))
-            mon.events.clear()
-        for mon in self.mons:   # monitor_node asks every lobe's level after a block (its _level())
-            mon.level()
+        block, lobes, channels = self.unpack(self.deser(data))
+        self.feed_camshaft_block(block, lobes, channels)
 
 
 def stats(x) -> str:

@@ -153,3 +153,33 @@ def test_a_new_speed_bin_builds_each_distinct_lobe_table_once():
 
     assert builds_per_bin() == 2
     assert builds_per_bin(["+camshaft.lobes.c3_exhaust.overrides={valve: {mass_kg: 0.25}}"]) == 3
+
+
+# ------------------------------------------------------------------ monitor_node's camshaft head
+def test_estimator_phase_moves_the_spectra_not_the_events(monkeypatch):
+    """CycleTracker.set_estimate_phase (monitor_node staggers its lobes' Ω-estimator windows with it, so two
+    lobes' spectra do not fall into one block): the spectra come ``phase`` revolutions later, every
+    ``estimate_window_cycles`` after; the events are the same."""
+    import _monitor_synth as syn
+
+    from valvetrain_twin.monitor import StreamMonitor, resonance
+
+    rec = syn.recording(30, 110.0, spacing_deg=0.5)
+    syn.add_float(rec, 5, 150.0, 170.0)
+    at: list[int] = []
+    real = resonance.estimate_omega_spectrum
+    monkeypatch.setattr(resonance, "estimate_omega_spectrum", lambda *a, **k: at.append(mon.cycles.n_cycles)
+                        or real(*a, **k))
+    out = {}
+    for phase in (0, 3):
+        at.clear()
+        mon = StreamMonitor(clock=None)
+        mon.cycles.set_estimate_phase(phase)
+        events = []
+        for s in range(0, len(rec), 250):
+            events += [e.to_dict() for e in mon.feed(rec[s:s + 250])]
+        out[phase] = (list(at), events)
+    w = StreamMonitor(clock=None).config.estimate_window_cycles
+    assert out[0][0] == [w * k for k in range(1, 30 // w + 1)]
+    assert out[3][0] == [w * k + 3 for k in range(1, (30 - 3) // w + 1)]
+    assert out[0][1] and out[0][1] == out[3][1]          # a float event, the same in both

@@ -18,11 +18,11 @@ from .events import (EVENT_TYPES, BounceEvent, Event, FloatEvent, OmegaRatioEven
                      severity_of)
 from .resonance import (UNWEIGHTED_HARMONIC_MAX, checked_harmonic_max, delta_d, estimate_omega_spectrum,
                         kinematic_acceleration, resonance_orders, weighted_resonance_order)
-from .stream import LEVELS, Status, StreamMonitor, feed_blocks, monitor_recording
+from .stream import LEVELS, ChannelNames, Status, StreamMonitor, channel_names, feed_blocks, monitor_recording
 
 __all__ = [
     "MonitorConfig", "PARAMS", "FLOAT_SOURCES", "OMEGA_SOURCES",
-    "StreamMonitor", "Status", "LEVELS", "monitor_recording", "feed_blocks",
+    "StreamMonitor", "Status", "LEVELS", "monitor_recording", "feed_blocks", "ChannelNames", "channel_names",
     "Event", "FloatEvent", "BounceEvent", "ResonanceEvent", "OmegaRatioEvent", "event_from_dict",
     "EVENT_TYPES", "severity_of", "Detector", "DetectorSpec", "DetectorStatus", "detector_names", "register_detector",
     "delta_d", "resonance_orders", "estimate_omega_spectrum", "kinematic_acceleration",

@@ -171,6 +171,9 @@ class CycleTracker:
         self.omega_provider = lambda: self.omega_n
         self.last: dict = {}
         self.n_cycles = 0
+        #: revolutions the estimator's first window (after a reset) is longer by: monitor_node's camshaft
+        #: head staggers its lobes' windows (:meth:`set_estimate_phase`) so their spectra fall into different blocks
+        self.estimate_phase = 0
         self.reset()
 
     def reset(self) -> None:
@@ -178,10 +181,18 @@ class CycleTracker:
         self.active: dict[str, int] = {t: 0 for t in self.TARGETS}
         self.low_ratio = False
         self._buf: list[tuple[np.ndarray, ...]] = []
-        self._buf_cycles = 0
+        self._buf_cycles = -self.estimate_phase
         self._dec_q = 0                      # decimation factor of the estimator's data (0: not known yet)
         self._dec_dth = math.nan             # input spacing the factor was chosen for [rad]
         self._carry: tuple[np.ndarray, ...] | None = None   # < q input samples not yet averaged
+
+    def set_estimate_phase(self, cycles: int) -> None:
+        """Shift the Ω estimator's windows by ``cycles`` revolutions (≥ 0): the window under way ends that
+        many revolutions later than it would have (at once, and after every reset); each estimate is still
+        over ``estimate_window_cycles`` revolutions of its own except the first (longer by the shift)."""
+        c = max(0, int(cycles))
+        self._buf_cycles -= c - self.estimate_phase
+        self.estimate_phase = c
 
     def feed(self, seg: Segment) -> list:
         n = len(seg)
@@ -226,7 +237,7 @@ class CycleTracker:
                 per_rev = TWO_PI / dth
                 q = 1 if per_rev <= ESTIMATE_MAX_POINTS_PER_REV else int(per_rev // (ESTIMATE_MAX_POINTS_PER_REV / 2))
                 if q != self._dec_q:
-                    self._buf, self._buf_cycles, self._carry = [], 0, None
+                    self._buf, self._buf_cycles, self._carry = [], -self.estimate_phase, None
                     self._dec_q = q
         q = self._dec_q or 1
         if q == 1:

@@ -41,7 +41,19 @@ class Status:
         return {"level": self.level, "message": self.message, "values": dict(self.values)}
 
 
+class ChannelNames(tuple):
+    """Channel names already parsed (:func:`channel_names`): :meth:`StreamMonitor.feed` takes them as they
+    are (monitor_node in camshaft mode feeds one block's names to 12 lobes' monitors)."""
+
+
+def channel_names(channels: Any) -> ChannelNames:
+    """The channel names of ``channels`` ((name, unit) pairs, names, or a ``layout.dim`` label), parsed once."""
+    return channels if isinstance(channels, ChannelNames) else ChannelNames(_names(channels))
+
+
 def _names(channels: Any) -> tuple[str, ...]:
+    if isinstance(channels, ChannelNames):
+        return channels
     if isinstance(channels, str):
         return tuple(n for n, _ in parse_channel_label(channels))
     return tuple(c[0] if isinstance(c, (tuple, list)) else str(c) for c in channels)

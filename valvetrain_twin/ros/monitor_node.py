@@ -56,7 +56,7 @@ from ..crank_input import InputLag
 from ..contract import CAMSHAFT_SAMPLES, CHANNELS, CRANK_JOINT, DIAGNOSTICS_TOPIC, MAX_BLOCK_SAMPLES, block_from_cdr, \
     crank_batch_from_cdr, joint_state_from_cdr, parse_crank_batch, string_from_cdr, unpack_camshaft_block
 from ..errors import ConfigError, TwinError
-from ..monitor import PARAMS, MonitorConfig, StreamMonitor
+from ..monitor import PARAMS, MonitorConfig, StreamMonitor, channel_names
 from ..units import rad_s_to_rpm
 from .common import clock_now_s, declare, diag_array, diag_status, json_msg, parse_json_msg, qos_profile, run_node
 from .ticks import create_tick
@@ -69,6 +69,15 @@ NODE_PARAMS = {
                              "are counted in one line per second (every event is still published)"),
 }
 TICK_S = 0.05   # level check period [s]: STALE is reported within stale_timeout + TICK_S
+def _num(x) -> float:
+    """A JSON number as a float (0.0 when it is none)."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return 0.0
+    return v if math.isfinite(v) else 0.0
+
+
 #: severity order of the levels (the camshaft status takes the worst of its lobes)
 _SEVERITY = {"OK": 0, "WARN": 1, "STALE": 2, "ERROR": 3}
 
@@ -285,6 +294,18 @@ class MonitorNode(Node):
         amps, source = cache[key]
         mon.set_cam_orders(amps, source)
 
+    def _stagger_estimates(self) -> None:
+        """The lobes' Ω-estimator windows (a spectrum, ~1 ms, every ``estimate_window_cycles`` revolutions
+        of a lobe) staggered: lobe k in the order of their phase on the shaft ends its window k mod window
+        revolutions later. The two lobes of a cylinder (and the next cylinder's, 60 cam deg on) end their
+        revolutions in the same 10-reading block; with the windows in step their 2–4 spectra came in one
+        block (3.7–7 ms of monitor_node's CPU at once). Each estimate is still that of its own window's
+        revolutions; only the windows' phase differs."""
+        w = int(self.mon.config.estimate_window_cycles)
+        order = sorted(self.lobe_mons, key=lambda n: (_num(self.lobe_info.get(n, {}).get("offset_cam_deg")), n))
+        for k, name in enumerate(order):
+            self.lobe_mons[name].cycles.set_estimate_phase(k % w)
+
     def _on_camshaft_samples(self, msg: Float64MultiArray) -> None:
         """One camshaft block (L x N x C): each lobe's N x C slice to its own monitor; events tagged."""
         try:
@@ -297,12 +318,15 @@ class MonitorNode(Node):
 
     def feed_camshaft_block(self, block, lobes, channels) -> None:
         """One camshaft block (L × N × C, lobe names ``lobes``, columns ``channels``): each lobe's slice to its
-        own monitor, its events tagged and published, the status updated (twin_node calls it directly)."""
+        own monitor, its events tagged and published, the status updated (twin_node calls it directly).
+        The channel names are parsed once for the block (not once per lobe), and the lobes' level is asked
+        once after it (it was asked twice: 36 → 24 ``StreamMonitor.level`` calls a block of 12 lobes)."""
         before = self._level()
+        names = channel_names(channels)
         for j, name in enumerate(lobes):
             mon = self._lobe_monitor(name)
             try:
-                events = mon.feed(block[j], channels)
+                events = mon.feed(block[j], names)
             except TwinError as exc:
                 self.bad_blocks += 1
                 self._warn_once(f"block:{type(exc).__name__}", f"camshaft block rejected ({name}): {exc}")
@@ -316,7 +340,8 @@ class MonitorNode(Node):
                 self.events_published += 1
                 self._log_event(ev, prefix=f"{name}: ")
             mon.events.clear()
-        if self._level() != before or self._level() != self._last_level:
+        after = self._level()
+        if after != before or after != self._last_level:
             self._publish_status(force=True)
 
     def _level(self) -> str:
@@ -393,6 +418,7 @@ class MonitorNode(Node):
                 if isinstance(info, dict) and isinstance(info.get("lobe"), str):
                     self.lobe_info[info["lobe"]] = info
                     self._lobe_derived(self._lobe_monitor(info["lobe"]), info)
+            self._stagger_estimates()
             if not lobes:
                 self._warn_once("derived", "camshaft_mode: valvetrain/derived has no lobes (sim_node not in camshaft "
                                 "mode?)")
