@@ -101,9 +101,10 @@ class FloatDetector:
         with np.errstate(invalid="ignore"):
             m = q >= 0.0
         was_in = self._open is not None
-        dm = np.diff(np.concatenate(([was_in], m)).astype(np.int8))
-        starts = list(np.flatnonzero(dm == 1))
-        ends = list(np.flatnonzero(dm == -1))
+        mm = np.concatenate(([was_in], m)).astype(np.int8)
+        dm = mm[1:] - mm[:-1]                     # np.diff's arithmetic, without its wrapper
+        starts = list((dm == 1).nonzero()[0])
+        ends = list((dm == -1).nonzero()[0])
         if was_in:
             starts.insert(0, 0)
         if len(ends) < len(starts):
@@ -235,7 +236,8 @@ class BounceDetector:
             return []
         S = self.seated_mask(seg)
         prev_s = self._prev["seated"] if self._prev is not None else bool(S[0])
-        flips = np.flatnonzero(np.diff(np.concatenate(([prev_s], S)).astype(np.int8)) != 0)
+        ss = np.concatenate(([prev_s], S)).astype(np.int8)
+        flips = (ss[1:] != ss[:-1]).nonzero()[0]
         out: list[BounceEvent] = []
 
         def row(i: int) -> dict:

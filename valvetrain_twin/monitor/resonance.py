@@ -200,7 +200,7 @@ class CycleTracker:
             return []
         out: list = []
         c = np.floor(seg.theta / TWO_PI).astype(np.int64)
-        cuts = np.flatnonzero(np.diff(c)) + 1
+        cuts = (c[1:] != c[:-1]).nonzero()[0] + 1
         bounds = [0, *[int(i) for i in cuts], n]
         for a, b in zip(bounds[:-1], bounds[1:]):
             ci = int(c[a])

@@ -231,7 +231,7 @@ class StreamMonitor:
         self.n_blocks += 1
         m = self._colmap(names)
         n = a.shape[0]
-        nan = np.full(n, np.nan)
+        nan = np.full(n, np.nan) if None in m.values() else None     # (only a block missing a channel needs it)
         cols = {f: (a[:, i] if i is not None else nan) for f, i in m.items()}
         if m["time"] is None:
             cols["time"] = np.zeros(n)
@@ -247,11 +247,17 @@ class StreamMonitor:
         # split at discontinuities (step back or a gap), including against the previous block
         th = seg.theta
         prev = self._last_theta
-        steps = np.diff(np.concatenate(([prev], th))) if prev is not None else np.concatenate(([0.0], np.diff(th)))
+        # (a[1:] - a[:-1], np.diff's own arithmetic, and .nonzero() for flatnonzero: the same numbers without
+        # their Python wrappers, ~2 µs each; monitor_node in camshaft mode runs this 12 times a block)
+        if prev is not None:
+            x = np.concatenate(([prev], th))
+            steps = x[1:] - x[:-1]
+        else:
+            steps = np.concatenate(([0.0], th[1:] - th[:-1]))
         bad = (steps <= 0.0) | (steps > self.config.max_gap)
         if prev is None:
             bad[0] = False
-        cuts = np.flatnonzero(bad)
+        cuts = bad.nonzero()[0]
         out: list[Event] = []
         bounds = [0, *[int(c) for c in cuts if c > 0], n]
         if cuts.size and cuts[0] == 0:
