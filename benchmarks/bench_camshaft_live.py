@@ -160,6 +160,8 @@ class Sink:
                 "mean_block": n / len(b), "lost_inside": self.lost_inside, "gaps": self.gaps,
                 "not_produced_at_end": tail, "lat_p50_ms": float(np.percentile(lat, 50)),
                 "lat_p99_ms": float(np.percentile(lat, 99)), "lat_max_ms": float(lat.max()), "floats": dict(self.floats),
+                "lat_p90_ms": float(np.percentile(lat, 90)), "lat_p95_ms": float(np.percentile(lat, 95)),
+                "lat_within_10ms": float(np.mean(lat <= 10.0)), "lat_over_100ms": int(np.sum(lat > 100.0)),
                 "sim_lag_ms": list(self.sim_lag_ms)}
 
     def close(self):
@@ -260,8 +262,9 @@ def report(name: str, r: dict, args) -> float:
           f"{r['samples_per_s']:.0f} samples/s per lobe")
     print(f"  lost: {r['lost_inside']} inside the stream ({r['gaps']} gaps), {r['not_produced_at_end']} not produced "
           f"at the end")
-    print(f"  latency crank stamp -> block received: p50 {r['lat_p50_ms']:.2f} ms, p99 {r['lat_p99_ms']:.2f} ms, "
-          f"max {r['lat_max_ms']:.2f} ms")
+    print(f"  latency crank stamp -> block received: p50 {r['lat_p50_ms']:.2f} ms, p90 {r['lat_p90_ms']:.2f} ms, "
+          f"p95 {r['lat_p95_ms']:.2f} ms, p99 {r['lat_p99_ms']:.2f} ms, max {r['lat_max_ms']:.2f} ms; "
+          f"{100 * r['lat_within_10ms']:.1f} % of the blocks within 10 ms, {r['lat_over_100ms']} over 100 ms")
     lag = r.get("sim_lag_ms") or []
     print("  sim_node's own lag behind the crank (its diagnostics, max per second): "
           + (f"median {np.median(lag):.1f} ms, max {max(lag):.1f} ms over {len(lag)} reports" if lag else "not reported")

@@ -111,7 +111,8 @@ class MonitorSide:
         from valvetrain_twin.ros.monitor_node import MonitorNode
 
         for f in ("feed_camshaft_block", "_level", "_lobe_monitor", "_lobe_derived", "_stagger_estimates"):
-            setattr(self, f, getattr(MonitorNode, f).__get__(self))
+            if hasattr(MonitorNode, f):   # (an older tree, for an A/B, may lack the last)
+                setattr(self, f, getattr(MonitorNode, f).__get__(self))
         self.unpack = unpack_camshaft_block
         self.camshaft = True
         self.mon = StreamMonitor(MonitorConfig(), clock=time.monotonic)
@@ -123,7 +124,8 @@ class MonitorSide:
         for info in conf.derived()["lobes"]:      # as MonitorNode._on_derived
             self.lobe_info[info["lobe"]] = info
             self._lobe_derived(self._lobe_monitor(info["lobe"]), info)
-        self._stagger_estimates()
+        if hasattr(self, "_stagger_estimates"):
+            self._stagger_estimates()
         from rclpy.serialization import deserialize_message
         from std_msgs.msg import Float64MultiArray
 
