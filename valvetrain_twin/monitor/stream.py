@@ -41,7 +41,19 @@ class Status:
         return {"level": self.level, "message": self.message, "values": dict(self.values)}
 
 
+class ChannelNames(tuple):
+    """Channel names already parsed (:func:`channel_names`): :meth:`StreamMonitor.feed` takes them as they
+    are (monitor_node in camshaft mode feeds one block's names to 12 lobes' monitors)."""
+
+
+def channel_names(channels: Any) -> ChannelNames:
+    """The channel names of ``channels`` ((name, unit) pairs, names, or a ``layout.dim`` label), parsed once."""
+    return channels if isinstance(channels, ChannelNames) else ChannelNames(_names(channels))
+
+
 def _names(channels: Any) -> tuple[str, ...]:
+    if isinstance(channels, ChannelNames):
+        return channels
     if isinstance(channels, str):
         return tuple(n for n, _ in parse_channel_label(channels))
     return tuple(c[0] if isinstance(c, (tuple, list)) else str(c) for c in channels)
@@ -219,7 +231,7 @@ class StreamMonitor:
         self.n_blocks += 1
         m = self._colmap(names)
         n = a.shape[0]
-        nan = np.full(n, np.nan)
+        nan = np.full(n, np.nan) if None in m.values() else None     # (only a block missing a channel needs it)
         cols = {f: (a[:, i] if i is not None else nan) for f, i in m.items()}
         if m["time"] is None:
             cols["time"] = np.zeros(n)
@@ -235,11 +247,17 @@ class StreamMonitor:
         # split at discontinuities (step back or a gap), including against the previous block
         th = seg.theta
         prev = self._last_theta
-        steps = np.diff(np.concatenate(([prev], th))) if prev is not None else np.concatenate(([0.0], np.diff(th)))
+        # (a[1:] - a[:-1], np.diff's own arithmetic, and .nonzero() for flatnonzero: the same numbers without
+        # their Python wrappers, ~2 µs each; monitor_node in camshaft mode runs this 12 times a block)
+        if prev is not None:
+            x = np.concatenate(([prev], th))
+            steps = x[1:] - x[:-1]
+        else:
+            steps = np.concatenate(([0.0], th[1:] - th[:-1]))
         bad = (steps <= 0.0) | (steps > self.config.max_gap)
         if prev is None:
             bad[0] = False
-        cuts = np.flatnonzero(bad)
+        cuts = bad.nonzero()[0]
         out: list[Event] = []
         bounds = [0, *[int(c) for c in cuts if c > 0], n]
         if cuts.size and cuts[0] == 0:
