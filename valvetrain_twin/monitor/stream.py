@@ -59,6 +59,9 @@ def _names(channels: Any) -> tuple[str, ...]:
     return tuple(c[0] if isinstance(c, (tuple, list)) else str(c) for c in channels)
 
 
+_EMPTY = np.empty(0)     # the NaN column's stand-in when every channel is there (never read)
+
+
 class StreamMonitor:
     """Valve float / bounce / spring resonance monitor over a stream of sample blocks.
 
@@ -231,8 +234,8 @@ class StreamMonitor:
         self.n_blocks += 1
         m = self._colmap(names)
         n = a.shape[0]
-        nan = np.full(n, np.nan) if None in m.values() else None     # (only a block missing a channel needs it)
-        cols = {f: (a[:, i] if i is not None else nan) for f, i in m.items()}
+        nan = np.full(n, np.nan) if None in m.values() else _EMPTY   # (only a block missing a channel needs it)
+        cols: dict[str, np.ndarray] = {f: (a[:, i] if i is not None else nan) for f, i in m.items()}
         if m["time"] is None:
             cols["time"] = np.zeros(n)
         good = np.isfinite(cols["theta"])
