@@ -40,6 +40,13 @@ Last, how the cost grows: the in-process loop at 100 and 25 rpm steps gives the 
 (CPU time) as a fixed part (loading the valvetrain, the cam's lift area and harmonics) plus a part per speed;
 a study costs designs x that, divided over the workers.
 
+``--profile N``: instead, where one design's CPU goes: ``N`` designs of each model in this process
+under cProfile, the cumulative time of the evaluation's phases (:data:`PHASES`: the overrides,
+``load_valvetrain`` and of it the exhaust-gas timing ``evo_delay``, the speeds' ``simulate``, the
+per-speed summaries, the derived quantities, the harmonic orders) per design, and the rest of ``_run``
+(the responses, the lift area). cProfile's own overhead inflates every phase by roughly a tenth; the
+shares are what it is for.
+
 Wall time on a shared 2-core machine: other jobs take cores from the 2-worker run first, so its
 figure is a lower bound of what two free cores give.
 """
@@ -75,6 +82,52 @@ def make_study(n: int, model: str, batch: int, step: float, seed: int = 1):
             "lash": {"path": "events.exhaust.lash_mm", "range": [0.6, 0.75]},
             "law": {"path": "events.exhaust.return.law", "levels": ["modified-sine", "cycloidal", "poly-345"]},
         }})
+
+
+#: the phases of one design's evaluation reported by ``--profile``: label -> (file suffix, function name);
+#: a label indented by two spaces is part of an earlier phase
+PHASES = {
+    "apply_overrides": ("valvetrain_twin/config.py", "apply_overrides"),
+    "load_valvetrain": ("valvetrain_twin/dynamics/params.py", "load_valvetrain"),
+    "  of it evo_delay (gas timing)": ("valvetrain_twin/dynamics/params.py", "evo_delay"),
+    "simulate (the speeds)": ("valvetrain_twin/dynamics/batch.py", "simulate"),
+    "per-speed summaries": ("valvetrain_twin/dynamics/batch.py", "summary"),
+    "  derived_quantities (once, within the above)": ("valvetrain_twin/dynamics/derived.py", "_derived"),
+    "harmonic_orders": ("valvetrain_twin/dynamics/batch.py", "harmonic_orders"),
+}
+
+
+def design_profile(model: str, n: int = 10, step: float = 50.0) -> dict[str, float]:
+    """CPU ms per design of each of :data:`PHASES` (cProfile's cumulative time) over ``n`` designs of the
+    bench study, after two warm-up designs; also ``total`` (``evaluate``) and ``rest of _run``."""
+    import cProfile
+    import pstats
+
+    from valvetrain_twin.studies.evaluate import tune_malloc
+
+    st = make_study(n + 2, model, 10, step)
+    job, paths = st.job(), {f.name: f.path for f in st.factors}
+    designs = generate(st)
+    tune_malloc()
+    for d in designs[:2]:
+        evaluate(job, d, paths)
+    prof = cProfile.Profile()
+    prof.enable()
+    for d in designs[2:]:
+        evaluate(job, d, paths)
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # {(file, line, name): (cc, nc, tottime, cumtime, callers)}
+
+    def cum(fname: str, func: str) -> float:
+        return 1e3 * sum(v[3] for k, v in stats.items() if k[0].endswith(fname) and k[2] == func) / n
+
+    out = {label: cum(*key) for label, key in PHASES.items()}
+    out["total"] = cum("valvetrain_twin/studies/evaluate.py", "evaluate")
+    run = cum("valvetrain_twin/studies/evaluate.py", "_run")
+    out["rest of _run (responses, lift area)"] = run - sum(v for k, v in out.items()
+                                                           if k not in ("total", "apply_overrides")
+                                                           and not k.startswith(" "))
+    return out
 
 
 def warm(model: str) -> float:
@@ -206,7 +259,16 @@ def main() -> int:
     ap.add_argument("--cost-designs", type=int, default=30, help="designs of the cost-growth runs")
     ap.add_argument("--cost-only", action="store_true", help="only the cost-growth runs (no Dask)")
     ap.add_argument("--no-external", action="store_true", help="skip the external dask scheduler mode")
+    ap.add_argument("--profile", type=int, metavar="N", default=0,
+                    help="only: where one design's CPU goes (cProfile over N designs of each model)")
     args = ap.parse_args()
+    if args.profile:
+        for model in args.models:
+            prof = design_profile(model, args.profile, args.step_rpm)
+            print(f"# {model}: CPU ms per design under cProfile, {args.profile} designs, step {args.step_rpm:g} rpm")
+            for label, ms in prof.items():
+                print(f"{model:5s} {label:46s} {ms:7.1f} ms  {100 * ms / prof['total']:5.1f} %")
+        return 0
     logging.getLogger("distributed").setLevel(logging.ERROR)
     tmp = Path(tempfile.mkdtemp(prefix="bench_explore_"))
     print(f"# bench_explore: {args.designs} designs (LHS), batch {args.batch_size}, speeds 1500-2700 rpm step "
