@@ -277,3 +277,79 @@ def test_carry_fraction_shortens_the_velocity_decay(cfg):
     for q, dq in ((lift, d1), (d1, d2)):
         assert np.max(np.abs(np.diff(np.append(q, q[0])))) <= np.max(np.abs(dq)) * (2 * math.pi / 360_000) * 1.05
     assert ev.cam(a + rise.width).lift == pytest.approx(rise.lift0 + rise.dh, abs=1e-12)
+
+
+def _open_close_every_sample(ev):
+    """The reference of ValveEvent.valve_open_close: the cam evaluated at every one of its 200 001
+    samples, the first and last above the lash lift, linear interpolation (the method before it
+    evaluated only the samples that decide the crossings)."""
+    phi = np.linspace(0.0, ev.duration, 200_001)
+    lift = ev._cam_phi(phi).lift
+    up = np.nonzero(lift > ev.lash_lift)[0]
+    if up.size == 0:
+        return (math.nan, math.nan)
+
+    def cross(i0, i1):
+        l0, l1 = lift[i0] - ev.lash_lift, lift[i1] - ev.lash_lift
+        return phi[i0] + (phi[i1] - phi[i0]) * (l0 / (l0 - l1) if l0 != l1 else 0.0)
+
+    a = cross(up[0] - 1, up[0]) if up[0] > 0 else 0.0
+    b = cross(up[-1], up[-1] + 1) if up[-1] + 1 < phi.size else ev.duration
+    return ((ev.open_angle + a) % (2 * math.pi), (ev.open_angle + b) % (2 * math.pi))
+
+
+def _events_for_open_close():
+    """Every shipped config's events, the exhaust event over the study factors' ranges (lash, laws,
+    rise angle; seeded), a measured lift table (lash 0 and 0.3 mm), one that never opens."""
+    import dataclasses
+    import random
+
+    from valvetrain_twin.cam.table import table_event
+    from valvetrain_twin.config import apply_overrides
+    from valvetrain_twin.errors import TwinError
+
+    repo = CONFIG.parent.parent
+    out = []
+    for f in sorted((repo / "config").glob("*.yaml")):
+        c = load_yaml(f)
+        for v in (c.get("events") or {}) if isinstance(c, dict) else ():
+            out.append((f"{f.name}:{v}", load_event(c, v)))
+    base = load_yaml(CONFIG)
+    rng = random.Random(14)
+    laws = ["modified-sine", "cycloidal", "modified-trapezoidal", "poly-345", "poly-4567"]
+    while sum(1 for name, _ in out if name.startswith("design")) < 40:
+        ov = [f"events.exhaust.lash_mm={rng.uniform(0.3, 0.75)}", f"events.exhaust.return.law={rng.choice(laws)}",
+              f"events.exhaust.rise.law={rng.choice(laws)}", f"events.exhaust.rise.angle_cam_deg={rng.uniform(52, 64)}"]
+        try:
+            out.append((f"design {ov}", load_event(apply_overrides(base, ov), "exhaust")))
+        except TwinError:
+            pass
+    m = table_event(repo / "config" / "measured_lift_example.csv")
+    out += [("table lash 0", m), ("table lash 0.3 mm", table_event(repo / "config" / "measured_lift_example.csv",
+                                                                  lash=0.3e-3))]
+    ex = load_event(base, "exhaust")
+    out.append(("never opens", dataclasses.replace(ex, lash=2.0 * ex.rocker_ratio * ex.peak_lift)))
+    return out
+
+
+def test_valve_open_close_equals_every_sample_bit_for_bit():
+    """valve_open_close evaluates ~1/60 of its samples (the coarse ones and the intervals near the lash
+    lift); its result is bit-identical to evaluating all 200 001 (the gas timing EVO of every loaded
+    valvetrain, and so the gas force curve, the separation speed and contact forces, unchanged)."""
+    evs = _events_for_open_close()
+    assert len(evs) >= 45
+    calls = []
+    for name, ev in evs:
+        ref = _open_close_every_sample(ev)
+        orig = ev._cam_phi
+        ev._cam_phi = lambda phi, _o=orig: (calls.append(phi.size), _o(phi))[1]
+        try:
+            got = ev.valve_open_close()
+        finally:
+            del ev._cam_phi
+        if name == "never opens":
+            assert all(math.isnan(x) for x in ref + got)
+            continue
+        assert got == ref, (name, np.subtract(got, ref))
+        assert sum(calls) < 200_001 / 20, (name, calls)      # the point: far fewer samples evaluated
+        calls.clear()

@@ -160,20 +160,68 @@ class ValveEvent:
         """Cam lift [m] at which the lash is taken up and the valve leaves its seat (lash / rocker)."""
         return self.lash / self.rocker_ratio
 
+    #: samples of the event's angle in :meth:`valve_open_close` (its resolution: duration / 200 000)
+    OPEN_CLOSE_SAMPLES = 200_001
+    #: every ``OPEN_CLOSE_STRIDE``-th of them is evaluated first; (OPEN_CLOSE_SAMPLES - 1) % it == 0
+    OPEN_CLOSE_STRIDE = 100
+
     def valve_open_close(self) -> tuple[float, float]:
-        """Cam angles [rad, mod 2π] where the kinematic valve lift leaves and returns to zero."""
-        phi = np.linspace(0.0, self.duration, 200_001)
-        lift = self._cam_phi(phi).lift
-        above = np.nonzero(lift > self.lash_lift)[0]
-        if above.size == 0:
+        """Cam angles [rad, mod 2π] where the kinematic valve lift leaves and returns to zero.
+
+        The crossings of the cam lift with the lash lift (``lash / rocker_ratio``) among
+        :data:`OPEN_CLOSE_SAMPLES` equally spaced angles over the event, linearly interpolated between
+        the two samples around each. Only the samples that can decide it are evaluated: every
+        :data:`OPEN_CLOSE_STRIDE`-th first (Δ apart), then all of those in the intervals between two of
+        them whose ends are not both farther than ``m = 2 (|v| Δ + max|a| Δ²/2)`` from the lash lift on
+        the same side (|v| the larger of the cam velocity's at the two ends, max|a| the largest cam
+        acceleration at any coarse sample; by Taylor's bound |L(φ) − L(φ_end)| ≤ |v| Δ + A Δ²/2 no
+        sample of the other intervals is on the other side; the factor 2 covers an acceleration peak
+        between the coarse samples). The result is
+        that of evaluating every sample (same angles, same arithmetic; tested bit for bit against it on
+        the shipped events, the study factors' ranges and a measured table) at about 1/60 of the cost:
+        it is the exhaust-gas timing (``dynamics.params.evo_delay``) every loaded valvetrain needs.
+        """
+        n, s = self.OPEN_CLOSE_SAMPLES, self.OPEN_CLOSE_STRIDE
+        dur = self.duration
+        dphi = dur / (n - 1)
+
+        def at(i):  # the angles of samples i: np.linspace(0, dur, n)[i], as numpy computes them
+            p = i.astype(float) * dphi
+            p[i == n - 1] = dur
+            return p
+
+        thr = self.lash_lift
+        ci = np.arange(0, n, s)
+        kc = self._cam_phi(at(ci))
+        step = s * dphi
+        av = np.abs(kc.velocity)
+        amax = float(np.max(np.abs(kc.acceleration)))
+        margin = 2.0 * (np.maximum(av[:-1], av[1:]) * step + 0.5 * amax * step * step)   # per interval
+        lo = np.minimum(kc.lift[:-1], kc.lift[1:])
+        hi = np.maximum(kc.lift[:-1], kc.lift[1:])
+        j = np.nonzero(~((lo > thr + margin) | (hi < thr - margin)))[0]   # intervals that need every sample
+        fine = (j[:, None] * s + np.arange(1, s)[None, :]).ravel()
+        idx = np.concatenate([ci, fine])
+        order = np.argsort(idx, kind="stable")
+        idx = idx[order]
+        lift = np.concatenate([kc.lift, self._cam_phi(at(fine)).lift if fine.size else np.zeros(0)])[order]
+        # an interval skipped with both ends above the lash lift has every sample above, its ends included:
+        # the first and last samples above are among the evaluated ones
+        up = np.nonzero(lift > thr)[0]
+        if up.size == 0:
             return (math.nan, math.nan)
 
-        def cross(i0, i1):  # linear interpolation of the crossing between samples i0, i1
-            l0, l1 = lift[i0] - self.lash_lift, lift[i1] - self.lash_lift
-            return phi[i0] + (phi[i1] - phi[i0]) * (l0 / (l0 - l1) if l0 != l1 else 0.0)
+        def cross(k0, k1):  # linear interpolation of the crossing between evaluated samples k0, k1 (positions)
+            if idx[k1] - idx[k0] != 1:  # cannot happen (see above); say so if it does
+                raise LawError(f"valve event {self.name!r}: the lash crossing fell between unevaluated samples "
+                               f"(internal error in valve_open_close; please report it)")
+            p0, p1 = at(idx[[k0, k1]])
+            l0, l1 = lift[k0] - thr, lift[k1] - thr
+            return p0 + (p1 - p0) * (l0 / (l0 - l1) if l0 != l1 else 0.0)
 
-        a = cross(above[0] - 1, above[0]) if above[0] > 0 else 0.0
-        b = cross(above[-1], above[-1] + 1) if above[-1] + 1 < phi.size else self.duration
+        first, last = up[0], up[-1]
+        a = cross(first - 1, first) if idx[first] > 0 else 0.0
+        b = cross(last, last + 1) if idx[last] + 1 < n else dur
         return ((self.open_angle + a) % TWO_PI, (self.open_angle + b) % TWO_PI)
 
     # -- evaluation -------------------------------------------------------------------------
