@@ -377,3 +377,30 @@ def test_1dof_with_the_cycle_gas_against_tight_solve_ivp(cycle_cfg):
     err = np.abs(b[:, C["valve_lift"]] - lift).max()
     assert peak > 10e-3 and lift.min() < -100e-6         # pressed > 0.1 mm into the linear seat at firing
     assert err < 5e-5 * peak, err
+
+
+@pytest.mark.parametrize("gas_model", ["blowdown", "cycle", None])
+def test_derived_quantities_with_shared_cycle_samples_are_unchanged(cfg, gas_model):
+    """derived_quantities evaluates the valve lift and the gas force once (cycle_samples) for the two
+    quasi-static separation speeds and the gas figures; each equals, bit for bit, the function computing
+    its own samples (as before), for the blow-down pulse, the whole-cycle gas and no gas."""
+    from valvetrain_twin.dynamics.derived import _derived, gas_quantities
+
+    c = copy.deepcopy(cfg)
+    if gas_model == "cycle":
+        c["valvetrains"]["exhaust"]["gas"]["model"] = "cycle"
+    elif gas_model is None:
+        del c["valvetrains"]["exhaust"]["gas"]
+    vt = load_valvetrain(c, "exhaust")
+    assert (vt.gas is None) == (gas_model is None)
+    d = _derived(vt)
+    r = reduced_1dof_numbers(vt)
+    w0 = qs_separation_omega(vt.event, r["m_rv"], r["k_rv"], r["preload"])
+    assert d["qs_separation_cam_rad_s"] == w0
+    if vt.gas is not None:
+        wg = qs_separation_omega(vt.event, r["m_rv"], r["k_rv"], r["preload"], gas=vt.gas, n_valves=r["n_valves"])
+        assert d["qs_separation_gas_cam_rad_s"] == wg != w0
+        g = gas_quantities(vt)
+        assert g and all(d[k] == v for k, v in g.items())
+    else:
+        assert d["qs_separation_gas_cam_rad_s"] == w0 and "gas_model" not in d

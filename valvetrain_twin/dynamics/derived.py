@@ -41,15 +41,23 @@ def helical_surge_hz(rate: float, mass: float) -> float:
     return 0.5 * math.sqrt(rate / mass)
 
 
+def cycle_samples(event, gas=None, n: int = 14400) -> tuple:
+    """(θ, the kinematic valve lift and derivatives, the gas force [N] or None) at θ = 2π k/n, k < n:
+    what :func:`qs_separation_omega` and :func:`gas_quantities` evaluate, computed once for both."""
+    th = np.arange(n) * (2.0 * math.pi / n)
+    g = None if gas is None else np.asarray(gas.force(th, event.open_angle), dtype=float)
+    return th, event.valve(th), g
+
+
 def qs_separation_omega(event, m_rv: float, k_rv: float, preload: float, n: int = 14400, gas=None,
-                        n_valves: int = 1) -> float:
+                        n_valves: int = 1, samples: tuple | None = None) -> float:
     """Lowest cam speed [rad/s] at which the rigid train leaves the cam (inf if it never does).
 
     ``gas`` (a :class:`.params.Gas` or :class:`.cylinder.CycleGas`, per valve, positive closing) adds
     ``n_valves`` × its force to the holding force; None leaves it out (the figure without gas, unchanged).
+    ``samples``: :func:`cycle_samples` of ``event`` and ``gas`` at ``n`` (else computed here).
     """
-    th = np.arange(n) * (2.0 * math.pi / n)
-    k = event.valve(th)
+    th, k, gf = samples if samples is not None else cycle_samples(event, gas, n)
     x, xdd = k.lift, k.acceleration
     if gas is None:
         m = (x > 0.0) & (xdd < 0.0)
@@ -57,7 +65,8 @@ def qs_separation_omega(event, m_rv: float, k_rv: float, preload: float, n: int 
             return math.inf
         w2 = (preload + k_rv * x[m]) / (m_rv * (-xdd[m]))
         return float(math.sqrt(w2.min()))
-    hold = preload + k_rv * x + n_valves * np.asarray(gas.force(th, event.open_angle), dtype=float)
+    hold = preload + k_rv * x + n_valves * (gf if gf is not None else np.asarray(gas.force(th, event.open_angle),
+                                                                                dtype=float))
     if (hold[x > 0.0] <= 0.0).any():
         return 0.0
     m = (x > 0.0) & (xdd < 0.0)
@@ -67,16 +76,15 @@ def qs_separation_omega(event, m_rv: float, k_rv: float, preload: float, n: int 
     return float(math.sqrt(w2.min()))
 
 
-def gas_quantities(vt: Valvetrain, n: int = 14400) -> dict:
+def gas_quantities(vt: Valvetrain, n: int = 14400, samples: tuple | None = None) -> dict:
     """Figures of the valvetrain's gas force (empty without one): per-valve force range [N] over the
     cycle and while the valve is open, at EVO, and for the whole-cycle model the cylinder at EVO,
-    its peak and IMEP [bar]."""
+    its peak and IMEP [bar]. ``samples``: :func:`cycle_samples` of the event and gas at ``n``."""
     gas = vt.gas
     if gas is None:
         return {}
-    th = np.arange(n) * (2.0 * math.pi / n)
-    f = np.asarray(gas.force(th, vt.event.open_angle), dtype=float)
-    lift = np.asarray(vt.event.valve(th).lift)
+    _, k, f = samples if samples is not None else cycle_samples(vt.event, gas, n)
+    lift = np.asarray(k.lift)
     evo = vt.gas_open_angle
     d = {"gas_model": getattr(gas, "model", "blowdown"),
          "gas_force_max_n": float(f.max()), "gas_force_min_n": float(f.min()),
@@ -114,10 +122,11 @@ def derived_quantities(vt: Valvetrain) -> dict:
 def _derived(vt: Valvetrain) -> dict:
     r = reduced_1dof_numbers(vt)
     Om = omega_n(r["m_rv"], r["k_r"], r["k_rv"])
-    w_sep = qs_separation_omega(vt.event, r["m_rv"], r["k_rv"], r["preload"])
+    cyc = cycle_samples(vt.event, vt.gas)   # the valve lift and gas force once for the three uses below
+    w_sep = qs_separation_omega(vt.event, r["m_rv"], r["k_rv"], r["preload"], samples=cyc)
     # the same with the gas force (equal to w_sep without a gas section)
     w_gas = w_sep if vt.gas is None else qs_separation_omega(vt.event, r["m_rv"], r["k_rv"], r["preload"],
-                                                            gas=vt.gas, n_valves=r["n_valves"])
+                                                            gas=vt.gas, n_valves=r["n_valves"], samples=cyc)
     d = {
         "m_rv_kg": r["m_rv"],
         "k_r_n_m": r["k_r"],
@@ -167,7 +176,7 @@ def _derived(vt: Valvetrain) -> dict:
             d["pushrod_euler_load_n"] = pr.euler_load
             d["pushrod_static_load_n"] = static
             d["pushrod_buckling_margin_static"] = pr.euler_load / static
-    d.update(gas_quantities(vt))
+    d.update(gas_quantities(vt, samples=cyc))
     for key in ("rated_speed_rpm", "idle_speed_rpm", "overspeed_rpm"):
         if key in vt.engine:
             w = engine_rpm_to_cam_rad_s(vt.engine[key])
