@@ -183,6 +183,36 @@ def test_responses_match_sweep_float_speed_and_the_cam(capsys):
     assert r["scalars"]["max_lift_mm"] == pytest.approx(lift_mm.max(), rel=1e-4)
 
 
+def test_responses_unchanged_by_the_sparse_gas_timing(monkeypatch):
+    """A design's responses (separation speed, contact forces, every per-speed quantity) are the same
+    bit for bit whether the gas timing (ValveEvent.valve_open_close, the EVO of every loaded
+    valvetrain) evaluates the cam at every one of its 200 001 samples (the reference, as before) or
+    only at those that decide the crossings (the code); 1dof and ohc, two laws and lashes."""
+    from test_cam_event import _open_close_every_sample
+
+    from valvetrain_twin.cam.segments import ValveEvent
+
+    st = parse_study(study({"type": "full-factorial"},
+                           {"lash": {"path": LASH, "levels": [0.6, 0.74]},
+                            "law": {"path": RETURN_LAW, "levels": ["cycloidal", "poly-345"]}},
+                           speeds={"from_rpm": 2100, "to_rpm": 3300, "step_rpm": 300}))
+    paths = {f.name: f.path for f in st.factors}
+    designs = [{"lash": 0.6, "law": "cycloidal"}, {"lash": 0.74, "law": "poly-345"}]
+    for model in ("1dof", "ohc"):
+        job = dict(st.job(), model=model)
+        got = [evaluate(job, d, paths) for d in designs]
+        with monkeypatch.context() as mp:
+            mp.setattr(ValveEvent, "valve_open_close", _open_close_every_sample)
+            ref = [evaluate(job, d, paths) for d in designs]
+        for g, r in zip(got, ref):
+            assert g["valid"] and r["valid"], (g["reason"], r["reason"])
+            assert math.isfinite(g["scalars"]["separation_speed_rpm"])
+            for k, v in r["scalars"].items():
+                assert g["scalars"][k] == v or (math.isnan(v) and math.isnan(g["scalars"][k])), (model, k)
+            for k, v in r["per_speed"].items():
+                assert np.array_equal(g["per_speed"][k], v, equal_nan=True), (model, k)
+
+
 # ---------------------------------------------------------------------------------------------
 # invalid designs, the store, resume
 # ---------------------------------------------------------------------------------------------
