@@ -246,6 +246,37 @@ def _same(a, b) -> None:
         np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
 
 
+def test_store_created_directly_is_the_store_xarray_writes(tmp_path):
+    """create_store makes the arrays with zarr's asynchronous API in one round trip; the store is the
+    one xarray's to_zarr writes for the same empty Dataset and chunks, file for file (metadata as JSON,
+    chunks byte for byte), with the base design, a string factor and a float factor; it reads back as
+    that Dataset."""
+    import xarray as xr
+
+    from valvetrain_twin.studies import store
+
+    st = parse_study(study({"type": "latin-hypercube", "samples": 9, "seed": 3, "include_base": True},
+                           {"rate": {"path": RATE, "range": [25.0, 33.0]},
+                            "law": {"path": RETURN_LAW, "levels": ["modified-sine", "cycloidal"]}}))
+    designs = generate(st)
+    ref = store.empty_dataset(st, designs)
+    ref.attrs["batch_size"] = 4
+    store._to_zarr(ref, tmp_path / "xarray.zarr", mode="w-",
+                   encoding={v: {"chunks": (4,) + ref[v].shape[1:]} for v in ref.data_vars})
+    store.create_store(tmp_path / "direct.zarr", store.empty_dataset(st, designs), 4)
+
+    def tree(p):
+        return {str(f.relative_to(p)): (json.loads(f.read_bytes()) if f.name == "zarr.json" else f.read_bytes())
+                for f in sorted(p.rglob("*")) if f.is_file()}
+
+    a, b = tree(tmp_path / "xarray.zarr"), tree(tmp_path / "direct.zarr")
+    assert sorted(a) == sorted(b)
+    assert any(k.startswith("is_base/c") for k in a) and any(k.startswith("law/c") for k in a)
+    for k in a:
+        assert a[k] == b[k], k
+    xr.testing.assert_identical(open_store(tmp_path / "direct.zarr").load(), ref)
+
+
 def test_zarr_round_trip_interrupt_and_resume(tmp_path, capsys):
     s = study({"type": "latin-hypercube", "samples": 7, "seed": 2},
               {"rate": {"path": RATE, "range": [25.0, 33.0]},

@@ -4,7 +4,8 @@ Dims ``design`` x ``speed_rpm``; one coordinate per factor along ``design`` (its
 per-design responses and per-speed quantities with ``units`` and ``description`` attrs; ``valid``,
 ``reason`` (why a design is invalid), ``done`` (its batch is written) and ``is_base``. The study
 (its YAML mapping as JSON), its fingerprint, the base config path and the batch size are in the
-Dataset's attrs. The store is created whole (all NaN, ``done`` False) before the first batch runs;
+Dataset's attrs. The store is created whole (all NaN, ``done`` False) before the first batch runs
+(its arrays' metadata and coordinates only, in one round trip of zarr's event loop: :func:`create_store`);
 each finished batch is written into its own region (``design`` chunks = the batch size, so no two
 batches share a chunk), so an interrupted study keeps every finished batch and ``--resume`` runs
 the designs whose ``done`` is False: every design is in the store exactly once.
@@ -91,15 +92,76 @@ def create_store(out: Path, ds, batch_size: int) -> None:
         raise InputError(f"--out {str(out)!r} exists", "add --resume to continue that study, or remove it / choose "
                          "another path")
     ds.attrs["batch_size"] = int(batch_size)   # resume runs the same batches
-    enc = {}
-    for v in ds.data_vars:
-        enc[v] = {"chunks": (batch_size,) + ds[v].shape[1:]}
     try:
-        _to_zarr(ds, out, mode="w-", encoding=enc)
+        if not _create_direct(out, ds, batch_size):
+            enc = {v: {"chunks": (batch_size,) + ds[v].shape[1:]} for v in ds.data_vars}
+            _to_zarr(ds, out, mode="w-", encoding=enc)
     except OSError as exc:
         shutil.rmtree(out, ignore_errors=True)
         raise InputError(f"--out {str(out)!r}: cannot write the store ({exc.strerror or exc})",
                          "choose a writable path") from None
+
+
+#: the float fill value xarray records in a zarr 3 array's attrs (``_FillValue``: NaN, little-endian, base64)
+_NAN_FILL_B64 = "AAAAAAAA+H8="
+
+
+def _create_direct(out: Path, ds, batch_size: int) -> bool:
+    """Create the store of :func:`empty_dataset`'s ``ds`` with zarr 3's asynchronous API: every array's
+    metadata concurrently, in one round trip of zarr's event loop, and only the chunks that are not
+    the fill value (the coordinates, ``is_base``); False (nothing written) when zarr 3 is not there.
+
+    The result is the store ``ds.to_zarr(mode="w-", encoding=chunks)`` writes, file for file (tested:
+    test_studies), at about a quarter of the client's CPU (200 designs: 0.08 s against 0.30 s through
+    xarray, which creates the ~40 arrays one by one; docs/benchmarks.md). Kept to what :func:`empty_dataset` holds: float, int, bool
+    and string arrays, NaN / 0 / False / "" fill values, the data variables chunked by the batch.
+    """
+    try:
+        from zarr.core.sync import sync
+    except ImportError:
+        return False
+    sync(_create_arrays(str(out), ds, int(batch_size)))
+    return True
+
+
+def _array_spec(var, chunks: tuple, coords: str | None) -> tuple[dict, np.ndarray | None]:
+    """(create_array keywords, data to write or None) of one variable as xarray writes it to zarr 3."""
+    vals = var.values
+    attrs = dict(var.attrs)
+    if coords:
+        attrs["coordinates"] = coords
+    if vals.dtype == object:
+        kw = {"dtype": str, "fill_value": ""}
+        data = vals.astype(str)
+        nonfill = bool((data != "").any())
+    elif vals.dtype.kind == "f":
+        attrs["_FillValue"] = _NAN_FILL_B64
+        kw = {"dtype": vals.dtype, "fill_value": math.nan}
+        data, nonfill = vals, bool((~np.isnan(vals)).any())
+    else:  # int, bool: zarr's default fill value (0, False), no _FillValue
+        kw = {"dtype": vals.dtype, "fill_value": vals.dtype.type(0)}
+        data, nonfill = vals, bool(vals.any())
+    kw.update(shape=vals.shape, chunks=chunks, attributes=attrs, dimension_names=list(var.dims))
+    return kw, (data if nonfill else None)
+
+
+async def _create_arrays(out: str, ds, batch_size: int) -> None:
+    import asyncio
+
+    import zarr.api.asynchronous as za
+
+    g = await za.open_group(out, mode="w-", zarr_format=3, attributes=dict(ds.attrs))
+    # each data variable names the non-dimension coordinates (the factors) it shares dims with, sorted
+    aux = [c for c in ds.coords if c not in ds.dims]
+    specs = {}
+    for k, v in ds.coords.items():
+        specs[k] = _array_spec(v.variable, v.shape, None)
+    for k, v in ds.data_vars.items():
+        names = " ".join(sorted(c for c in aux if set(ds[c].dims) <= set(v.dims))) or None
+        specs[k] = _array_spec(v.variable, (batch_size,) + v.shape[1:], names)
+    arrays = await asyncio.gather(*[g.create_array(k, **kw) for k, (kw, _) in specs.items()])
+    await asyncio.gather(*[a.setitem(slice(None), specs[k][1]) for k, a in zip(specs, arrays)
+                           if specs[k][1] is not None])
 
 
 def open_store(out: Path):
