@@ -15,9 +15,9 @@ TASK_TARGET_S = 1.5
 MIN_TASKS_PER_WORKER = 8
 #: CPU seconds of one design: fixed (loading the valvetrain, its lift area and harmonics) + per speed
 #: (settling the cycle), the in-process loop of benchmarks/bench_explore.py on the 2-core development
-#: machine, load 1-3 (1dof 76 ms + 0.83 ms x speeds, ohc 77 + 2.38; docs/benchmarks.md, Design studies);
-#: 2dof taken between the two
-DESIGN_COST_S = {"1dof": (0.075, 0.001), "2dof": (0.075, 0.0017), "ohc": (0.075, 0.0025)}
+#: machine, load 1-3 (1dof 10-12 ms + 0.74-0.97 ms x speeds, ohc 13-17 + 2.31-2.77, since the gas timing
+#: evaluates the cam sparsely; it was 76-77 ms fixed; docs/benchmarks.md, Design studies); 2dof between
+DESIGN_COST_S = {"1dof": (0.012, 0.0009), "2dof": (0.014, 0.0017), "ohc": (0.015, 0.0025)}
 
 
 def design_cost_s(st) -> float:
