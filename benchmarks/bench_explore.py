@@ -47,6 +47,11 @@ per-speed summaries, the derived quantities, the harmonic orders) per design, an
 (the responses, the lift area). cProfile's own overhead inflates every phase by roughly a tenth; the
 shares are what it is for.
 
+``--probe N``: instead, Dask's cost on the worker itself: a LocalCluster of 1 worker runs ``N``
+designs as ``run_batch`` tasks of 10 (no store), alternating with the in-process loop ``--repeats``
+times; per design the worker process's CPU (psutil) and the wall against the loop's, and this
+process's CPU (Dask's client and scheduler) meanwhile.
+
 Wall time on a shared 2-core machine: other jobs take cores from the 2-worker run first, so its
 figure is a lower bound of what two free cores give.
 """
@@ -127,6 +132,52 @@ def design_profile(model: str, n: int = 10, step: float = 50.0) -> dict[str, flo
     out["rest of _run (responses, lift area)"] = run - sum(v for k, v in out.items()
                                                            if k not in ("total", "apply_overrides")
                                                            and not k.startswith(" "))
+    return out
+
+
+def worker_probe(model: str, n: int = 100, repeats: int = 3, step: float = 50.0) -> list[dict]:
+    """Per repeat, ms a design: the loop's CPU and wall in this process, then the same designs on a
+    LocalCluster of 1 worker (``run_batch`` tasks of 10, no store): the worker process's CPU, the
+    wall, and this process's CPU meanwhile (Dask's client and scheduler)."""
+    import psutil
+    from distributed import Client
+
+    from valvetrain_twin.studies.evaluate import run_batch, tune_malloc
+
+    st = make_study(n, model, 10, step)
+    job, paths = st.job(), {f.name: f.path for f in st.factors}
+    designs = generate(st)
+    tune_malloc()
+    warm(model)
+    me = psutil.Process()
+
+    def cpu(p) -> float:
+        t = p.cpu_times()
+        return t.user + t.system
+
+    out = []
+    cl = local_cluster(1)
+    client = Client(cl)
+    try:
+        client.run(warm, model)
+        wproc = psutil.Process(next(iter(client.run(os.getpid).values())))
+        job_f = client.scatter(job, broadcast=True)
+        for _ in range(repeats):
+            c0, t0 = cpu(me), time.perf_counter()
+            for d in designs:
+                evaluate(job, d, paths)
+            row = {"loop_cpu_ms": 1e3 * (cpu(me) - c0) / n, "loop_wall_ms": 1e3 * (time.perf_counter() - t0) / n}
+            w0, c0, t0 = cpu(wproc), cpu(me), time.perf_counter()
+            futs = [client.submit(run_batch, job_f, [(i, designs[i]) for i in range(a, min(a + 10, n))], paths,
+                                  pure=False) for a in range(0, n, 10)]
+            done = sum(len(f.result()) for f in futs)
+            assert done == n
+            row.update(worker_cpu_ms=1e3 * (cpu(wproc) - w0) / n, worker_wall_ms=1e3 * (time.perf_counter() - t0) / n,
+                       client_cpu_ms=1e3 * (cpu(me) - c0) / n, load=os.getloadavg()[0])
+            out.append(row)
+    finally:
+        client.close()
+        cl.close()
     return out
 
 
@@ -261,7 +312,20 @@ def main() -> int:
     ap.add_argument("--no-external", action="store_true", help="skip the external dask scheduler mode")
     ap.add_argument("--profile", type=int, metavar="N", default=0,
                     help="only: where one design's CPU goes (cProfile over N designs of each model)")
+    ap.add_argument("--probe", type=int, metavar="N", default=0,
+                    help="only: Dask's cost on the worker (N designs, 1 worker, no store, vs the loop, --repeats times)")
     args = ap.parse_args()
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    if args.probe:
+        for model in args.models:
+            print(f"# {model}: {args.probe} designs, LocalCluster of 1 worker (run_batch tasks of 10, no store) "
+                  f"alternating with the loop; ms a design")
+            for r in worker_probe(model, args.probe, args.repeats, args.step_rpm):
+                print(f"{model:5s} loop CPU {r['loop_cpu_ms']:6.1f} wall {r['loop_wall_ms']:6.1f} | worker CPU "
+                      f"{r['worker_cpu_ms']:6.1f} ({100 * (r['worker_cpu_ms'] / r['loop_cpu_ms'] - 1):+.1f} %) wall "
+                      f"{r['worker_wall_ms']:6.1f} ({100 * (r['worker_wall_ms'] / r['loop_wall_ms'] - 1):+.1f} %) | "
+                      f"client CPU {r['client_cpu_ms']:5.2f} | load {r['load']:.1f}")
+        return 0
     if args.profile:
         for model in args.models:
             prof = design_profile(model, args.profile, args.step_rpm)
@@ -269,7 +333,6 @@ def main() -> int:
             for label, ms in prof.items():
                 print(f"{model:5s} {label:46s} {ms:7.1f} ms  {100 * ms / prof['total']:5.1f} %")
         return 0
-    logging.getLogger("distributed").setLevel(logging.ERROR)
     tmp = Path(tempfile.mkdtemp(prefix="bench_explore_"))
     print(f"# bench_explore: {args.designs} designs (LHS), batch {args.batch_size}, speeds 1500-2700 rpm step "
           f"{args.step_rpm:g} + rated/overspeed; {os.cpu_count()} cpus; load average "

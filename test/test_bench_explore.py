@@ -16,3 +16,14 @@ def test_design_profile_phases_add_up_to_the_total():
     parts = sum(prof[k] for k in top) + prof["rest of _run (responses, lift area)"]
     assert 0.0 <= prof["rest of _run (responses, lift area)"]
     assert 0.8 * prof["total"] <= parts <= prof["total"] * (1 + 1e-9)
+
+
+def test_worker_probe_runs_the_designs_on_the_worker_process():
+    """``--probe``: the designs run in the LocalCluster's worker process (its CPU grows by about a
+    design's, the client's far less), the loop in this one; one row per repeat."""
+    rows = be.worker_probe("1dof", n=4, repeats=1, step=600.0)
+    assert len(rows) == 1
+    r = rows[0]
+    assert r["loop_cpu_ms"] > 1.0 and r["worker_cpu_ms"] > 1.0
+    assert r["client_cpu_ms"] < r["worker_cpu_ms"]
+    assert r["worker_wall_ms"] > 0.0 and r["loop_wall_ms"] > 0.0
