@@ -96,8 +96,8 @@ PHASES = {
     "load_valvetrain": ("valvetrain_twin/dynamics/params.py", "load_valvetrain"),
     "  of it evo_delay (gas timing)": ("valvetrain_twin/dynamics/params.py", "evo_delay"),
     "simulate (the speeds)": ("valvetrain_twin/dynamics/batch.py", "simulate"),
+    "  of it derived_quantities (once a design)": ("valvetrain_twin/dynamics/derived.py", "_derived"),
     "per-speed summaries": ("valvetrain_twin/dynamics/batch.py", "summary"),
-    "  derived_quantities (once, within the above)": ("valvetrain_twin/dynamics/derived.py", "_derived"),
     "harmonic_orders": ("valvetrain_twin/dynamics/batch.py", "harmonic_orders"),
 }
 
