@@ -40,6 +40,18 @@ Last, how the cost grows: the in-process loop at 100 and 25 rpm steps gives the 
 (CPU time) as a fixed part (loading the valvetrain, the cam's lift area and harmonics) plus a part per speed;
 a study costs designs x that, divided over the workers.
 
+``--profile N``: instead, where one design's CPU goes: ``N`` designs of each model in this process
+under cProfile, the cumulative time of the evaluation's phases (:data:`PHASES`: the overrides,
+``load_valvetrain`` and of it the exhaust-gas timing ``evo_delay``, the speeds' ``simulate``, the
+per-speed summaries, the derived quantities, the harmonic orders) per design, and the rest of ``_run``
+(the responses, the lift area). cProfile's own overhead inflates every phase by roughly a tenth; the
+shares are what it is for.
+
+``--probe N``: instead, Dask's cost on the worker itself: a LocalCluster of 1 worker runs ``N``
+designs as ``run_batch`` tasks of 10 (no store), alternating with the in-process loop ``--repeats``
+times; per design the worker process's CPU (psutil) and the wall against the loop's, and this
+process's CPU (Dask's client and scheduler) meanwhile.
+
 Wall time on a shared 2-core machine: other jobs take cores from the 2-worker run first, so its
 figure is a lower bound of what two free cores give.
 """
@@ -75,6 +87,98 @@ def make_study(n: int, model: str, batch: int, step: float, seed: int = 1):
             "lash": {"path": "events.exhaust.lash_mm", "range": [0.6, 0.75]},
             "law": {"path": "events.exhaust.return.law", "levels": ["modified-sine", "cycloidal", "poly-345"]},
         }})
+
+
+#: the phases of one design's evaluation reported by ``--profile``: label -> (file suffix, function name);
+#: a label indented by two spaces is part of an earlier phase
+PHASES = {
+    "apply_overrides": ("valvetrain_twin/config.py", "apply_overrides"),
+    "load_valvetrain": ("valvetrain_twin/dynamics/params.py", "load_valvetrain"),
+    "  of it evo_delay (gas timing)": ("valvetrain_twin/dynamics/params.py", "evo_delay"),
+    "simulate (the speeds)": ("valvetrain_twin/dynamics/batch.py", "simulate"),
+    "  of it derived_quantities (once a design)": ("valvetrain_twin/dynamics/derived.py", "_derived"),
+    "per-speed summaries": ("valvetrain_twin/dynamics/batch.py", "summary"),
+    "harmonic_orders": ("valvetrain_twin/dynamics/batch.py", "harmonic_orders"),
+}
+
+
+def design_profile(model: str, n: int = 10, step: float = 50.0) -> dict[str, float]:
+    """CPU ms per design of each of :data:`PHASES` (cProfile's cumulative time) over ``n`` designs of the
+    bench study, after two warm-up designs; also ``total`` (``evaluate``) and ``rest of _run``."""
+    import cProfile
+    import pstats
+
+    from valvetrain_twin.studies.evaluate import tune_malloc
+
+    st = make_study(n + 2, model, 10, step)
+    job, paths = st.job(), {f.name: f.path for f in st.factors}
+    designs = generate(st)
+    tune_malloc()
+    for d in designs[:2]:
+        evaluate(job, d, paths)
+    prof = cProfile.Profile()
+    prof.enable()
+    for d in designs[2:]:
+        evaluate(job, d, paths)
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # {(file, line, name): (cc, nc, tottime, cumtime, callers)}
+
+    def cum(fname: str, func: str) -> float:
+        return 1e3 * sum(v[3] for k, v in stats.items() if k[0].endswith(fname) and k[2] == func) / n
+
+    out = {label: cum(*key) for label, key in PHASES.items()}
+    out["total"] = cum("valvetrain_twin/studies/evaluate.py", "evaluate")
+    run = cum("valvetrain_twin/studies/evaluate.py", "_run")
+    out["rest of _run (responses, lift area)"] = run - sum(v for k, v in out.items()
+                                                           if k not in ("total", "apply_overrides")
+                                                           and not k.startswith(" "))
+    return out
+
+
+def worker_probe(model: str, n: int = 100, repeats: int = 3, step: float = 50.0) -> list[dict]:
+    """Per repeat, ms a design: the loop's CPU and wall in this process, then the same designs on a
+    LocalCluster of 1 worker (``run_batch`` tasks of 10, no store): the worker process's CPU, the
+    wall, and this process's CPU meanwhile (Dask's client and scheduler)."""
+    import psutil
+    from distributed import Client
+
+    from valvetrain_twin.studies.evaluate import run_batch, tune_malloc
+
+    st = make_study(n, model, 10, step)
+    job, paths = st.job(), {f.name: f.path for f in st.factors}
+    designs = generate(st)
+    tune_malloc()
+    warm(model)
+    me = psutil.Process()
+
+    def cpu(p) -> float:
+        t = p.cpu_times()
+        return t.user + t.system
+
+    out = []
+    cl = local_cluster(1)
+    client = Client(cl)
+    try:
+        client.run(warm, model)
+        wproc = psutil.Process(next(iter(client.run(os.getpid).values())))
+        job_f = client.scatter(job, broadcast=True)
+        for _ in range(repeats):
+            c0, t0 = cpu(me), time.perf_counter()
+            for d in designs:
+                evaluate(job, d, paths)
+            row = {"loop_cpu_ms": 1e3 * (cpu(me) - c0) / n, "loop_wall_ms": 1e3 * (time.perf_counter() - t0) / n}
+            w0, c0, t0 = cpu(wproc), cpu(me), time.perf_counter()
+            futs = [client.submit(run_batch, job_f, [(i, designs[i]) for i in range(a, min(a + 10, n))], paths,
+                                  pure=False) for a in range(0, n, 10)]
+            done = sum(len(f.result()) for f in futs)
+            assert done == n
+            row.update(worker_cpu_ms=1e3 * (cpu(wproc) - w0) / n, worker_wall_ms=1e3 * (time.perf_counter() - t0) / n,
+                       client_cpu_ms=1e3 * (cpu(me) - c0) / n, load=os.getloadavg()[0])
+            out.append(row)
+    finally:
+        client.close()
+        cl.close()
+    return out
 
 
 def warm(model: str) -> float:
@@ -206,8 +310,29 @@ def main() -> int:
     ap.add_argument("--cost-designs", type=int, default=30, help="designs of the cost-growth runs")
     ap.add_argument("--cost-only", action="store_true", help="only the cost-growth runs (no Dask)")
     ap.add_argument("--no-external", action="store_true", help="skip the external dask scheduler mode")
+    ap.add_argument("--profile", type=int, metavar="N", default=0,
+                    help="only: where one design's CPU goes (cProfile over N designs of each model)")
+    ap.add_argument("--probe", type=int, metavar="N", default=0,
+                    help="only: Dask's cost on the worker (N designs, 1 worker, no store, vs the loop, --repeats times)")
     args = ap.parse_args()
     logging.getLogger("distributed").setLevel(logging.ERROR)
+    if args.probe:
+        for model in args.models:
+            print(f"# {model}: {args.probe} designs, LocalCluster of 1 worker (run_batch tasks of 10, no store) "
+                  f"alternating with the loop; ms a design")
+            for r in worker_probe(model, args.probe, args.repeats, args.step_rpm):
+                print(f"{model:5s} loop CPU {r['loop_cpu_ms']:6.1f} wall {r['loop_wall_ms']:6.1f} | worker CPU "
+                      f"{r['worker_cpu_ms']:6.1f} ({100 * (r['worker_cpu_ms'] / r['loop_cpu_ms'] - 1):+.1f} %) wall "
+                      f"{r['worker_wall_ms']:6.1f} ({100 * (r['worker_wall_ms'] / r['loop_wall_ms'] - 1):+.1f} %) | "
+                      f"client CPU {r['client_cpu_ms']:5.2f} | load {r['load']:.1f}")
+        return 0
+    if args.profile:
+        for model in args.models:
+            prof = design_profile(model, args.profile, args.step_rpm)
+            print(f"# {model}: CPU ms per design under cProfile, {args.profile} designs, step {args.step_rpm:g} rpm")
+            for label, ms in prof.items():
+                print(f"{model:5s} {label:46s} {ms:7.1f} ms  {100 * ms / prof['total']:5.1f} %")
+        return 0
     tmp = Path(tempfile.mkdtemp(prefix="bench_explore_"))
     print(f"# bench_explore: {args.designs} designs (LHS), batch {args.batch_size}, speeds 1500-2700 rpm step "
           f"{args.step_rpm:g} + rated/overspeed; {os.cpu_count()} cpus; load average "

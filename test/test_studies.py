@@ -183,6 +183,36 @@ def test_responses_match_sweep_float_speed_and_the_cam(capsys):
     assert r["scalars"]["max_lift_mm"] == pytest.approx(lift_mm.max(), rel=1e-4)
 
 
+def test_responses_unchanged_by_the_sparse_gas_timing(monkeypatch):
+    """A design's responses (separation speed, contact forces, every per-speed quantity) are the same
+    bit for bit whether the gas timing (ValveEvent.valve_open_close, the EVO of every loaded
+    valvetrain) evaluates the cam at every one of its 200 001 samples (the reference, as before) or
+    only at those that decide the crossings (the code); 1dof and ohc, two laws and lashes."""
+    from test_cam_event import _open_close_every_sample
+
+    from valvetrain_twin.cam.segments import ValveEvent
+
+    st = parse_study(study({"type": "full-factorial"},
+                           {"lash": {"path": LASH, "levels": [0.6, 0.74]},
+                            "law": {"path": RETURN_LAW, "levels": ["cycloidal", "poly-345"]}},
+                           speeds={"from_rpm": 2100, "to_rpm": 3300, "step_rpm": 300}))
+    paths = {f.name: f.path for f in st.factors}
+    designs = [{"lash": 0.6, "law": "cycloidal"}, {"lash": 0.74, "law": "poly-345"}]
+    for model in ("1dof", "ohc"):
+        job = dict(st.job(), model=model)
+        got = [evaluate(job, d, paths) for d in designs]
+        with monkeypatch.context() as mp:
+            mp.setattr(ValveEvent, "valve_open_close", _open_close_every_sample)
+            ref = [evaluate(job, d, paths) for d in designs]
+        for g, r in zip(got, ref):
+            assert g["valid"] and r["valid"], (g["reason"], r["reason"])
+            assert math.isfinite(g["scalars"]["separation_speed_rpm"])
+            for k, v in r["scalars"].items():
+                assert g["scalars"][k] == v or (math.isnan(v) and math.isnan(g["scalars"][k])), (model, k)
+            for k, v in r["per_speed"].items():
+                assert np.array_equal(g["per_speed"][k], v, equal_nan=True), (model, k)
+
+
 # ---------------------------------------------------------------------------------------------
 # invalid designs, the store, resume
 # ---------------------------------------------------------------------------------------------
@@ -214,6 +244,37 @@ def _same(a, b) -> None:
     for v in ("separation_speed_rpm", "min_contact_force_rated_n", "max_seating_velocity_m_s", "min_contact_force_n",
               "valid", "done"):
         np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+
+
+def test_store_created_directly_is_the_store_xarray_writes(tmp_path):
+    """create_store makes the arrays with zarr's asynchronous API in one round trip; the store is the
+    one xarray's to_zarr writes for the same empty Dataset and chunks, file for file (metadata as JSON,
+    chunks byte for byte), with the base design, a string factor and a float factor; it reads back as
+    that Dataset."""
+    import xarray as xr
+
+    from valvetrain_twin.studies import store
+
+    st = parse_study(study({"type": "latin-hypercube", "samples": 9, "seed": 3, "include_base": True},
+                           {"rate": {"path": RATE, "range": [25.0, 33.0]},
+                            "law": {"path": RETURN_LAW, "levels": ["modified-sine", "cycloidal"]}}))
+    designs = generate(st)
+    ref = store.empty_dataset(st, designs)
+    ref.attrs["batch_size"] = 4
+    store._to_zarr(ref, tmp_path / "xarray.zarr", mode="w-",
+                   encoding={v: {"chunks": (4,) + ref[v].shape[1:]} for v in ref.data_vars})
+    store.create_store(tmp_path / "direct.zarr", store.empty_dataset(st, designs), 4)
+
+    def tree(p):
+        return {str(f.relative_to(p)): (json.loads(f.read_bytes()) if f.name == "zarr.json" else f.read_bytes())
+                for f in sorted(p.rglob("*")) if f.is_file()}
+
+    a, b = tree(tmp_path / "xarray.zarr"), tree(tmp_path / "direct.zarr")
+    assert sorted(a) == sorted(b)
+    assert any(k.startswith("is_base/c") for k in a) and any(k.startswith("law/c") for k in a)
+    for k in a:
+        assert a[k] == b[k], k
+    xr.testing.assert_identical(open_store(tmp_path / "direct.zarr").load(), ref)
 
 
 def test_zarr_round_trip_interrupt_and_resume(tmp_path, capsys):
