@@ -45,7 +45,9 @@ class _TablePool:
     (S, modes, m, 7), PE (S, modes, m, m+7) = [Φ(h) | E0], h (S,) [s], omq (S,) [rad/s], tor (S, 10)
     (the torsion cascade's step coefficients at omq, then k_t, c_t). Capacity doubles when full (the
     live tables are re-bound to the new arrays); a freed slot is reused only after :meth:`unpin`
-    (a batch being assembled keeps the slots of its pieces).
+    (a batch being assembled keeps the slots of its pieces). The slots freed by the cache's LRU are
+    reused, so the pool holds at most the next power of two above the cache's largest entry count:
+    up to twice the ``cache_bytes`` bound in the worst case (a long sweep through ohc's bins).
     """
 
     def __init__(self, bal):
