@@ -76,3 +76,53 @@ def test_replay_rate_4_into_recorder_and_live_monitor(tmp_path, ros_env):
     k_now = sorted((e["kind"], round(e["cam_start_rad"], 6)) for e in live_now if e["kind"] == "float")
     k_then = sorted((e["kind"], round(e["cam_start_rad"], 6)) for e in live_then if e["kind"] == "float")
     assert k_now == k_then and len(k_now) > 10
+
+
+@pytest.mark.skipif(not (SAMPLE / "metadata.yaml").exists(), reason="sample bag not committed")
+def test_replay_waits_for_every_named_topic_then_lets_discovery_settle(ros_env):
+    """--wait-subscribers with --topics: the start waits until every named topic is listened to (a
+    monitor on the samples alone is not enough when a sim_node needs the crank), then ``settle`` seconds
+    for the subscribers to match back; a publisher counts a subscriber before that subscriber has matched
+    it, so without both a loaded machine's twin missed the bench's first crank messages (real rclpy)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from valvetrain_twin.ros.common import qos_profile
+    from valvetrain_twin.ros.replay_node import Replay
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        rep = Replay(str(SAMPLE), rate=1.0, wait_subscribers=1, wait_timeout=60.0, settle=0.4,
+                     topics=["valvetrain/samples", "crank_angle"], context=ctx)
+        lis = rclpy.create_node("listener", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(rep)
+        ex.add_node(lis)
+
+        def spin(seconds, until=lambda: False):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end and not until():
+                ex.spin_once(timeout_sec=0.01)
+
+        lis.create_subscription(Float64MultiArray, "valvetrain/samples", lambda m: None, qos_profile("samples"))
+        spin(20.0, lambda: not any(k.endswith("samples") for k in rep.waiting_for()))
+        spin(1.0)
+        assert [k.lstrip("/") for k in rep.waiting_for()] == ["crank_angle"]
+        assert rep.t0_wall is None and rep.count == 0           # held: the crank has no listener yet
+        lis.create_subscription(JointState, "crank_angle", lambda m: None, qos_profile("sensor"))
+        spin(20.0, lambda: not rep.waiting_for())
+        matched = time.monotonic()
+        assert rep.waiting_for() == []
+        spin(20.0, lambda: rep.t0_wall is not None)
+        assert rep.t0_wall is not None and rep.t0_wall - matched >= 0.4 - 0.05    # the settle time
+        spin(1.0)
+        assert rep.count > 0
+        ex.shutdown()
+        rep.destroy_node()
+        lis.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

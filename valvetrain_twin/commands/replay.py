@@ -15,7 +15,8 @@ def register(sub) -> argparse.ArgumentParser:
     p.add_argument("bag", metavar="BAG")
     p.add_argument("--rate", type=float, default=1.0, help="time scale: 2.0 plays twice as fast (default 1.0)")
     p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
-                   help="hold the start until N subscribers listen on valvetrain/samples (max 10 s)")
+                   help="hold the start until N subscribers listen on valvetrain/samples and at least one on "
+                        "each topic named by --topics, then 0.5 s for them to match back (max 10 s)")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     p.set_defaults(func=run)
     return p

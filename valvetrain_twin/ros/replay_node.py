@@ -29,7 +29,7 @@ class Replay(Node):
     """Publishes the bag's messages on a 1 ms timer as their scaled time comes; ``done`` at the end."""
 
     def __init__(self, bag: str, rate: float = 1.0, wait_subscribers: int = 0, wait_timeout: float = 10.0,
-                 topics=None, **kwargs):
+                 topics=None, settle: float = 0.5, **kwargs):
         super().__init__("replay", **kwargs)
         if not rate > 0:
             raise TwinError(f"--rate {rate!r} must be > 0")
@@ -62,7 +62,11 @@ class Replay(Node):
         self._next = next(self._it, None)
         self.t0_bag = self._next[2] if self._next else 0
         self.wait_subscribers = int(wait_subscribers)
+        self._wait_timeout = float(wait_timeout)
         self._wait_end = time.monotonic() + wait_timeout
+        self._named = bool(topics)          # --topics given: every one of them must be listened to
+        self.settle = float(settle)
+        self._start_at: float | None = None
         self.t0_wall = None
         self.count = 0
         self.done = self._next is None
@@ -74,16 +78,45 @@ class Replay(Node):
         self.planned = sum(counts[n] for n in self.pubs)
         print(f"[replay] {bag}: {replay_plan(counts, list(self.pubs), skipped)}, at rate {self.rate:g}", flush=True)
 
+    def waiting_for(self) -> list[str]:
+        """The topics whose publisher still lacks the subscribers ``--wait-subscribers`` asks for: the
+        samples topic N, and with ``--topics`` every named topic at least one (without ``--topics`` and
+        without a samples topic: any one topic N)."""
+        n = self.wait_subscribers
+        counts = {k: p.get_subscription_count() for k, p in self.pubs.items()}
+        short = [k for k in counts if k.endswith("valvetrain/samples")]
+        lacking = [k for k in short if counts[k] < n]
+        if self._named:
+            lacking += [k for k in counts if k not in short and counts[k] < min(n, 1)]
+        elif not short and max(counts.values()) < n:
+            lacking += list(counts)
+        return lacking
+
+    def _ready(self) -> bool:
+        """Hold the start until :meth:`waiting_for` is empty, then ``settle`` seconds more: a publisher
+        counts a subscriber as soon as it has matched it, while the subscriber may not have matched the
+        publisher yet (discovery runs both ways, seconds apart on a loaded machine) and would miss the first
+        messages. At ``wait_timeout`` it starts anyway, naming what nobody listened to."""
+        if not self.wait_subscribers:
+            return True
+        now = time.monotonic()
+        if self._start_at is None:
+            lacking = self.waiting_for()
+            if lacking and now < self._wait_end:
+                return False
+            if lacking:
+                self.get_logger().warning(f"starting without the subscribers asked for on {', '.join(lacking)} "
+                                          f"(waited {self._wait_timeout:g} s): their first messages may go unheard")
+                return True
+            self._start_at = now + self.settle
+        return now >= self._start_at
+
     def _tick(self):
         if self.done:
             return
         if self.t0_wall is None:
-            if self.wait_subscribers and time.monotonic() < self._wait_end:
-                n = min(p.get_subscription_count() for k, p in self.pubs.items() if k.endswith("valvetrain/samples")) \
-                    if any(k.endswith("valvetrain/samples") for k in self.pubs) else \
-                    max(p.get_subscription_count() for p in self.pubs.values())
-                if n < self.wait_subscribers:
-                    return
+            if not self._ready():
+                return
             self.t0_wall = time.monotonic()
         now = time.monotonic()
         while self._next is not None:
