@@ -222,25 +222,41 @@ class CpuQuota:
 
     PERIOD_US = 10_000
 
-    def __init__(self, path: Path, v2: bool):
-        self.path, self.v2 = path, v2
+    def __init__(self, path: Path, v2: bool, period_us: int = PERIOD_US):
+        self.path, self.v2, self.period_us = path, v2, period_us
 
     @classmethod
-    def start(cls, fraction: float, pids) -> "CpuQuota | None":
-        quota = max(1000, int(fraction * cls.PERIOD_US))
+    def start(cls, fraction: float, pids, period_us: int = PERIOD_US) -> "CpuQuota | None":
+        """``period_us``: the CFS bandwidth period. The group runs at most ``fraction`` of each period and
+        then waits for the next one: with 10 ms a burst above 2.5 ms of CPU (fraction 0.25) stalls up to
+        7.5 ms, which a slow core never does. The kernel takes no quota below 1 ms, so at 0.25 the
+        shortest period is 4 ms (stalls up to 3 ms): the closer likeness of one core 4x slower."""
+        quota = int(fraction * period_us)
+        if quota < 1000:
+            print(f"cpu quota: {fraction:g} of a {period_us / 1000:g} ms period is below the kernel's 1 ms "
+                  f"least quota: use a period of at least {1000 / fraction / 1000:g} ms; the run goes on without it")
+            return None
         v1 = Path("/sys/fs/cgroup/cpu")
         try:
             if v1.is_dir() and (v1 / "cpu.cfs_quota_us").exists():
-                q = cls(v1 / f"bench_e2e_{os.getpid()}", False)
+                q = cls(v1 / f"bench_e2e_{os.getpid()}", False, period_us)
                 q.path.mkdir(exist_ok=True)
-                (q.path / "cpu.cfs_period_us").write_text(str(cls.PERIOD_US))
+                (q.path / "cpu.cfs_period_us").write_text(str(period_us))
                 (q.path / "cpu.cfs_quota_us").write_text(str(quota))
             else:
-                q = cls(Path("/sys/fs/cgroup") / f"bench_e2e_{os.getpid()}", True)
+                q = cls(Path("/sys/fs/cgroup") / f"bench_e2e_{os.getpid()}", True, period_us)
                 q.path.mkdir(exist_ok=True)
-                (q.path / "cpu.max").write_text(f"{quota} {cls.PERIOD_US}")
-            for pid in pids:
-                (q.path / "cgroup.procs").write_text(str(pid))
+                (q.path / "cpu.max").write_text(f"{quota} {period_us}")
+            import psutil
+
+            for pid in pids:       # with their children (twin_node --record's bag writer process)
+                kids = []
+                try:
+                    kids = [c.pid for c in psutil.Process(pid).children(recursive=True)]
+                except psutil.Error:
+                    pass
+                for p in (pid, *kids):
+                    (q.path / "cgroup.procs").write_text(str(p))
         except OSError as exc:
             print(f"cpu quota: not applied ({exc}); the run goes on without it")
             return None
@@ -271,6 +287,12 @@ def cpu_sample(procs):
             ps = psutil.Process(p.pid)
             t = ps.cpu_times()
             out[name] = t.user + t.system
+            for c in ps.children(recursive=True):      # a node's helper processes count as the node's
+                try:
+                    tc = c.cpu_times()
+                    out[name] += tc.user + tc.system
+                except psutil.Error:
+                    pass
         except Exception:  # noqa: BLE001
             out[name] = float("nan")
     return out
@@ -476,6 +498,10 @@ def main(argv=None):
                     help="after the warm-up, hold the twin's processes together to F of one core (a Linux "
                          "cgroup CPU quota, 10 ms period; needs root): F = 0.25 asks whether the twin fits in "
                          "one core of a machine 4x slower in Python (issue 17)")
+    ap.add_argument("--quota-period-ms", type=float, default=10.0, metavar="MS",
+                    help="the quota's period (default 10): the group waits for the next period once it has used "
+                         "F of one, so a burst stalls up to (1 - F) periods; the kernel's least quota is 1 ms, so "
+                         "4 ms is the shortest at F = 0.25, the closer likeness of a slow core (10 ms: harsher)")
     ap.add_argument("--burners", type=int, default=0, metavar="N",
                     help="N CPU burners beside the twin for the whole run (a busy bench PC; benchmarks/_load.py)")
     args = ap.parse_args(argv)
@@ -541,7 +567,8 @@ def _run(args, crank_topic, env):
         bench.spin(30, until=lambda: len(bench.blocks) > 10)
         time.sleep(0)  # warm: drop the start-up
         bench.spin(2.0)
-        quota = CpuQuota.start(args.cpu_quota, [p.pid for p in procs.values()]) if args.cpu_quota else None
+        quota = CpuQuota.start(args.cpu_quota, [p.pid for p in procs.values()],
+                               int(round(args.quota_period_ms * 1000))) if args.cpu_quota else None
         if quota is not None:
             bench.spin(2.0)           # settle into the quota before measuring
         bench.phase(args.spacing)
@@ -555,7 +582,7 @@ def _run(args, crank_topic, env):
             thr = t1.get("nr_throttled", 0) - t0.get("nr_throttled", 0)
             thr_s = (t1.get("throttled_usec", 0) - t0.get("throttled_usec", 0)) / 1e6
             print(f"cpu quota: the twin's processes held to {args.cpu_quota:g} of one core ({quota.path}); "
-                  f"throttled in {thr} of {n} periods of 10 ms ({thr_s:.2f} s throttled in all)")
+                  f"throttled in {thr} of {n} periods of {quota.period_us / 1000:g} ms ({thr_s:.2f} s throttled in all)")
         main_res = bench.result()
         cpu = {k: 100.0 * (c1[k] - c0[k]) / (w1 - w0) for k in procs}
         import psutil

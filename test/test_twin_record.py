@@ -106,3 +106,48 @@ def test_twin_node_without_record_writes_no_bag_and_still_batches(tmp_path, ros_
         col.close()
     assert not bag.exists()
     assert len(crank) > 300 and 0.35 * len(crank) <= len(blocks) <= 0.65 * len(crank)
+
+
+def test_twin_node_record_killed_hard_its_writer_child_closes_the_bag(tmp_path, ros_env):
+    """The bag is written by a child process of twin_node (record/writer_proc.py): a SIGKILL of twin_node
+    ends the child's input and the child closes the bag (metadata.yaml, no recovery needed) with every
+    block the twin had sent up to a moment before the kill, contiguous."""
+    import os
+    import time
+
+    from std_msgs.msg import Float64MultiArray
+
+    bag = tmp_path / "bag"
+    col = Collector("twin_record_kill_test")
+    blocks = col.sub("valvetrain/samples", Float64MultiArray, "samples",
+                     keep=lambda m: np.array(m.data).reshape(-1, N_CHANNELS))
+    twin = cr = None
+    try:
+        twin = _twin(ros_env, bag)
+        assert col.spin(90, until=lambda: col.node.count_subscribers("crank_readings") >= 1
+                        and col.node.count_publishers("valvetrain/samples") >= 1), "twin_node did not come up"
+        cr = spawn("crank", ros_env, {"profile": "constant", "rpm": 1500.0, "duration": 30.0,
+                                      "readings_per_message": READINGS, "wait_for_subscribers": 1})
+        assert col.spin(60, until=lambda: len(blocks) > 150), len(blocks)
+        heard_before = len(blocks)
+        col.spin(1.0)
+        twin.send_signal(signal.SIGKILL)
+        twin.wait(10)
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not (bag / "metadata.yaml").exists():
+            time.sleep(0.05)
+    finally:
+        stop(twin, cr)
+        col.close()
+    out = twin.stdout.read()
+    assert "written by a child process" in out, out[-2000:]
+    assert (bag / "metadata.yaml").exists(), f"the writer child did not close the bag; twin_node said: {out[-1500:]}"
+    assert not os.path.exists(bag / "metadata.yaml.tmp")
+    r = BagReader(bag)
+    assert not r.recovered
+    got = [m.data.reshape(-1, N_CHANNELS) for _, _, _, m in r.messages(["/valvetrain/samples"])]
+    assert len(got) >= heard_before, (len(got), heard_before)
+    a = np.vstack(got)
+    np.testing.assert_allclose(np.diff(a[:, 1]), np.deg2rad(SPACING_DEG), rtol=1e-9)   # a gap-free prefix
+    np.testing.assert_array_equal(a[: sum(len(b) for _, b in blocks[:heard_before])],
+                                  np.vstack([b for _, b in blocks[:heard_before]]))

@@ -86,10 +86,11 @@ WRITER_TICK_S = 0.05
 class Recorder(Node):
     """The recorder node (see module docstring). ``done`` turns True after ``duration_s`` or a write error."""
 
-    def __init__(self, in_process: tuple[str, ...] = (), **kwargs):
+    def __init__(self, in_process: tuple[str, ...] = (), writer_default: str = "thread", **kwargs):
         """``in_process``: contract topics not subscribed over DDS; their bytes come by :meth:`feed_raw`
         from a node in the same process (``twin_node --record``: the crank batches sim_node took and the
-        blocks it published)."""
+        blocks it published). ``writer_default``: the ``writer`` parameter's default (``twin_node`` asks
+        for ``process``: no second Python thread beside the dynamics)."""
         super().__init__("recorder", **kwargs)
         ro = dict(read_only=True)
         g = lambda *a, **k: declare(self, *a, **{**ro, **k})  # noqa: E731
@@ -113,15 +114,46 @@ class Recorder(Node):
         self.drain_quiet = g("drain_quiet_s", 0.25, "on stop: drain DDS until no message came for this long [s]",
                              lo=0.0, hi=10.0)
         self.drain_max = g("drain_max_s", 2.0, "on stop: drain DDS for at most this long [s]", lo=0.0, hi=60.0)
+        writer_mode = g("writer", writer_default, "where the bag is written: thread (a writer thread in this "
+                        "process) | process (a child process fed through a pipe: no thread beside the node's work)",
+                        constraints="one of thread, process")
+        if writer_mode not in ("thread", "process"):
+            raise TwinError(f"recorder: writer {writer_mode!r} unknown", "choose thread or process")
         if storage not in STORAGES:
             raise TwinError(f"recorder: storage {storage!r} unknown", f"choose one of: {', '.join(STORAGES)}")
         if compression not in COMPRESSIONS:
             raise TwinError(f"recorder: compression {compression!r} unknown", f"choose one of: {', '.join(COMPRESSIONS)}")
         spec = TOPIC_BY_NAME
-        self.writer = BagWriter(out or default_bag_path(), storage=storage, compression=compression,
-                                split_size=int(split_mb * 1e6), split_duration=split_s, flush_period=flush_s,
-                                custom_data={"recorded_by": "valvetrain_twin recorder", "namespace": self.get_namespace()})
-        self.writer.open()
+        self.rerun = None
+        if rerun_mode not in ("off", "spawn", "serve", "file"):
+            raise TwinError(f"recorder: rerun {rerun_mode!r} unknown", "choose one of: off, spawn, serve, file")
+        custom = {"recorded_by": "valvetrain_twin recorder", "namespace": self.get_namespace()}
+        path = out or default_bag_path()
+        if rerun_mode == "file" and not rerun_rrd:
+            rerun_rrd = str(path) + ".rrd"
+        rerun_kw = None if rerun_mode == "off" else dict(
+            rrd=rerun_rrd or None, spawn=rerun_mode == "spawn", serve=rerun_mode == "serve",
+            grpc_port=int(rerun_port), app_id="valvetrain_twin_live")
+        self.in_child = writer_mode == "process"
+        if self.in_child:
+            from ..record.writer_proc import WriterProcess
+
+            self.writer = WriterProcess(path, storage=storage, compression=compression, split_size=int(split_mb * 1e6),
+                                        split_duration=split_s, flush_period=flush_s, custom_data=custom,
+                                        rerun=rerun_kw, max_pending=int(max_queue_mb * 1e6))
+            rerun_url = self.writer.rerun_url
+        else:
+            self.writer = BagWriter(path, storage=storage, compression=compression, split_size=int(split_mb * 1e6),
+                                    split_duration=split_s, flush_period=flush_s, custom_data=custom)
+            self.writer.open()
+            rerun_url = None
+            if rerun_kw is not None:
+                from ..record.rerun_log import TwinRerun
+
+                self.rerun = TwinRerun(rerun_kw.pop("rrd"), **rerun_kw)
+                rerun_url = self.rerun.url
+        if rerun_url:
+            print(f"[recorder] Rerun: connect a viewer with `rerun {rerun_url}`", flush=True)
         self.done = False
         self.exit_code = 0
         self._subs = []
@@ -159,24 +191,15 @@ class Recorder(Node):
                                            qos_profile(t.qos, depth=d), raw=True,
                                            event_callbacks=self._events(key))
             self._subs.append(sub)
-        self.rerun = None
-        if rerun_mode not in ("off", "spawn", "serve", "file"):
-            raise TwinError(f"recorder: rerun {rerun_mode!r} unknown", "choose one of: off, spawn, serve, file")
-        if rerun_mode == "file" and not rerun_rrd:
-            rerun_rrd = str(self.writer.path) + ".rrd"
-        if rerun_mode != "off":
-            from ..record.rerun_log import TwinRerun
-
-            self.rerun = TwinRerun(rerun_rrd or None, spawn=rerun_mode == "spawn", serve=rerun_mode == "serve",
-                                   grpc_port=int(rerun_port), app_id="valvetrain_twin_live")
-            if self.rerun.url:
-                print(f"[recorder] Rerun: connect a viewer with `rerun {self.rerun.url}`", flush=True)
         self._t0 = time.monotonic()
-        self._thread = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
-        self._thread.start()
-        create_tick(self, min(0.25, flush_s / 2), self._tick)
+        self._thread = None
+        if not self.in_child:
+            self._thread = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
+            self._thread.start()
+        create_tick(self, min(0.05 if self.in_child else 0.25, flush_s / 2), self._tick)
         self.get_logger().info(f"recording {len(self._subs) + len(self._direct)} topics to {self.writer.path} "
-                               f"({storage}, compression {compression})"
+                               f"({storage}, compression {compression}"
+                               + (", written by a child process" if self.in_child else "") + ")"
                                + (f"; {', '.join(self._direct)} in process" if self._direct else ""))
         print(f"[recorder] bag: {self.writer.path}", flush=True)
 
@@ -204,12 +227,11 @@ class Recorder(Node):
             if self.done:
                 return
             self.received[key] += 1
+            if self.in_child:
+                return to_child(data)
             n = len(data)
             if self._q_in - self._q_out + n > self._q_max:
-                self.dropped[key] += 1
-                self.get_logger().error(f"bag writer {self._q_max / 1e6:.0f} MB behind: messages dropped "
-                                        f"({sum(self.dropped.values())} so far, counted in the bag's metadata)",
-                                        throttle_duration_sec=5.0)
+                self._dropped_one(key)
                 return
             decl = None
             if key not in self._types:
@@ -222,7 +244,25 @@ class Recorder(Node):
             if backlog > WAKE_BACKLOG_BYTES:   # else the writer drains the queue at its next 50 ms tick
                 self._wake.set()
 
+        def to_child(data: bytes):
+            w = self.writer
+            try:
+                if key not in self._types:
+                    decl = self._declaration(key, t)
+                    w.add_topic(key, decl[0], decl[1], t.name)
+                if not w.write(key, clock.now().nanoseconds, data):
+                    self._dropped_one(key)
+            except BagError as exc:
+                if self._writer_error is None:
+                    self._writer_error = exc
+
         return cb
+
+    def _dropped_one(self, key) -> None:
+        self.dropped[key] += 1
+        self.get_logger().error(f"bag writer {self._q_max / 1e6:.0f} MB behind: messages dropped "
+                                f"({sum(self.dropped.values())} so far, counted in the bag's metadata)",
+                                throttle_duration_sec=5.0)
 
     def feed_raw(self, name: str, data: bytes) -> None:
         """One message of in-process topic ``name`` (its CDR bytes), recorded as if received."""
@@ -265,6 +305,8 @@ class Recorder(Node):
             self._writer_error = BagError(f"bag writer failed: {type(exc).__name__}: {exc}")
 
     def _stop_writer_thread(self, timeout: float = 60.0) -> None:
+        if self._thread is None:
+            return
         self._stop_writer = True
         self._wake.set()
         self._thread.join(timeout)
@@ -273,21 +315,9 @@ class Recorder(Node):
 
     def _to_rerun(self, t, data: bytes):
         """Live Rerun view: decode the block / event from the same bytes (rosbags typestore)."""
-        import json
+        from ..record.writer_proc import log_rerun
 
-        from ..record.bag import typestore
-
-        try:
-            msg = typestore().deserialize_cdr(data, t.type)
-            if t.name == "valvetrain/samples":
-                from ..contract import parse_channel_label
-
-                names = [n for n, _ in parse_channel_label(msg.layout.dim[1].label)]
-                self.rerun.log_block(msg.data.reshape(-1, len(names)), names)
-            else:
-                self.rerun.log_events([json.loads(msg.data)])
-        except Exception as exc:  # noqa: BLE001 - the view never stops the recording
-            self.get_logger().warning(f"Rerun logging of {t.name} failed: {exc}", throttle_duration_sec=5.0)
+        log_rerun(self.rerun, t.name, t.type, data)
 
     def _fail(self, exc: TwinError):
         self.get_logger().error(str(exc))
@@ -298,6 +328,12 @@ class Recorder(Node):
     def _tick(self):
         if self.done:
             return
+        if self.in_child and self._writer_error is None:
+            try:
+                self.writer.pump()          # what a full pipe kept back
+                self.writer.check()
+            except BagError as exc:
+                self._writer_error = exc
         if self._writer_error is not None:
             self._fail(self._writer_error)
             return
@@ -308,7 +344,7 @@ class Recorder(Node):
         """What the recorder saw per topic: received, dropped (queue full), lost (middleware), depth."""
         return {"received": dict(self.received), "dropped_queue_full": dict(self.dropped),
                 "lost_in_middleware": dict(self.lost), "history_depth": dict(self.depths),
-                "queue_peak_mb": round(self.queue_peak_bytes / 1e6, 3)}
+                "queue_peak_mb": round((self.writer.pending_peak_bytes if self.in_child else self.queue_peak_bytes) / 1e6, 3)}
 
     def _drain(self) -> int:
         """Take what DDS still holds (the twin may have published faster than we took): until the
@@ -346,6 +382,8 @@ class Recorder(Node):
         w = self.writer
         if self._writer_error is not None and self.exit_code == 0:
             self._fail(self._writer_error)
+        if self.in_child and self._writer_error is not None:
+            w.kill()                        # the child keeps what reached it; nothing more can be sent
         st = self.stats()
         st["drained_at_stop"] = drained
         try:

@@ -19,8 +19,11 @@ gets every lobe's rows in the process (:meth:`MonitorNode.feed_camshaft_block`),
 
 ``--record``: the recorder too (the ``recorder`` node, its parameters as ``recorder_node``'s), fed
 sim_node's crank batches and blocks as bytes in the process (one take of each crank message, each
-block serialised once, no DDS hop and no process of its own); the other topics it subscribes as
-always. Only ``crank_readings`` comes in process: a ``crank_angle`` input is recorded over DDS.
+block serialised once, no DDS hop); the other topics it subscribes as always. Only ``crank_readings``
+comes in process: a ``crank_angle`` input is recorded over DDS. The bag itself is written by a child
+process fed through a pipe (:mod:`valvetrain_twin.record.writer_proc`; ``-p writer:=thread`` for the
+writer thread of before): a writer thread here took the GIL from the dynamics, which on a quarter of a
+core raised the p99 latency several-fold (docs/benchmarks.md §7k).
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ def _nodes(record: bool = False) -> list:
     from .recorder_node import Recorder
 
     direct = ("crank_readings", samples_topic)
-    rec = Recorder(in_process=direct)
+    rec = Recorder(in_process=direct, writer_default="process")   # the bag written by a child: no thread here
     for topic in direct:    # sim_node's published samples bytes are its raw sink "valvetrain/samples" in both modes
         key = "valvetrain/samples" if topic == samples_topic else topic
         sim.raw_sinks[key].append(lambda data, _t=topic: rec.feed_raw(_t, data))
@@ -70,8 +73,9 @@ def main(args: list[str] | None = None) -> int:
     record = "--record" in head
     if record:
         argv.remove("--record")
-        # the bag writer thread shares the GIL with the executor thread: hand it over within 0.5 ms
-        # (default 5 ms) so that a writer busy with a chunk never holds the dynamics back for long
+        # the bag is written by a child process (recorder writer:=process); with writer:=thread the writer
+        # thread shares the GIL with the executor thread: hand it over within 0.5 ms (default 5 ms) so that
+        # a writer busy with a chunk never holds the dynamics back for long
         sys.setswitchinterval(5e-4)
     return run_nodes(lambda: _nodes(record), args=argv, name="twin_node")
 
