@@ -205,7 +205,20 @@ class Bench:
         if self.crank:
             th_c = max(p for _, p in self.crank) / 2.0
             tail = max(0, math.floor(th_c / self.spacing + 1e-9) - math.floor(b[-1][2] / self.spacing + 1e-9))
+        # late episodes: runs of blocks above 20 ms, as (start s into the window, blocks, worst ms)
+        episodes, t_start = [], b[0][0]
+        for (recv, *_), ms in zip(b, lat):
+            if ms <= 20.0:
+                continue
+            if episodes and recv - t_start - episodes[-1][3] < 0.2:
+                e = episodes[-1]
+                e[1] += 1
+                e[2] = max(e[2], ms)
+                e[3] = recv - t_start
+            else:
+                episodes.append([recv - t_start, 1, ms, recv - t_start])
         return {"blocks": len(b), "samples": n, "samples_per_s": n / span if span > 0 else float("nan"),
+                "late_episodes": [(round(a, 2), k, round(m, 1)) for a, k, m, _ in episodes],
                 "mean_block": n / len(b), "lost_inside": self.lost_inside, "gaps": self.gaps,
                 "not_produced_at_end": tail, "lat_p50_ms": float(np.percentile(lat, 50)),
                 "lat_p99_ms": float(np.percentile(lat, 99)), "lat_max_ms": float(lat.max()),
@@ -600,6 +613,10 @@ def _run(args, crank_topic, env):
               f"{main_res.get('not_produced_at_end')} still in flight at the window's end (sim_node's open block, not lost)")
         print(f"latency crank stamp -> block received: p50 {main_res.get('lat_p50_ms', 0):.2f} ms, "
               f"p99 {main_res.get('lat_p99_ms', 0):.2f} ms, max {main_res.get('lat_max_ms', 0):.1f} ms (target p99 <= 10)")
+        ep = main_res.get("late_episodes") or []
+        print(f"  late episodes (blocks above 20 ms, 0.2 s apart at most): {len(ep)}"
+              + (": " + ", ".join(f"at {a:g} s {k} blocks worst {m:g} ms" for a, k, m in ep[:12]) if ep else "")
+              + (" ..." if len(ep) > 12 else ""))
         if args.alarm:
             print(f"alarm latency float's last sample -> event received: {main_res.get('alarms')} float events"
                   + (f", p50 {main_res['alarm_p50_ms']:.2f} ms, p99 {main_res['alarm_p99_ms']:.2f} ms, "

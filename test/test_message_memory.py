@@ -291,3 +291,46 @@ def test_tune_malloc_publishes_blocks_without_page_faults(ros_env):
     print("page faults of the publisher for 200 blocks:", faults)
     assert faults["default"] > 2000, faults          # the cost this removes is there without it
     assert faults["tuned"] < faults["default"] / 4, faults
+
+
+HEAP_SETTLED = """
+import gc, sys, weakref
+from rclpy.node import Node
+from valvetrain_twin.ros.common import run_node
+from valvetrain_twin.ros.ticks import create_tick
+
+class Probe(Node):
+    def __init__(self):
+        super().__init__("heap_probe")
+        self.done = False
+        create_tick(self, 0.01, self.check)
+
+    def check(self):
+        class Cycle: pass
+        a, b = Cycle(), Cycle()
+        a.other, b.other = b, a
+        ref = weakref.ref(a)
+        del a, b
+        gc.collect()
+        print("frozen", gc.get_freeze_count(), "cycle collected", ref() is None, flush=True)
+        self.done = True
+
+sys.exit(run_node(Probe, name="heap_probe"))
+"""
+
+
+def test_run_node_freezes_the_start_ups_objects_and_still_collects_new_garbage(tmp_path, ros_env):
+    """run_node moves what a started node holds into the collector's permanent generation (settle_heap:
+    full collections no longer walk the start-up's objects, which stalled the stream on a quarter core,
+    docs/benchmarks.md §7l), and cyclic garbage made afterwards is still collected (a real node process)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "probe.py"
+    script.write_text(HEAP_SETTLED)
+    p = subprocess.run([sys.executable, str(script)], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    line = [x for x in p.stdout.splitlines() if x.startswith("frozen")][0]
+    frozen = int(line.split()[1])
+    assert frozen > 10_000, line                 # rclpy, numpy and the package's modules: tens of thousands
+    assert line.endswith("cycle collected True"), line

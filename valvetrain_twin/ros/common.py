@@ -535,6 +535,20 @@ def tune_malloc(environ=None) -> bool:
     return set_malloc_thresholds(MMAP_THRESHOLD_BYTES, TRIM_THRESHOLD_BYTES)
 
 
+def settle_heap() -> int:
+    """Collect once, then move every object alive now into the collector's permanent generation
+    (``gc.freeze``): the modules, numba dispatchers, message types and nodes of a started process are
+    never garbage, but every full collection walked them. A full collection of a started twin_node took
+    tens of ms here, and several times that on a quarter of a core, where it stalled the stream by up to
+    0.3 s once a minute (docs/benchmarks.md §7l). What is created afterwards is collected as usual.
+    Returns the objects frozen."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None, name: str = "node",
              executor_kind: str = "auto") -> int:
     """``main()`` body of a node: init rclpy (without its signal handlers), build the node with
@@ -586,6 +600,7 @@ def run_nodes(factory: Callable[[], list], args: list[str] | None = None, name: 
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)
+        settle_heap()                   # before the stream: full collections no longer walk the start-up's objects
         spin_until(executor, lambda: stop.requested or any(bool(getattr(n, "done", False)) for n in nodes))
         code = max((int(getattr(n, "exit_code", 0) or 0) for n in nodes), default=0)
         for node in nodes:
