@@ -168,8 +168,10 @@ def test_signal_while_traffic_flows_is_a_clean_exit(ros_env, repo, node, sig):
     assert "Traceback" not in out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_recorder_with_rerun_file_closes_bag_and_rrd_on_signal(ros_env, tmp_path, sig):
+@pytest.mark.parametrize("sig,writer", [(signal.SIGINT, "thread"), (signal.SIGTERM, "thread"), (signal.SIGINT, "process")])
+def test_recorder_with_rerun_file_closes_bag_and_rrd_on_signal(ros_env, tmp_path, sig, writer):
+    """Also with the bag and the Rerun view written by the recorder's child process (writer:=process,
+    what twin_node --record uses)."""
     from valvetrain_twin.record.bag import BagReader
     from valvetrain_twin.record.rerun_log import rrd_verify
 
@@ -178,7 +180,8 @@ def test_recorder_with_rerun_file_closes_bag_and_rrd_on_signal(ros_env, tmp_path
     rec = crank = sim = None
     try:
         rec = subprocess.Popen([sys.executable, "-m", "valvetrain_twin.ros.recorder_node", "--ros-args",
-                                "-p", f"output:={bag}", "-p", "rerun:=file", "-p", f"rerun_rrd:={rrd}"],
+                                "-p", f"output:={bag}", "-p", "rerun:=file", "-p", f"rerun_rrd:={rrd}",
+                                "-p", f"writer:={writer}"],
                                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         sim = spawn("sim", ros_env)
         n = col.node
@@ -196,6 +199,7 @@ def test_recorder_with_rerun_file_closes_bag_and_rrd_on_signal(ros_env, tmp_path
         col.close()
     assert rec.returncode == 0, out
     assert "closed" in out and "Traceback" not in out
+    assert ("written by a child process" in out) is (writer == "process"), out
     r = BagReader(bag)
     assert not r.recovered and (bag / "metadata.yaml").is_file()        # closed with summary + metadata
     n_blocks = sum(1 for t, *_ in r.messages() if t.endswith("valvetrain/samples"))
