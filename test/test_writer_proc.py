@@ -135,3 +135,47 @@ def test_a_stalled_child_never_blocks_the_parent_and_what_it_refuses_is_counted(
     assert 10 <= accepted < 100 and ok[:accepted] == [True] * accepted     # the queue full: refused, in order
     w.close()
     assert BagReader(bag).message_count == accepted == w.message_count
+
+
+GROUP_PARENT = textwrap.dedent("""
+    import sys, time
+    from valvetrain_twin.record.bag import contract_qos
+    from valvetrain_twin.record.writer_proc import WriterProcess
+    w = WriterProcess(sys.argv[1])
+    w.add_topic("/valvetrain/events", "std_msgs/msg/String", [contract_qos("events")], "valvetrain/events")
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_KILTED)
+    S = ts.types["std_msgs/msg/String"]
+    i = 0
+    try:
+        print("ready", flush=True)
+        while True:
+            assert w.write("/valvetrain/events", 1_700_000_000_000_000_000 + i, ts.serialize_cdr(S(data=str(i)), "std_msgs/msg/String"))
+            i += 1
+            time.sleep(0.001)
+    except KeyboardInterrupt:
+        w.close({"written": str(i)})
+        print("closed", i, w.message_count, w.proc.returncode, flush=True)
+""")
+
+
+def test_a_ctrl_c_to_the_process_group_leaves_the_closing_to_the_parent(tmp_path):
+    """Ctrl-C in a terminal signals the whole process group, the writer child too: the child ignores it
+    and the parent's close still gets every message into a closed bag (the child exits 0)."""
+    bag = tmp_path / "bag"
+    script = tmp_path / "parent.py"
+    script.write_text(GROUP_PARENT)
+    p = subprocess.Popen([sys.executable, str(script), str(bag)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        time.sleep(1.0)
+        os.killpg(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 0 and "Traceback" not in err, err
+    _, i, count, child_rc = out.split()
+    assert int(i) == int(count) > 50 and child_rc == "0", out
+    r = BagReader(bag)
+    assert not r.recovered and r.message_count == int(i)

@@ -267,7 +267,14 @@ def _reply(obj: dict) -> None:
 def child_main() -> int:
     """The child: open the bag, write what comes, close it at the close frame or at the end of input."""
     global _REPLIES
+    import signal
+
     from .bag import BagWriter
+
+    # a Ctrl-C in the terminal (or a launcher's signal to the process group) reaches this child too: the
+    # parent decides; the child ends when its input does (the parent's close, or the parent's death)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
 
     _REPLIES = os.fdopen(os.dup(sys.stdout.fileno()), "w")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())       # a library's print never breaks the replies
