@@ -107,6 +107,9 @@ def test_colcon_build_installs_what_ros2_run_needs(colcon_install):
     studies = sorted(p.name for p in (REPO / "config" / "studies").glob("*.yaml"))
     assert studies and sorted(p.name for p in (share / "config" / "studies").glob("*.yaml")) == studies
     assert (share / "config" / "foxglove" / "valvetrain_twin.json").is_file(), "the Foxglove layout is not installed"
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    # twin_node --record starts its bag writer from the installed package (record/writer_proc.py)
+    assert (site / "valvetrain_twin" / "record" / "writer_proc.py").is_file()
     for exe in EXECUTABLES:
         path = prefix / "lib" / "valvetrain_twin" / exe
         assert path.is_file(), f"{path} missing: `ros2 run valvetrain_twin {exe}` would fail"

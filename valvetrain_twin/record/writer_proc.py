@@ -6,7 +6,7 @@ Held to a quarter of a core (docs/benchmarks.md §7k) the thread alone, writing 
 latency from 14 to 63 ms; the same writer as its own process kept it at 9-13 ms. Here the executor
 thread only copies each message's CDR bytes into a pipe (``os.write``, non-blocking: a pipe that is full
 keeps the rest in a bounded queue that the next message or :meth:`WriterProcess.pump` sends on), and
-the child (``python -m valvetrain_twin.record.writer_proc``) owns the :class:`~valvetrain_twin.record.bag.BagWriter`,
+the child (:func:`child_main`, also ``python -m valvetrain_twin.record.writer_proc``) owns the :class:`~valvetrain_twin.record.bag.BagWriter`,
 its chunk compression, file I/O and the optional live Rerun view.
 
 Protocol on the child's stdin, frames of ``<B I Q I`` (kind, key length, t [ns], payload length), the
@@ -67,7 +67,12 @@ class WriterProcess:
         self._error: BagError | None = None
         env = dict(os.environ)
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
-        self.proc = subprocess.Popen([python, "-m", "valvetrain_twin.record.writer_proc"], stdin=subprocess.PIPE,
+        # the child imports this very package, wherever it was found (a colcon install, a source tree):
+        # its folder appended to the child's path (appended: it never shadows the standard library)
+        root = str(Path(__file__).resolve().parents[2])
+        boot = (f"import sys; sys.path.append({root!r}); "
+                "from valvetrain_twin.record.writer_proc import child_main; sys.exit(child_main())")
+        self.proc = subprocess.Popen([python, "-c", boot], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, env=env, close_fds=True)
         self._fd = self.proc.stdin.fileno()
         try:
