@@ -334,3 +334,36 @@ def test_run_node_freezes_the_start_ups_objects_and_still_collects_new_garbage(t
     frozen = int(line.split()[1])
     assert frozen > 10_000, line                 # rclpy, numpy and the package's modules: tens of thousands
     assert line.endswith("cycle collected True"), line
+
+
+THAW = """
+import gc, weakref
+import numpy as np
+from valvetrain_twin.ros.common import settle_heap
+
+class Model:
+    def __init__(self):
+        self.tables = np.ones(1_000_000)
+        self.me = self                      # a cycle: only the collector frees it
+m = Model()
+ref = weakref.ref(m)
+settle_heap()                               # at start: the model frozen with everything else
+del m
+gc.collect()
+print("alive after collect", ref() is not None)
+settle_heap()                               # after a parameter change dropped it
+print("alive after settle", ref() is not None)
+"""
+
+
+def test_settle_heap_again_frees_a_frozen_object_dropped_later(tmp_path):
+    """A frozen object in a reference cycle survives every collection (why sim_node settles the heap
+    again after a parameter change replaced the start-up's model): settle_heap thaws and collects it."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "thaw.py"
+    script.write_text(THAW)
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split("\n")[:2] == ["alive after collect True", "alive after settle False"], p.stdout

@@ -541,9 +541,13 @@ def settle_heap() -> int:
     never garbage, but every full collection walked them. A full collection of a started twin_node took
     tens of ms here, and several times that on a quarter of a core, where it stalled the stream by up to
     0.3 s once a minute (docs/benchmarks.md §7l). What is created afterwards is collected as usual.
-    Returns the objects frozen."""
+
+    A frozen object that becomes cyclic garbage is never collected, so a node that drops what it built
+    at start (sim_node's model after a parameter change) calls this again: the frozen objects are
+    thawed, collected with the rest once, and what is alive is frozen anew. Returns the objects frozen."""
     import gc
 
+    gc.unfreeze()
     gc.collect()
     gc.freeze()
     return gc.get_freeze_count()
