@@ -33,6 +33,15 @@ def _twin(env, bag, record=True):
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
+def _crank_when_up(col, env, crank_readers: int, duration: float):
+    """Wait until twin_node is in the graph (its samples publisher, ``crank_readers`` subscriptions of
+    crank_readings with the twin's own), then start the crank publisher waiting for them."""
+    assert col.spin(90, until=lambda: col.node.count_subscribers("crank_readings") >= crank_readers
+                    and col.node.count_publishers("valvetrain/samples") >= 1), "twin_node did not come up"
+    return spawn("crank", env, {"profile": "constant", "rpm": 1500.0, "duration": duration,
+                                "readings_per_message": READINGS, "wait_for_subscribers": crank_readers})
+
+
 def test_twin_node_record_writes_every_crank_batch_and_block_it_handled(tmp_path, ros_env):
     from std_msgs.msg import Float64MultiArray
 
@@ -45,10 +54,7 @@ def test_twin_node_record_writes_every_crank_batch_and_block_it_handled(tmp_path
     try:
         twin = _twin(ros_env, bag)
         # up when its samples publisher and the crank subscription are in the graph (the recorder is in it)
-        assert col.spin(90, until=lambda: col.node.count_subscribers("crank_readings") >= 2
-                        and col.node.count_publishers("valvetrain/samples") >= 1), "twin_node did not come up"
-        cr = spawn("crank", ros_env, {"profile": "constant", "rpm": 1500.0, "duration": 3.0,
-                                      "readings_per_message": READINGS, "wait_for_subscribers": 2})
+        cr = _crank_when_up(col, ros_env, 2, 3.0)
         col.spin(60, until=lambda: cr.poll() is not None)
         assert cr.returncode == 0
         col.spin(1.0)
@@ -95,10 +101,7 @@ def test_twin_node_without_record_writes_no_bag_and_still_batches(tmp_path, ros_
     twin = cr = None
     try:
         twin = _twin(ros_env, bag, record=False)
-        assert col.spin(90, until=lambda: col.node.count_subscribers("crank_readings") >= 2
-                        and col.node.count_publishers("valvetrain/samples") >= 1), "twin_node did not come up"
-        cr = spawn("crank", ros_env, {"profile": "constant", "rpm": 1500.0, "duration": 2.0,
-                                      "readings_per_message": READINGS, "wait_for_subscribers": 2})
+        cr = _crank_when_up(col, ros_env, 2, 2.0)
         col.spin(60, until=lambda: cr.poll() is not None)
         col.spin(1.0)
     finally:
@@ -124,10 +127,7 @@ def test_twin_node_record_killed_hard_its_writer_child_closes_the_bag(tmp_path, 
     twin = cr = None
     try:
         twin = _twin(ros_env, bag)
-        assert col.spin(90, until=lambda: col.node.count_subscribers("crank_readings") >= 1
-                        and col.node.count_publishers("valvetrain/samples") >= 1), "twin_node did not come up"
-        cr = spawn("crank", ros_env, {"profile": "constant", "rpm": 1500.0, "duration": 30.0,
-                                      "readings_per_message": READINGS, "wait_for_subscribers": 1})
+        cr = _crank_when_up(col, ros_env, 1, 30.0)
         assert col.spin(60, until=lambda: len(blocks) > 150), len(blocks)
         heard_before = len(blocks)
         col.spin(1.0)
