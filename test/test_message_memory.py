@@ -336,34 +336,49 @@ def test_run_node_freezes_the_start_ups_objects_and_still_collects_new_garbage(t
     assert line.endswith("cycle collected True"), line
 
 
+
 THAW = """
-import gc, weakref
+import gc, math, weakref
 import numpy as np
+from valvetrain_twin.config import load_config
+from valvetrain_twin.dynamics import Stepper, load_valvetrain
 from valvetrain_twin.ros.common import settle_heap
 
-class Model:
+data, _ = load_config(None)
+st = Stepper(load_valvetrain(data, valve="exhaust"), "ohc", 0.5)
+w = 2100 / 60 * math.pi
+st.reset(0.0, w, 0.0)
+st.advance(2 * math.pi, w)
+model = weakref.ref(st.model)
+
+class Cycle:
     def __init__(self):
-        self.tables = np.ones(1_000_000)
+        self.tables = np.ones(1000)
         self.me = self                      # a cycle: only the collector frees it
-m = Model()
-ref = weakref.ref(m)
-settle_heap()                               # at start: the model frozen with everything else
-del m
+c = Cycle()
+cycle = weakref.ref(c)
+settle_heap()                               # at start: both frozen with everything else
+st.reconfigure(valvetrain=load_valvetrain(data, valve="exhaust"), model="2dof", spacing_deg=0.25)
+st.advance(4 * math.pi, w)                  # the new model applied
+del c
 gc.collect()
-print("alive after collect", ref() is not None)
-settle_heap()                               # after a parameter change dropped it
-print("alive after settle", ref() is not None)
+print("old model alive", model() is not None)
+print("cycle alive after collect", cycle() is not None)
+settle_heap()
+print("cycle alive after settle", cycle() is not None)
 """
 
 
-def test_settle_heap_again_frees_a_frozen_object_dropped_later(tmp_path):
-    """A frozen object in a reference cycle survives every collection (why sim_node settles the heap
-    again after a parameter change replaced the start-up's model): settle_heap thaws and collects it."""
+def test_a_frozen_heap_still_frees_the_replaced_model_and_settle_heap_frees_cycles(tmp_path):
+    """With the start-up frozen (settle_heap), the Stepper's model replaced by a parameter change is freed
+    at once (reference counts: no cycle holds it, so sim_node need not thaw the heap on the executor); a
+    frozen reference cycle survives collections until settle_heap is called again."""
     import subprocess
     import sys
 
     script = tmp_path / "thaw.py"
     script.write_text(THAW)
-    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.split("\n")[:2] == ["alive after collect True", "alive after settle False"], p.stdout
+    assert p.stdout.split("\n")[:3] == ["old model alive False", "cycle alive after collect True",
+                                        "cycle alive after settle False"], p.stdout

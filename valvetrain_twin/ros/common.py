@@ -542,9 +542,12 @@ def settle_heap() -> int:
     tens of ms here, and several times that on a quarter of a core, where it stalled the stream by up to
     0.3 s once a minute (docs/benchmarks.md §7l). What is created afterwards is collected as usual.
 
-    A frozen object that becomes cyclic garbage is never collected, so a node that drops what it built
-    at start (sim_node's model after a parameter change) calls this again: the frozen objects are
-    thawed, collected with the rest once, and what is alive is frozen anew. Returns the objects frozen."""
+    A frozen object that becomes garbage is still freed by its reference count, but not if it is in a
+    reference cycle. sim_node's model, replaced by a parameter change, is freed (tested:
+    ``test_message_memory``); a caller that drops cyclic structures built at start can call this again
+    (the frozen objects are thawed, collected once, what is alive frozen anew), at the price of one full
+    collection on its thread: ~0.1 s on a loaded machine, which is why sim_node does not do it on a
+    parameter change (its stream may not pause that long). Returns the objects frozen."""
     import gc
 
     gc.unfreeze()

@@ -82,7 +82,7 @@ from ..sim_config import RECONF, BlockBatcher, SimConfig
 from ..units import DEG, RPM
 from .. import vt_params
 from .common import clock_now_s, declare, diag_array, diag_status, json_msg, qos_profile, \
-    run_node, sec_to_stamp, settle_heap, stamp_to_sec
+    run_node, sec_to_stamp, stamp_to_sec
 from .param_service import OffExecutorParameterService
 from .ticks import create_tick
 
@@ -406,7 +406,6 @@ class SimNode(Node):
         self._derived_cache = getattr(prop, "derived", None)
         if prop.leaves is not None:
             self._sync_leaves(prop.leaves)
-        settle_heap()   # the old model was frozen with the start-up: thaw, collect it, freeze what lives
         typed = ", ".join(f"{p.name.rsplit('.', 1)[-1]} = {p.value:g}" for p in params if p.name in self._vt_leaves)
         self.get_logger().info(f"applied from the next block: valve {new['valve']}, model {new['model']}, "
                                f"spacing {new['spacing_deg']:g} cam deg, {len(new['set'])} override(s)"
