@@ -146,16 +146,17 @@ GROUP_PARENT = textwrap.dedent("""
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_KILTED)
     S = ts.types["std_msgs/msg/String"]
+    import signal
+    stop = []
+    signal.signal(signal.SIGINT, lambda *a: stop.append(1))     # as the nodes do (common.Shutdown): a flag
     i = 0
-    try:
-        print("ready", flush=True)
-        while True:
-            assert w.write("/valvetrain/events", 1_700_000_000_000_000_000 + i, ts.serialize_cdr(S(data=str(i)), "std_msgs/msg/String"))
-            i += 1
-            time.sleep(0.001)
-    except KeyboardInterrupt:
-        w.close({"written": str(i)})
-        print("closed", i, w.message_count, w.proc.returncode, flush=True)
+    print("ready", flush=True)
+    while not stop:
+        assert w.write("/valvetrain/events", 1_700_000_000_000_000_000 + i, ts.serialize_cdr(S(data=str(i)), "std_msgs/msg/String"))
+        i += 1
+        time.sleep(0.001)
+    w.close({"written": str(i)})
+    print("closed", i, w.message_count, w.proc.returncode, flush=True)
 """)
 
 
