@@ -183,3 +183,68 @@ def test_estimator_phase_moves_the_spectra_not_the_events(monkeypatch):
     assert out[0][0] == [w * k for k in range(1, 30 // w + 1)]
     assert out[3][0] == [w * k + 3 for k in range(1, (30 - 3) // w + 1)]
     assert out[0][1] and out[0][1] == out[3][1]          # a float event, the same in both
+
+
+def _run_messages(st: CamshaftStepper, profile, n: int, per_msg: int = 10) -> np.ndarray:
+    """As sim_node feeds a crank_readings stream: ``per_msg`` readings a message deferred, then one flush."""
+    live = LiveSim(st)
+    sig = cp.CrankSignal(profile, [3.0, 6.0], [0.15, 0.05], cp.Imperfections(), seed=0)
+    out = []
+    for i in range(n):
+        s = sig.sample(i * 1e-3)
+        r = live.feed(1.7e9 + s.time, s.angle, s.speed, defer=True)
+        assert not r.error, r.error
+        out.extend(r.before + r.blocks)
+        if (i + 1) % per_msg == 0:
+            blocks, err = live.flush()
+            assert not err, err
+            out.extend(blocks)
+    blocks, err = live.flush()
+    out.extend(blocks)
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("path, spacing, profile, n, cache", [
+    (PUSHROD, 0.5, cp.constant(2100.0), 300, None),                  # the ripple's bins, sim_node's form
+    (QSK, 0.5, cp.ramp(1500.0, 2100.0, 0.4, 0.2), 700, None),        # a new bin at nearly every piece
+    (QSK, 0.5, cp.constant(2100.0), 400, 3)])                        # the LRU dropping bins inside a call
+def test_a_crank_message_in_one_kernel_call_equals_a_call_a_piece(monkeypatch, path, spacing, profile, n, cache):
+    """CamshaftStepper.advance_many (a message's ~20 pieces, each with its speed bin's tables from the
+    pool, in one run_coupled_many call) gives the rows and the state of one advance() a piece, to the bit."""
+    from valvetrain_twin.camshaft import coupled, kernels
+
+    if cache:
+        monkeypatch.setattr(coupled, "FAST_LISTS_CACHE", cache)
+    calls = {"many": 0, "one": 0}
+    many, one = kernels.run_coupled_many, kernels.run_coupled
+
+    def count_many(*a):
+        calls["many"] += 1
+        return many(*a)
+
+    def count_one(*a):
+        calls["one"] += 1
+        return one(*a)
+
+    monkeypatch.setattr(kernels, "run_coupled_many", count_many)
+    monkeypatch.setattr(kernels, "run_coupled", count_one)
+    new = CamshaftStepper(CamshaftConfig(path, [], spacing, 0).camshaft)
+    ref = CamshaftStepper(CamshaftConfig(path, [], spacing, 0).camshaft)
+    ref.advance_many = None          # LiveSim steps a piece at a time (its path without advance_many)
+    a = _run_messages(new, profile, n)
+    n_many, n_one = calls["many"], calls["one"]
+    b = _run_messages(ref, profile, n)
+    assert n_many > 0 and calls["one"] - n_one > 10 * n_many     # one kernel call a message, not one a piece
+    assert a.shape == b.shape and a.shape[0] > n * 4.0 / spacing and np.isfinite(a).all()
+    np.testing.assert_array_equal(a, b)
+    for s1, s2 in zip(new.cam.steppers, ref.cam.steppers):
+        np.testing.assert_array_equal(s1.state, s2.state)
+        assert (s1._mode, s1._landed, s1.switches, s1._node, s1._t_prev, s1._omega) == \
+            (s2._mode, s2._landed, s2.switches, s2._node, s2._t_prev, s2._omega)
+    np.testing.assert_array_equal(new.cam._y, ref.cam._y)
+    np.testing.assert_array_equal(new.cam._T, ref.cam._T)
+    np.testing.assert_array_equal(new.cam._Tprev, ref.cam._Tprev)
+    assert (new._theta_prev, new._t_prev, new._om_prev) == (ref._theta_prev, ref._t_prev, ref._om_prev)
+    if cache:
+        assert len(new.cam._fl_cache) <= cache and new.cam._free_slots + new.cam._freed_slots   # bins were dropped
+        assert len(new.cam._pool[0]) <= cache + 40       # the pool holds at most the cache and one call's bins

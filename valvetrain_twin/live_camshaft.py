@@ -155,6 +155,56 @@ class CamshaftStepper:
         rows[:, :, CHANNEL_INDEX["cam_speed"]] = om
         return rows.reshape(n, self.width)
 
+    def advance_many(self, cam_angles, cam_speeds, times) -> np.ndarray:
+        """Consecutive :meth:`advance` calls in one (LiveSim's deferred pieces of a crank message): the
+        targets ``cam_angles`` [rad], ``cam_speeds`` [rad/s], ``times`` [s]; the rows of all of them in
+        order, from one call of the coupled kernel for all of them
+        (:meth:`~valvetrain_twin.camshaft.Camshaft.advance_rows_many`: each piece with its speed bin's
+        tables, ~20 pieces a 10-reading message at 2100 rpm). The rows, the state and the caches are those
+        of calling :meth:`advance` for each target in turn, to the bit (test/test_camshaft_fastpath.py).
+        Where that path does not apply (``direct_rows`` off, lobes of different models, a target
+        :meth:`advance` would refuse) the targets go through :meth:`advance` one by one."""
+        ths, oms, ts = [float(a) for a in cam_angles], [float(w) for w in cam_speeds], [float(t) for t in times]
+        if not (len(ths) == len(oms) == len(ts)):
+            raise SimulationError(f"advance_many: {len(ths)} cam angles, {len(oms)} speeds and {len(ts)} times")
+        res = None
+        if self.direct_rows and self._theta_prev is not None and all(
+                math.isfinite(a) and math.isfinite(w) and w > 0.0 and math.isfinite(t)
+                for a, w, t in zip(ths, oms, ts)):
+            # each target as advance() takes it: skipped when it does not move on; its time, ω_q and θ̈_d
+            th0, t0, om_prev = self._theta_prev, self._t_prev, self._om_prev
+            pieces = []     # (θ0, t0, θ1, t1, ω)
+            alphas, omq = [], []
+            for th1, om, t in zip(ths, oms, ts):
+                if th1 <= th0:
+                    continue
+                alphas.append((om - om_prev) / (t - t0) if (om_prev is not None and t > t0) else 0.0)
+                omq.append(self._quantise(om))
+                pieces.append((th0, t0, th1, t, om))
+                th0, t0, om_prev = th1, t, om
+            if not pieces:
+                return np.zeros((0, self.width))
+            res = self.cam.advance_rows_many([p[2] for p in pieces], omq, alphas, N_CAM_CHANNELS)
+        if res is None:
+            out = [self.advance(a, w, t) for a, w, t in zip(ths, oms, ts)]
+            out = [r for r in out if r.shape[0]]
+            return np.concatenate(out) if len(out) > 1 else (out[0] if out else np.zeros((0, self.width)))
+        rows, b = res
+        last = pieces[-1]
+        self._theta_prev, self._t_prev, self._om_prev = last[2], last[3], last[4]
+        n = b.theta.size
+        if n == 0:
+            return rows.reshape(0, self.width)
+        rows[:, :, _SDT] = b.drive_torque[:, None]
+        # time by angle within each piece and the speed given: advance()'s arithmetic, a piece's rows at a time
+        ci, cw = CHANNEL_INDEX["time"], CHANNEL_INDEX["cam_speed"]
+        a = 0
+        for (p0, q0, p1, q1, om), m in zip(pieces, self.cam.last_run_counts.tolist()):
+            if m:
+                rows[a:a + m, :, ci] = (q0 + (b.theta[a:a + m] - p0) * ((q1 - q0) / (p1 - p0)))[:, None]
+                rows[a:a + m, :, cw] = om
+                a += m
+        return rows.reshape(n, self.width)
 
 def lobe_major(rows: np.ndarray, n_lobes: int) -> np.ndarray:
     """Flat rows (n, L·C) of :class:`CamshaftStepper` -> the contract's (L, n, C) array (a copy, C-contiguous)."""

@@ -124,6 +124,7 @@ class Camshaft:
         self.stacked = stacked
         self._fl_cache: OrderedDict = OrderedDict()
         self._fl_last: tuple = (None, None)
+        self._pool_clear()
         self._zs = None
         if not lobes:
             raise InputError("camshaft: no lobes given")
@@ -459,6 +460,7 @@ class Camshaft:
                     self.stacked = False
                     self._fast_setup()
                     self._fl_cache.clear()
+                    self._pool_clear()
                     return self._fast_lists(om)
                 List = _typed_list()
                 arrs = [List() for _ in range(4)]
@@ -469,7 +471,10 @@ class Camshaft:
             hit = (tuple(arrs), omq, step, tabs)      # the tables held: a list refers to them
             cache[om] = hit
             while len(cache) > FAST_LISTS_CACHE:
-                cache.popitem(last=False)
+                gone, _ = cache.popitem(last=False)
+                slot = self._slots.pop(gone, None)     # its slot in the one-call pool: free after this call
+                if slot is not None:
+                    self._freed_slots.append(slot)
         self._fl_last = (om, hit)
         return hit
 
@@ -505,9 +510,90 @@ class Camshaft:
         flat rows of :class:`valvetrain_twin.live_camshaft.CamshaftStepper`), and the drive torque and the
         sample angles are returned in a CamBlock whose ``lobes``, ``twist``, ``twist_rate`` are views of
         ``out``."""
+        nsamp = max(0, (k_end - self._node) // self.n_sub)
+        return self._run_fast(np.array([nsamp], dtype=np.int64), None, om, out)
+
+    def advance_rows_many(self, thetas, omegas, alphas, width: int) -> tuple[np.ndarray, CamBlock] | None:
+        """:meth:`advance_rows` for consecutive targets in one kernel call (:func:`.kernels.run_coupled_many`):
+        piece p to drive angle ``thetas[p]`` [rad] at ``omegas[p]`` [rad/s] under the drive acceleration
+        ``alphas[p]`` [rad/s²]. The rows, the block and the state are those of calling
+        ``advance_rows(thetas[p], omegas[p], alphas[p], width)`` for each p in turn, to the bit (tested);
+        returns (rows of all pieces, block), the samples of each piece in ``self.last_run_counts``. None
+        (nothing run) when the one-call path does not apply: the fast path off, or lobes of different
+        models (typed lists)."""
+        if width < N_CHANNELS + 2:
+            raise InputError(f"advance_rows: width {width} < {N_CHANNELS + 2}")
+        P = len(thetas)
+        if not self.fast:
+            return None
+        if not hasattr(self, "_stacked"):
+            self._fast_setup()
+        if not self._stacked:
+            return None
+        ns = self.n_sub
+        L = self.n_lobes
+        node = self._node
+        self._free_slots.extend(self._freed_slots)
+        self._freed_slots.clear()
+        NS = np.zeros(P, dtype=np.int64)
+        E = np.zeros((P, L))
+        OM = np.zeros(P)
+        SL = np.zeros(P, dtype=np.int64)
+        for p in range(P):
+            k_end, om = self._begin(thetas[p], omegas[p], alphas[p])   # a call's checks, its J·θ̈_d in self._e
+            m = max(0, (k_end - node) // ns)
+            NS[p], OM[p] = m, om
+            E[p] = self._e
+            if m:
+                SL[p] = self._pool_slot(om)
+            node += m * ns
+        if not self._stacked:        # a bin's tables of another shape turned the typed lists on (not expected)
+            return None
+        self.last_run_counts = NS
+        rows = np.zeros((int(NS.sum()), L, width))
+        return rows, self._run_fast(NS, E, 0.0, rows, OM, SL)
+
+    def _pool_clear(self) -> None:
+        self._slots: dict = {}
+        self._free_slots: list = []
+        #: slots of bins the LRU dropped: taken again from the next one-call only, never within the call that
+        #: dropped them (an earlier piece of that call may read the bin; :meth:`_fast_lists`'s repeat hit does
+        #: not move a bin to the LRU's end)
+        self._freed_slots: list = []
+        self._pool: list | None = None
+
+    def _pool_slot(self, om: float) -> int:
+        """The slot of speed ``om``'s kernel inputs (:meth:`_fast_lists`) in the pool the one-call kernel
+        reads (typed lists of the stacked tables and chain steps, one slot a cached speed bin; a bin the LRU
+        drops frees its slot for a new bin of a later call): no table is copied, a hit is two dict lookups."""
+        (PHI, HH, E0S, PES), _omq, step, _ = self._fast_lists(om)
+        slot = self._slots.get(om)
+        if slot is not None:
+            return slot
+        arrs = (PHI, HH, E0S, PES) + tuple(step)
+        if self._pool is None:
+            List = _typed_list()
+            self._pool = [List() for _ in arrs]
+        if self._free_slots:
+            slot = self._free_slots.pop()
+            for lst, a in zip(self._pool, arrs):
+                lst[slot] = a
+        else:
+            slot = len(self._pool[0])
+            for lst, a in zip(self._pool, arrs):
+                lst.append(a)
+        self._slots[om] = slot
+        return slot
+
+    def _run_fast(self, NS: np.ndarray, E: np.ndarray | None, om: float, out: np.ndarray | None = None,
+                  OM: np.ndarray | None = None, SL: np.ndarray | None = None) -> CamBlock:
+        """The kernel call of :meth:`_advance_fast` (``E`` None: one piece of ``NS[0]`` samples at ``om``
+        under ``self._e``, :func:`.kernels.run_coupled`) or of :meth:`advance_rows_many` (pieces ``NS`` at
+        speeds ``OM`` with the pool's slots ``SL``, under the inertia torques ``E``,
+        :func:`.kernels.run_coupled_many`), and the lobes' state written back."""
         L = self.n_lobes
         ns = self.n_sub
-        nsamp = max(0, (k_end - self._node) // ns)
+        nsamp = int(NS.sum())
         if out is None:
             lobes_out = np.zeros((L, nsamp, N_CHANNELS))
             tw, twd = np.zeros((L, nsamp)), np.zeros((L, nsamp))
@@ -519,7 +605,6 @@ class Camshaft:
             return CamBlock(th, lobes_out, tw, twd, dq)
         if not hasattr(self, "_stacked"):
             self._fast_setup()
-        (PHI, HH, E0S, PES), omq, (Phi, G0, G1), _ = self._fast_lists(om)
         MRS, CVS, CAS, OUTFS = self._fl_const
         Z, TY = self._fast_state()
         S = self.steppers
@@ -528,17 +613,32 @@ class Camshaft:
         sw = np.zeros(L, dtype=np.int64)
         y = self._y if self.chain is not None else np.zeros(2 * L)
         t0 = S[0]._t_prev
-        err = kernels.run_coupled(
-            Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, self._tor0, modes, landed, self._cscale, sw, LMAX,
-            self.tabs, self.vidx, self.offsets, self.ratio, self.lash, self.dtheta, self.ngrid, Phi, G0, G1, y,
-            self._T, self._Tprev, self._e, self._kd, self._cd, self._jd, self.chain is not None, self.feedback,
-            self._node, nsamp, self.coupling_samples, ns, om, t0, _OUT_COLS, C["contact_force"], C["drive_torque"],
-            C["cam_angle"], lobes_out, tw, twd, dq, th)
+        if E is None:
+            (PHI, HH, E0S, PES), omq, (Phi, G0, G1), _ = self._fast_lists(om)
+            err = kernels.run_coupled(
+                Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, self._tor0, modes, landed, self._cscale, sw, LMAX,
+                self.tabs, self.vidx, self.offsets, self.ratio, self.lash, self.dtheta, self.ngrid, Phi, G0, G1, y,
+                self._T, self._Tprev, self._e, self._kd, self._cd, self._jd, self.chain is not None, self.feedback,
+                self._node, nsamp, self.coupling_samples, ns, om, t0, _OUT_COLS, C["contact_force"],
+                C["drive_torque"], C["cam_angle"], lobes_out, tw, twd, dq, th)
+        else:
+            PHIL, HHL, E0L, PEL, PhiL, G0L, G1L = self._pool
+            err = kernels.run_coupled_many(
+                Z, TY, PHIL, HHL, E0L, PEL, MRS, CVS, CAS, OUTFS, self._tor0, modes, landed, self._cscale, sw,
+                LMAX, self.tabs, self.vidx, self.offsets, self.ratio, self.lash, self.dtheta, self.ngrid, PhiL, G0L,
+                G1L, SL, y, self._T, self._Tprev, E, self._kd, self._cd, self._jd, self.chain is not None,
+                self.feedback, self._node, NS, OM, self.coupling_samples, ns, t0, _OUT_COLS, C["contact_force"],
+                C["drive_torque"], C["cam_angle"], lobes_out, tw, twd, dq, th)
         if err:
             raise SimulationError(f"camshaft: lobe {self.lobes[err - 1].name}: non-finite state",
                                   "check the parameters (stiffness, masses)")
-        k1 = self._node + nsamp * ns
-        t1 = t0 + (k1 - self._node) * self.dtheta / om
+        # the node and time where the last piece ended, by the arithmetic of one call after another
+        k1, t1 = self._node, t0
+        for m, w in zip(NS.tolist(), [om] if OM is None else OM.tolist()):
+            if m > 0:
+                t1 = t1 + (m * ns) * self.dtheta / w
+                k1 += m * ns
+                om = w
         th1 = k1 * self.dtheta
         for st, md, ld, s in zip(S, modes.tolist(), landed.tolist(), sw.tolist()):
             # st._z: updated in place (the same memory)
@@ -552,7 +652,6 @@ class Camshaft:
             st._omega = om
         self._node = k1
         return CamBlock(th, lobes_out, tw, twd, dq)
-
 
 _LIST = None
 

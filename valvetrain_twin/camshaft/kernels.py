@@ -197,3 +197,39 @@ def run_coupled(Z, TY, PHI, HH, E0S, PES, MRS, CVS, CAS, OUTFS, tor, modes, land
         done += m
         k0 += m * ns
     return 0
+
+
+
+@njit(cache=True, error_model="numpy")
+def run_coupled_many(Z, TY, PHIL, HHL, E0L, PEL, MRS, CVS, CAS, OUTFS, tor, modes, landed, cscale, switches, lmax,
+                     tabs, vidx, offs, ratio, lash, dth, ngrid, PhiL, G0L, G1L, slots, y, T, Tprev, E, kd, cd, jd,
+                     chain, feedback, kstart, NS, OM, cs, ns, t0, cols, c_fc, c_tq, c_th, lobes_out, tw_out,
+                     twd_out, dq_out, th_out):
+    """Consecutive :func:`run_coupled` calls in one kernel (a crank message's pieces): piece p runs ``NS[p]``
+    output samples at speed ``OM[p]`` with its speed bin's tables (``PHIL[slots[p]]`` …, the chain's step
+    ``PhiL[slots[p]]`` …: the pool of :meth:`.coupled.Camshaft._pool_slot`) under the drive's inertia
+    torque ``E[p]``, from where piece p − 1 ended (integrator node; time ``+ nodes · dθ/ω``: the arithmetic
+    of :meth:`.coupled.Camshaft._run_fast` between two calls), its samples after those of p − 1. The same
+    arithmetic as one :func:`run_coupled` call a piece (the coupling intervals restart at every piece, as at
+    every call), so the samples are the same to the bit (tests). Returns 0, or 1 + lobe index of a lobe
+    whose state went non-finite."""
+    done = 0
+    k = kstart
+    t = t0
+    for p in range(NS.shape[0]):
+        m = NS[p]
+        if m <= 0:
+            continue
+        s = slots[p]
+        om = OM[p]
+        err = run_coupled(Z, TY, PHIL[s], HHL[s], E0L[s], PEL[s], MRS, CVS, CAS, OUTFS, tor, modes, landed, cscale,
+                          switches, lmax, tabs, vidx, offs, ratio, lash, dth, ngrid, PhiL[s], G0L[s], G1L[s], y, T,
+                          Tprev, E[p], kd, cd, jd, chain, feedback, k, m, cs, ns, om, t, cols, c_fc, c_tq, c_th,
+                          lobes_out[:, done:done + m], tw_out[:, done:done + m], twd_out[:, done:done + m],
+                          dq_out[done:done + m], th_out[done:done + m])
+        if err:
+            return err
+        t = t + (m * ns) * dth / om
+        k += m * ns
+        done += m
+    return 0
