@@ -419,6 +419,11 @@ def main() -> int:
             print(f"{model:5s} Dask overhead per design (1 worker vs the loop): {100 * over:+.1f} % (target <= 5 %); "
                   f"vs the serial study with its store writes: {100 * over_store:+.1f} %; "
                   f"scaling 1 -> 2 workers: {100 * eff:.0f} % (target >= 85 %)")
+            if args.repeats > 1:    # each repeat's own pair (its modes ran one after another): the spread
+                rep_over = [100 * (1.0 - a / b) for a, b in zip(times["loop"], times["dask 1 worker"])]
+                rep_eff = [100 * a / (2.0 * b) for a, b in zip(times["dask 1 worker"], times["dask 2 workers"])]
+                print(f"{model:5s} per repeat: overhead " + " / ".join(f"{v:+.1f}" for v in rep_over)
+                      + " %; scaling " + " / ".join(f"{v:.0f}" for v in rep_eff) + " %")
             print(f"{model:5s} the machine's own scaling, 2 plain processes vs the loop (same run): {100 * ceil:.0f} %; "
                   f"Dask's 2 workers reach {100 * rate['dask 2 workers'] / rate['2 plain processes']:.0f} % of them")
             cpu_over = {m: cmed[m] / cmed["loop"] - 1.0 for m in cmed if m.startswith("dask")}
