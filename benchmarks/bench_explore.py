@@ -253,7 +253,10 @@ def _external_cluster(workers: int = 2):
     exe = Path(sys.executable).parent / "dask"
     cli = [str(exe)] if exe.exists() else [shutil.which("dask") or "dask"]
     logdir = Path(tempfile.mkdtemp(prefix="bench_explore_dask_"))
-    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")   # as the study's own workers
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False",   # as the study's own workers
+               DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL="1s", DASK_DISTRIBUTED__ADMIN__TICK__CYCLE="5s",
+               DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL="1s",
+               DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL="5s")
     procs = [subprocess.Popen(cli + ["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
                               stdout=open(logdir / "scheduler.log", "w"), stderr=subprocess.STDOUT, env=env)]
     for k in range(workers):

@@ -387,6 +387,23 @@ def test_worker_malloc_tuning_and_the_local_cluster_environment():
             os.environ["MALLOC_TRIM_THRESHOLD_"] = old
 
 
+def test_local_cluster_workers_run_their_periodic_checks_at_the_study_intervals():
+    """The worker's event-loop tick, memory monitor and system monitor (each takes the GIL from the running
+    design) run at WORKER_CONFIG's 1 s / 1 s / 5 s in the spawned worker process, not Dask's 20 / 100 / 500 ms."""
+    from distributed import Client
+
+    from valvetrain_twin.studies.runner import local_cluster
+
+    cl = local_cluster(1)
+    try:
+        with Client(cl) as client:
+            got = client.run(lambda dask_worker: {k: pc.callback_time for k, pc in dask_worker.periodic_callbacks.items()})
+    finally:
+        cl.close()
+    (pcs,) = got.values()
+    assert pcs["tick"] == 1000 and pcs["memory_monitor"] == 1000 and pcs["monitor"] == 5000, pcs
+
+
 # ---------------------------------------------------------------------------------------------
 # a real dask scheduler and two dask workers on localhost
 # ---------------------------------------------------------------------------------------------

@@ -73,11 +73,22 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
 #: Dask's statistical profiler in every worker samples all thread stacks every 10 ms: measured here it
 #: made a design's evaluation ~20-30 % dearer in CPU (a 1dof design 150-180 ms without it, 204-212 with
 #: it, 154 in a plain process; benchmarks/bench_explore.py). The study's workers leave it off; for your
-#: own `dask worker` processes set DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False. The nanny's
+#: own `dask worker` processes set DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False (and the intervals
+#: below as DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s and so on; docs/studies.md). The nanny's
 #: MALLOC_TRIM_THRESHOLD_=65536 (Dask's default) is not set either: it tripled a design's page faults
 #: (evaluate.tune_malloc, which the first task of any worker runs, undoes it where it is set).
+#: The worker's event loop (its main thread; the task runs in another) took 3.0 % of the wall in CPU
+#: with Dask's default intervals, and every wake-up takes the GIL from the running design: the
+#: event-loop health tick every 20 ms (~1.1 % of the wall), the memory monitor every 100 ms (~0.8 %), the
+#: system monitor every 500 ms. At 1 s / 1 s / 5 s it takes 1.3 % (a LocalCluster worker, 300 1dof
+#: designs, /proc thread times; docs/benchmarks.md, Design studies). What they guard is slow to change in
+#: a study (a design's memory is a few MB): memory limits are enforced within a second, not 0.1 s.
 WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
-                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                 "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.tick.cycle": "5s",
+                 "distributed.worker.memory.monitor-interval": "1s",
+                 "distributed.admin.system-monitor.interval": "5s"}
 
 
 def local_cluster(n: int):
