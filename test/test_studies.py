@@ -277,6 +277,62 @@ def test_store_created_directly_is_the_store_xarray_writes(tmp_path):
     xr.testing.assert_identical(open_store(tmp_path / "direct.zarr").load(), ref)
 
 
+def test_batch_chunks_written_as_files_are_the_files_zarr_writes(tmp_path):
+    """BatchWriter writes a batch's chunks as the store's files (the arrays' codec chain applied directly):
+    byte for byte the chunk files zarr's own API writes for the same batches, where zarr writes one (it
+    leaves out a chunk that is all fill value; ours then decodes to that fill value), with an invalid
+    design, text with non-ASCII characters and the last, partial chunk; the store reads back the same."""
+    import xarray as xr
+
+    from valvetrain_twin.studies import store
+    from valvetrain_twin.studies.evaluate import PER_SPEED, RESPONSES
+
+    st = parse_study(study({"type": "latin-hypercube", "samples": 9, "seed": 3, "include_base": True},
+                           {"rate": {"path": RATE, "range": [25.0, 33.0]},
+                            "law": {"path": RETURN_LAW, "levels": ["modified-sine", "cycloidal"]}}))
+    designs = generate(st)
+    n, speeds = len(designs), st.eval_speeds()
+    rng = np.random.default_rng(5)
+
+    def result(i):
+        if i == 5:      # an invalid design: no per-speed rows, its reason
+            return {"scalars": {}, "per_speed": None, "valid": False, "reason": "négative stiffness Δk < 0 (N/m)",
+                    "eval_s": 0.01, "worker": ""}
+        sc = {k: float(rng.normal()) for k in RESPONSES}
+        sc["separation_speed_rpm"] = math.nan if i % 3 else 2400.0 + i
+        return {"scalars": sc, "per_speed": {k: rng.normal(size=len(speeds)) for k in PER_SPEED}, "valid": True,
+                "reason": "", "eval_s": 0.02 + i, "worker": f"tcp://127.0.0.1:{4000 + i}"}
+
+    batches = [[(i, result(i)) for i in range(a, min(a + 4, n))] for a in range(0, n, 4)]
+    assert n % 4      # the last chunk is partial
+    for name, files in (("files", True), ("zarr", False)):
+        store.create_store(tmp_path / f"{name}.zarr", store.empty_dataset(st, designs), 4)
+        w = store.BatchWriter(tmp_path / f"{name}.zarr", speeds)
+        assert (w._files is not None) is True
+        if not files:
+            w._files = None      # zarr 3's own asynchronous writes
+        for b in batches:
+            w.write(b)
+        assert (w._files is not None) is files
+        w.close()
+
+    def chunks(p):
+        return {str(f.relative_to(p)): f.read_bytes() for f in sorted(p.rglob("*"))
+                if f.is_file() and "/c/" in str(f.relative_to(p)) and not str(f.relative_to(p)).startswith(
+                    tuple(store.empty_dataset(st, designs).coords))}
+
+    ours, theirs = chunks(tmp_path / "files.zarr"), chunks(tmp_path / "zarr.zarr")
+    assert not any(k.endswith(".part") for k in ours)
+    assert set(theirs) <= set(ours) and len(theirs) > 3 * 30
+    for k in theirs:
+        assert ours[k] == theirs[k], k
+    a, b = open_store(tmp_path / "files.zarr").load(), open_store(tmp_path / "zarr.zarr").load()
+    xr.testing.assert_identical(a, b)
+    assert a["reason"].values[5] == "négative stiffness Δk < 0 (N/m)" and not a["valid"].values[5]
+    assert bool(a["done"].all()) and np.isnan(a["min_contact_force_n"].values[5]).all()
+    assert a["worker"].values[8] == "tcp://127.0.0.1:4008"
+
+
 def test_zarr_round_trip_interrupt_and_resume(tmp_path, capsys):
     s = study({"type": "latin-hypercube", "samples": 7, "seed": 2},
               {"rate": {"path": RATE, "range": [25.0, 33.0]},

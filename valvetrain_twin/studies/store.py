@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import warnings
 from pathlib import Path
@@ -204,20 +205,94 @@ def _batch_arrays(st_speeds: list[float], results: list[tuple[int, dict]]) -> tu
     return slice(a, b), data
 
 
+class _ChunkFiles:
+    """A batch's chunks written as the store's own files, encoded as zarr 3 encodes them.
+
+    Each finished batch is one chunk of every data array (``design`` chunks = the batch size), so a batch
+    write is ~38 chunk files. Through zarr's asynchronous API that cost ~26 ms of client CPU a batch, most
+    of it zarr's event loop and a thread hand-off per chunk (its zstd codec runs ``asyncio.to_thread``):
+    about 2 ms of a 28 ms 1dof design, on the same 2 cores as the workers. Here a chunk is the array's
+    codec chain applied directly, with the codec objects zarr itself uses (numcodecs ``Zstd`` and
+    ``VLenUTF8``): the ``bytes`` codec (little-endian, C order) or ``vlen-utf8`` for strings, then
+    ``zstd`` at the array's level; a chunk at the edge is the full chunk shape with the fill value
+    outside the array, as zarr stores it; the file is written under a temporary name and renamed, so a
+    cut write leaves the chunk as it was. Only for the metadata :func:`create_store` writes (checked per
+    array at open: regular grid, ``/`` keys, those codecs); anything else goes through zarr. The files
+    are those zarr writes, byte for byte (test_studies)."""
+
+    _NUMERIC = {"float64": "<f8", "int64": "<i8", "bool": "|b1"}
+
+    def __init__(self, out: str, names: list[str]):
+        from numcodecs import VLenUTF8, Zstd
+
+        self.out = Path(out)
+        self.arrays = {}
+        zstd: dict = {}
+        for name in names:
+            meta = json.loads((self.out / name / "zarr.json").read_text())
+            grid, keys, codecs = meta["chunk_grid"], meta["chunk_key_encoding"], meta["codecs"]
+            if (grid.get("name") != "regular" or keys.get("name") != "default"
+                    or keys.get("configuration", {}).get("separator", "/") != "/" or len(codecs) != 2
+                    or codecs[1].get("name") != "zstd" or codecs[1].get("configuration", {}).get("checksum")):
+                raise ValueError(f"{name}: a layout this writer does not write")
+            first, dtype = codecs[0], meta["data_type"]
+            if dtype == "string" and first.get("name") == "vlen-utf8":
+                kind = "str"
+            elif dtype in self._NUMERIC and first.get("name") == "bytes" and \
+                    first.get("configuration", {}).get("endian", "little") == "little":
+                kind = self._NUMERIC[dtype]
+            else:
+                raise ValueError(f"{name}: data type {dtype} with {first.get('name')}")
+            level = int(codecs[1]["configuration"].get("level", 0))
+            if level not in zstd:
+                zstd[level] = Zstd.from_config({"level": level, "checksum": False})
+            fill = meta["fill_value"]
+            if kind == "<f8":
+                fill = float("nan") if fill == "NaN" else float(fill)
+            self.arrays[name] = (tuple(meta["shape"]), tuple(grid["configuration"]["chunk_shape"]), kind, fill,
+                                 zstd[level])
+        self._vlen = VLenUTF8()
+        self._dirs: set = set()
+
+    def write(self, name: str, sel: slice, values: np.ndarray) -> None:
+        shape, chunks, kind, fill, zstd = self.arrays[name]
+        n = chunks[0]
+        if sel.start % n or sel.stop - sel.start > n or any(c < s for c, s in zip(chunks[1:], shape[1:])):
+            raise ValueError(f"{name}: designs {sel.start}-{sel.stop - 1} are not one chunk")
+        if kind == "str":
+            chunk = np.full(chunks, fill, dtype=object)
+            chunk[:sel.stop - sel.start] = values
+            raw = self._vlen.encode(chunk)
+        else:
+            chunk = np.full(chunks, fill, dtype=kind)
+            chunk[:sel.stop - sel.start] = values
+            raw = np.ascontiguousarray(chunk).tobytes()
+        parts = [str(self.out), name, "c", str(sel.start // n)] + ["0"] * (len(chunks) - 1)
+        d = os.path.join(*parts[:-1])
+        if d not in self._dirs:
+            os.makedirs(d, exist_ok=True)
+            self._dirs.add(d)
+        key = os.path.join(d, parts[-1])
+        with open(key + ".part", "wb") as f:
+            f.write(zstd.encode(raw))
+        os.replace(key + ".part", key)
+
+
 class BatchWriter:
     """Writes finished batches into an existing store (the client's side of a study).
 
-    With zarr 3 the store's arrays are opened once (their metadata read once, not per batch) and a
-    batch's arrays are written concurrently in one round trip of zarr's event loop: ~25 ms of client
-    CPU a batch of the 40 arrays against ~45 ms when each write opened the group and ~150 ms through
-    xarray's ``to_zarr(region=...)`` (docs/benchmarks.md). The ``done`` flag is written after the
-    data: a batch cut short before it is run again on ``--resume``. Another zarr: xarray's region writes.
+    A batch's chunks are written as the store's files directly (:class:`_ChunkFiles`: ~1 ms of client
+    CPU a batch of the 38 arrays, against ~26 ms through zarr 3's asynchronous API with the arrays opened
+    once, ~45 ms when each write opened the group and ~150 ms through xarray's ``to_zarr(region=...)``;
+    docs/benchmarks.md). Another layout: zarr 3's API; another zarr: xarray's region writes. The
+    ``done`` flag is written after the data: a batch cut short before it is run again on ``--resume``.
     """
 
     def __init__(self, out: Path, st_speeds: list[float]):
         self.out = str(out)
         self.speeds = list(st_speeds)
         self._arrays: dict | None = None
+        self._files: _ChunkFiles | None = None
         try:
             from zarr.core.sync import sync
 
@@ -225,10 +300,23 @@ class BatchWriter:
             self._arrays = sync(_open_arrays(self.out))
         except (ImportError, TypeError, ValueError, KeyError, AttributeError):   # another zarr: via xarray
             self._arrays = None
+        if self._arrays is not None:
+            try:
+                self._files = _ChunkFiles(self.out, list(self._arrays))
+            except (ImportError, OSError, ValueError, KeyError, TypeError):   # a layout of its own: zarr writes it
+                self._files = None
 
     def write(self, results: list[tuple[int, dict]]) -> None:
         sel, data = _batch_arrays(self.speeds, results)
         m = sel.stop - sel.start
+        if self._files is not None:
+            try:
+                for k, v in data.items():
+                    self._files.write(k, sel, v)
+                self._files.write("done", sel, np.ones(m, dtype=bool))     # the flag last
+                return
+            except ValueError:      # not one chunk (a batch size other than the store's): zarr writes it
+                self._files = None
         if self._arrays is not None:
             vals = {k: (v.astype(str) if v.dtype == object else v) for k, v in data.items()}
             self._sync(_set_arrays(self._arrays, sel, vals))
@@ -243,6 +331,7 @@ class BatchWriter:
 
     def close(self) -> None:
         self._arrays = None
+        self._files = None
 
 
 def write_batch(out: Path, st_speeds: list[float], results: list[tuple[int, dict]]) -> None:
