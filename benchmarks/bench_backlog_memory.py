@@ -5,8 +5,9 @@
 This process publishes sample blocks of 900 samples (100 kB) on ``valvetrain/samples`` as fast as
 it can to a real monitor_node process on a fresh localhost domain; the monitor is frozen
 (SIGSTOP) for ``--stop-s`` seconds, so the writer's history (depth 1000) fills, then resumed. The
-RSS of this process is printed before, at the end of the freeze, after the backlog was sent, and
-after :func:`valvetrain_twin.ros.common.trim_heap` (what every node runs every 10 s). Without
+RSS of this process is printed before, at the end of the freeze, 6 s after it resumed, and once the
+reader has acknowledged every sample (``wait_for_all_acked``, up to 20 s) and
+:func:`valvetrain_twin.ros.common.trim_heap` (what every node runs every 10 s) ran. Without
 ``--profile`` the twin's Fast DDS profile is used (``use_twin_dds_profile``); ``--profile FILE``
 loads another one (with ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``). Measured figures:
 docs/reliability.md, "Recorder memory over 2 engine hours".
@@ -88,6 +89,12 @@ def main(argv=None) -> int:
         os.kill(mon.pid, signal.SIGCONT)
         run(6.0)
         r2 = me.memory_info().rss
+        # the backlog sent: every sample acknowledged by the reader (it may still be catching up after 6 s
+        # of publishing beside it on a busy machine; the history then still holds the blocks, which no trim
+        # gives back), at most 20 s
+        from rclpy.duration import Duration
+
+        acked = bool(pub.wait_for_all_acked(Duration(seconds=20)))
         trim_heap()
         time.sleep(0.2)
         r3 = me.memory_info().rss
@@ -104,12 +111,14 @@ def main(argv=None) -> int:
         ex.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.shutdown()
-    res = {"profile": a.profile or "shipped", "rss_mb": [round(r / 1e6, 1) for r in (r0, r1, r2, r3)]}
+    res = {"profile": a.profile or "shipped", "rss_mb": [round(r / 1e6, 1) for r in (r0, r1, r2, r3)],
+           "all_acked": acked}
     if a.json:
         print(json.dumps(res))
     else:
         print(f"profile {res['profile']}: publisher RSS {r0 / 1e6:.0f} MB, reader frozen {a.stop_s:g} s: "
-              f"{r1 / 1e6:.0f} MB, 6 s after it resumed: {r2 / 1e6:.0f} MB, after trim_heap {r3 / 1e6:.0f} MB")
+              f"{r1 / 1e6:.0f} MB, 6 s after it resumed: {r2 / 1e6:.0f} MB, all acknowledged: {acked}, after "
+              f"trim_heap {r3 / 1e6:.0f} MB")
     return 0
 
 

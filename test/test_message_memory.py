@@ -204,8 +204,8 @@ def test_trim_heap_gives_freed_heap_memory_back():
 
 def test_a_publisher_gives_the_memory_of_a_backlog_back(ros_env):
     """benchmarks/bench_backlog_memory.py: its reader frozen 4 s, a publisher's writer history fills
-    with 100 kB blocks; once they are sent and the heap trimmed, the publisher is back within 15 MB
-    of its start. With rmw's writer memory (PREALLOCATED_WITH_REALLOC) it kept +30-56 MB."""
+    with 100 kB blocks; once they are sent (every sample acknowledged) and the heap trimmed, the
+    publisher is back within 15 MB of its start. With rmw's writer memory (PREALLOCATED_WITH_REALLOC) it kept +30-56 MB."""
     import json
     import subprocess
     import sys
@@ -215,9 +215,11 @@ def test_a_publisher_gives_the_memory_of_a_backlog_back(ros_env):
     out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_backlog_memory.py"), "--json"],
                          env=ros_env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
-    rss = json.loads(out.stdout.strip().splitlines()[-1])["rss_mb"]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    rss = res["rss_mb"]
     print("publisher RSS before / frozen reader / after / trimmed [MB]:", rss)
     assert rss[1] - rss[0] > 5, f"the backlog did not show ({rss}): the test does not test"
+    assert res["all_acked"], f"monitor_node did not take the backlog within 26 s of its resume ({rss})"
     assert rss[3] - rss[0] < 15, f"the publisher kept {rss[3] - rss[0]:.0f} MB of its backlog"
 
 
