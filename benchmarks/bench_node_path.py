@@ -80,6 +80,7 @@ def run(n_per_msg: int, spacing: float, model: str, profile: bool, engine_s: flo
     out = {"us_per_message": (c1 - c0) / n_msgs * 1e6, "pct_core": (c1 - c0) / engine_s * 100.0,
            "blocks": sim.blocks_published}
     for node in (sim, mon):
+        node.on_shutdown()         # stops the parameter service's thread (without: std::terminate at exit)
         node.destroy_node()
     return out
 

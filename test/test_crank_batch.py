@@ -196,3 +196,76 @@ def test_sim_node_fed_batches_over_dds_equals_the_model_offline_on_the_same_read
     np.testing.assert_allclose(a[:, CI["cam_angle"]], r[:, CI["cam_angle"]], rtol=0, atol=1e-12)
     np.testing.assert_allclose(a[:, CI["valve_lift"]], r[:, CI["valve_lift"]], rtol=0, atol=1e-12)
     np.testing.assert_allclose(a[:, CI["contact_force"]], r[:, CI["contact_force"]], rtol=1e-9, atol=1e-6)
+
+
+_ORDER_CHILD = r"""
+import json, math, sys
+import numpy as np
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from valvetrain_twin.contract import crank_batch_label
+from valvetrain_twin.ros.monitor_node import MonitorNode
+from valvetrain_twin.ros.sim_node import SimNode
+
+rclpy.init()
+mon = MonitorNode(samples_in_process=True)
+sim = SimNode(publish_every_default=1, parameter_overrides=[Parameter("spacing_deg", value=0.5),
+                                                            Parameter("model", value="1dof")])
+log = []
+pub = sim.pub_samples.publish
+sim.pub_samples.publish = lambda data: (log.append("publish"), pub(data))
+sim.raw_sinks["crank_readings"].append(lambda data: log.append(("crank", len(data))))
+sim.raw_sinks["valvetrain/samples"].append(lambda data: log.append("samples_bytes"))
+sim.add_block_sink(lambda rows: (log.append(("monitor", len(rows))), mon.feed_block(rows)))
+w = 2100.0 * math.pi / 30.0
+lay = [MultiArrayDimension(label="reading", size=20, stride=60),
+       MultiArrayDimension(label=crank_batch_label(), size=3, stride=3)]
+msgs = []
+for k in range(6):
+    ts = (k * 20 + np.arange(20)) * 1e-3
+    m = Float64MultiArray()
+    m.layout.dim = lay
+    m.data = np.column_stack([1.7e9 + ts, w * ts, np.full(20, w)]).ravel().tolist()
+    msgs.append(bytes(serialize_message(m)))
+msgs.insert(3, b"\x00\x01\x00\x00 truncated")          # a malformed message: ignored, still recorded
+for data in msgs:
+    log.append("message")
+    sim._on_crank_batch(data)
+print(json.dumps({"log": log, "samples": sim.samples_published}), flush=True)
+for node in (sim, mon):
+    node.on_shutdown()
+    node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_crank_messages_block_is_published_before_the_recorder_and_the_monitor_get_it(ros_env, tmp_path):
+    """twin_node's order of work a crank message (issue 17): the block is published first, then the recorder
+    gets the crank message's bytes and then the block's (the bag keeps their order), then the in-process
+    monitor gets the rows; a malformed crank message is still recorded. In process, the real nodes."""
+    import json
+    import subprocess
+    import sys
+
+    script = tmp_path / "order.py"
+    script.write_text(_ORDER_CHILD)
+    p = subprocess.run([sys.executable, str(script)], env=ros_env, capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    per_msg, cur = [], None
+    for e in res["log"]:
+        if e == "message":
+            cur = []
+            per_msg.append(cur)
+        else:
+            cur.append(e if isinstance(e, str) else e[0])
+    assert len(per_msg) == 7
+    assert per_msg[3] == ["crank"]                         # the malformed one: recorded, nothing else
+    sent = [m for m in per_msg if "publish" in m]
+    assert len(sent) >= 4 and res["samples"] > 0
+    for m in sent:
+        assert m == ["publish", "crank", "samples_bytes", "monitor"], m
+    for m in per_msg:                                      # every message's bytes reach the recorder once
+        assert m.count("crank") == 1, m

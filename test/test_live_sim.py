@@ -299,3 +299,81 @@ def test_a_deferred_step_that_fails_restarts_at_the_next_reading(vt):
     r = live.feed(6e-3, w * 6e-3, w)
     assert r.restart is not None and r.restart.reason == "sim_error" and r.restart.settled
     assert live.feed(7e-3, w * 7e-3, w).blocks
+
+
+def _faulty_stream():
+    """3 s of 1 kHz readings of the ripple's sweep with every kind of fault the guard knows."""
+    from valvetrain_twin import crank_profile as cp
+
+    sig = cp.CrankSignal(cp.sweep(1800.0, 2400.0, 4.0), [3.0, 6.0], [0.15, 0.05])
+    rows, t = [], 0.0
+    while t < 3.0:
+        s = sig.sample(t)
+        rows.append([s.time, s.angle, s.speed])
+        t += 0.03 if 1.0 < t < 1.1 else 0.001                # late spans (30 ms readings)
+    r = np.array(rows)
+    r[300, 2] = np.nan                                       # no speed (from the angle steps)
+    r[500] = r[499]                                          # a duplicate
+    r[700, 0] = r[699, 0] - 1e-4                             # out of order
+    r[900, 1] -= 0.3                                         # a jump back
+    r[1100, 2] *= 3.0                                        # a speed spike
+    r[1300:1360, 1:] = [r[1299, 1], 0.0]                     # a stall (angle frozen, no speed), then on
+    r[1500, 1] += 1.0                                        # a skip
+    r[1700, 1] = 2e9                                         # an implausible angle
+    r[1900, 2] = 0.0                                         # reported standstill while moving
+    r[2100, 2] = -5.0                                        # a negative speed
+    r[2700, 1] = np.nan                                      # a NaN angle
+    return np.delete(r, np.s_[2300:2500], axis=0)            # a gap (0.2 s): restarts
+
+
+def test_feed_run_leaves_the_guard_tracker_and_pieces_as_feed_does(vt):
+    """LiveSim.feed_run (sim_node's loop over a crank message's readings, issue 17) against feed(defer=True)
+    of each reading, over a stream with every fault the guard knows: the same samples bit for bit, the
+    same restarts, and the guard's and the tracker's state equal after every message."""
+    readings = _faulty_stream()
+    msgs = [readings[k:k + 20].tolist() for k in range(0, len(readings), 20)]
+
+    def state(live):
+        g, tr = live.guard, live.tracker
+        return (dict(g.counts), g.readings, g._t, g._phi, g._w, g._stall_since, g._stalled, g.last_fault,
+                g.last_fault_detail, g.last_input_wall, g.last_fault_wall, tr._state, tr._wm, tr.updates,
+                tr.innovation_max, dict(live.counts), live.started, live._prev, live._why)
+
+    out = {}
+    for fast in (False, True):
+        live = LiveSim(Stepper(vt, "1dof", 0.25), CrankInputGuard(gap_s=0.1, max_speed_rad_s=600.0))
+        samples, restarts, states, consumed = [], [], [], 0
+        for m, msg in enumerate(msgs):
+            wall = 100.0 + m * 0.02
+            i = 0
+            while i < len(msg):
+                if fast:
+                    j = live.feed_run(msg, i, wall)
+                    consumed += j - i
+                    i = j
+                    if i == len(msg):
+                        break
+                tt, phi, w = msg[i]
+                r = live.feed(tt, phi, None if w != w else w, wall=wall, defer=True)
+                samples.extend(r.before)
+                samples.extend(r.blocks)
+                if r.restart is not None:
+                    restarts.append((r.restart.reason, r.restart.time_s))
+                assert not r.error
+                i += 1
+            blocks, err = live.flush()
+            assert not err
+            samples.extend(blocks)
+            states.append(state(live))
+        out[fast] = (np.vstack(samples), restarts, states, consumed)
+    a, b = out[False], out[True]
+    assert b[3] > 0.95 * len(readings)            # the fast loop took nearly every reading
+    assert np.array_equal(a[0], b[0]) and len(a[0]) > 20_000
+    assert a[1] == b[1]
+    assert a[2] == b[2]
+    counts = a[2][-1][0]
+    for fault in ("nonfinite", "duplicate", "out_of_order", "jump_back", "skip", "stall", "gap", "speed_spike",
+                  "implausible"):
+        assert counts[fault] >= 1, (fault, counts)
+    assert a[2][-1][15]["late"] >= 1
+    assert counts["sim_error"] == 0

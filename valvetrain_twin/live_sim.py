@@ -28,9 +28,9 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from .crank_input import AngleTracker, CrankInputGuard, Decision
+from .crank_input import MAX_ANGLE_RAD, AngleTracker, CrankInputGuard, Decision
 from .errors import SimulationError, TwinError
-from .units import DEG, cam_rad_s_to_engine_rpm
+from .units import CRANK_PER_CAM, DEG, cam_rad_s_to_engine_rpm
 
 #: largest piece of a late span [rad cam] (bounds the rows of one Stepper call: 360 000 at 0.001°)
 LONG_PIECE_RAD = 2.0 * math.pi
@@ -188,6 +188,59 @@ class LiveSim:
             self._failed(out.error)
         return out
 
+    def feed_run(self, readings: list, start: int = 0, wall: float | None = None) -> int:
+        """Feed ``readings[start:]`` (each (t [s], φ [rad], φ̇ [rad/s]), a crank message's ``tolist()``) as
+        :meth:`feed` with ``defer=True`` does, while each is one the guard passes as it comes (finite, a
+        speed > 0, on from the last one as the speeds say, the stream started); stop at the first that
+        is not, unconsumed, and return its index (``len(readings)``: all consumed). The guard, the tracker
+        and the waiting pieces end exactly as after :meth:`feed` of each (bit for bit; tested), so the
+        caller feeds the reading at the returned index through :meth:`feed` and calls this again.
+
+        Why: :meth:`feed` builds a :class:`Decision` and a :class:`FeedResult` and goes through the guard's
+        every branch for each 1 kHz reading, ~30 µs of Python each on a core woken once a message, as
+        much as the dynamics of the message (issue 17, docs/benchmarks.md §7m). The guard's tests are the
+        same expressions as :meth:`CrankInputGuard.check`'s, kept beside them."""
+        g = self.guard
+        n = len(readings)
+        if start >= n or not self.started or self._why or self._prev is None or g._t is None or g._stalled:
+            return start
+        jt, rel, gap, vmax = g.jump_tol_rad, g.rel_tol, g.gap_s, g.max_speed_rad_s
+        gt, gphi, gw = g._t, g._phi, g._w
+        update, advance, isfinite = self.tracker.update, self._advance_to, math.isfinite
+        i = start
+        while i < n:
+            t, phi, w = readings[i]
+            # CrankInputGuard.check's faults, none of which may apply: nonfinite, implausible angle,
+            # duplicate / out_of_order (dt <= 0), gap, hold (no forward step: the stall test), speed spike,
+            # jump back or skip against the expected step, implausible speed; w > 0 leaves out every
+            # branch of a reported standstill or a missing speed
+            if not (isfinite(t) and isfinite(phi) and isfinite(w)) or w <= 0.0 or abs(phi) > MAX_ANGLE_RAD:
+                break
+            dt = t - gt
+            dphi = phi - gphi
+            if not dt > 0.0 or dt > gap or dphi <= 1e-12:
+                break
+            w_ang = dphi / dt
+            floor = jt / dt
+            if gw > 0.0 and abs(w - w_ang) > rel * w_ang + floor and abs(w_ang - gw) <= rel * gw + floor:
+                break
+            expected = 0.5 * (gw + w) * dt
+            dev = dphi - expected
+            tol = max(jt, rel * expected)
+            if dev < -tol or dev > tol or w > vmax or w_ang > 2.0 * vmax:
+                break
+            g.readings += 1                 # accepted: the guard's state as check() leaves it
+            if wall is not None:
+                g.last_input_wall = wall
+            g._stall_since = None
+            g._t = gt = t
+            g._phi = gphi = phi
+            g._w = gw = w
+            th, om = update(t, phi / CRANK_PER_CAM, w / CRANK_PER_CAM, True)   # measured: no spike
+            advance(t, th, om)
+            i += 1
+        return i
+
     def flush(self) -> tuple[list, str]:
         """Step the readings fed with ``defer=True`` so far: (sample blocks in order, error text or "").
         After an error the next reading restarts (as after a failed step in :meth:`feed`)."""
@@ -242,8 +295,11 @@ class LiveSim:
 
     def _advance(self, d: Decision) -> None:
         """The reading's stepper targets (pieces), queued for :meth:`_step_pending`."""
+        self._advance_to(d.time, d.cam_angle, d.cam_speed)
+
+    def _advance_to(self, t1: float, th1: float, om1: float) -> None:
+        """The pieces to the reading at stamp ``t1`` [s], cam angle ``th1`` [rad], speed ``om1`` [rad/s]."""
         ths, oms, ts = self._pend
-        t1, th1, om1 = d.time, d.cam_angle, d.cam_speed
         prev = self._prev
         self._prev = (t1, th1, om1)
         if prev is None:

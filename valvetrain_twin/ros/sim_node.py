@@ -228,6 +228,7 @@ class SimNode(Node):
         #: in-process consumers of the bytes (CDR) of a topic: "valvetrain/samples" as published,
         #: "crank_readings" as taken (twin_node --record: the recorder in the same process)
         self.raw_sinks: dict[str, list] = {"valvetrain/samples": [], "crank_readings": []}
+        self._raw_crank: bytes | None = None     # the crank message's bytes, for the raw sinks once its samples are out
         self._restarted = False
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -442,24 +443,48 @@ class SimNode(Node):
 
     def _on_crank_batch(self, msg) -> None:
         """Several readings (``crank_readings``; the CDR bytes, or a Float64MultiArray), fed in order; the
-        samples are sent at the end of the message (the bytes, as taken, first to the raw sinks)."""
-        if isinstance(msg, (bytes, bytearray, memoryview)):
-            for sink in self.raw_sinks["crank_readings"]:
-                sink(bytes(msg))
+        samples are sent at the end of the message.
+
+        What waits for the block (the latency a subscriber sees) is the dynamics and the publish only: the
+        message's bytes go to the raw sinks (the in-process recorder) and its samples to the in-process
+        consumers (the composed monitor) after the block is published, the crank bytes before the block's
+        (the bag keeps their order). Under a quarter-core quota this is what decides whether a message's
+        work fits in one CFS period (docs/benchmarks.md §7m)."""
+        if isinstance(msg, (bytes, bytearray, memoryview)) and self.raw_sinks["crank_readings"]:
+            self._raw_crank = bytes(msg)
         try:
-            a = crank_batch_from_cdr(msg) if isinstance(msg, (bytes, bytearray, memoryview)) else parse_crank_batch(msg)
-        except ValueError as exc:
-            self._log_once("malformed", f"crank_readings message ignored: {exc}")
-            return
-        rows: list = []          # the message's samples, added to the batch at once (one add, not one a piece)
-        for t, phi, w in a.tolist():
-            self._feed(t, phi, None if w != w else w, rows)   # NaN speed: from the angle steps
-        blocks, err = self.live.flush()     # the message's pieces, stepped in one call (LiveSim defer)
-        rows.extend(blocks)
-        if err:
-            self._sim_failed(err, rows)
-        self._add_rows(rows)
-        self._after_input(batch=True)
+            try:
+                a = crank_batch_from_cdr(msg) if isinstance(msg, (bytes, bytearray, memoryview)) else parse_crank_batch(msg)
+            except ValueError as exc:
+                self._log_once("malformed", f"crank_readings message ignored: {exc}")
+                return
+            rows: list = []          # the message's samples, added to the batch at once (one add, not one a piece)
+            data = a.tolist()
+            n, i = len(data), 0
+            run, wall = self.live.feed_run, time.monotonic()
+            while i < n:
+                i = run(data, i, wall)   # the readings the guard passes as they come, in one loop
+                if i < n:                # the first that it does not (a fault, a restart): one by one
+                    t, phi, w = data[i]
+                    self._feed(t, phi, None if w != w else w, rows)   # NaN speed: from the angle steps
+                    i += 1
+            if n:
+                self._last_stamp = data[-1][0]
+            blocks, err = self.live.flush()     # the message's pieces, stepped in one call (LiveSim defer)
+            rows.extend(blocks)
+            if err:
+                self._sim_failed(err, rows)
+            self._add_rows(rows)
+            self._after_input(batch=True)
+        finally:
+            self._release_raw_crank()   # no block this message (or a malformed one): recorded all the same
+
+    def _release_raw_crank(self) -> None:
+        """The crank message's bytes, as taken, to the raw sinks (once)."""
+        data, self._raw_crank = self._raw_crank, None
+        if data is not None:
+            for sink in self.raw_sinks["crank_readings"]:
+                sink(data)
 
     def _feed(self, t: float, phi: float, w: float | None, rows: list | None = None) -> None:
         """One reading into the dynamics; its samples to the batch (``rows`` given: collected there, in
@@ -505,12 +530,12 @@ class SimNode(Node):
         time (a batch, or a slow encoder's reading, at once: waiting for the next message would only add
         its period to the latency); diagnostics at once when the input's level changed."""
         self.lag.update(self._last_stamp, clock_now_s(self))
-        self._feed_sinks()
         if self.batch.pending:
             self._msgs_pending += 1
             if self._msgs_pending >= self.publish_every and (
                     batch or self.batch.pending_span(_I["time"]) >= self.block_delay):
                 self._flush()
+        self._feed_sinks()       # after the publish: the block does not wait for the in-process monitor
         now = time.monotonic()
         # the tail flush runs when the pending rows fall due, at the latest in a second (not at 50 Hz)
         self._flush_tick.at(min(self.batch.due_at(), now + 1.0))
@@ -555,31 +580,39 @@ class SimNode(Node):
                 self._log_once("sink", f"in-process block consumer failed: {type(exc).__name__}: {exc}")
 
     def _send(self, parts: list) -> None:
-        """Publish blocks (the in-process sinks get their rows first); the newest sample to joint_states."""
+        """Publish blocks, then give their bytes to the raw sinks (after the crank message's) and their rows to
+        the in-process consumers; the newest sample to joint_states."""
         if not parts:
             return
         self._msgs_pending = 0
-        self._feed_sinks()
         raw = self.raw_sinks["valvetrain/samples"]
         cam = self.camshaft_file
         names = self.stepper.lobe_names if cam else ()
+        sent = []
         for part in parts:
             # the message's bytes built here (contract.multiarray_to_cdr: ~20 µs for 2520 x 14 doubles, where
             # pack_block + rclpy's serialisation took ~300 µs), published as they are and given to the sinks
             data = (multiarray_to_cdr(lobe_major(part, len(names)), self._cam_labels) if cam
                     else multiarray_to_cdr(part, self._block_labels))
             self.pub_samples.publish(data)
-            for sink in raw:
-                sink(data)
+            sent.append(data)
             self.samples_published += len(part)
             self.blocks_published += 1
+        self._publish_joint_state(parts[-1][-1])
+        self._release_raw_crank()
+        for data in sent:
+            for sink in raw:
+                sink(data)
+        self._feed_sinks()
+
+    def _publish_joint_state(self, last: np.ndarray) -> None:
+        """The newest sample to joint_states (at most at ``joint_states_rate_hz``)."""
         now = time.monotonic()
         if self.publish_js and now >= self._js_next:
             self._js_next = max(self._js_next + self._js_period, now)
-            last = parts[-1][-1]
             js = JointState()
             sec_to_stamp(float(last[_I["time"]]), js.header.stamp)
-            if cam:
+            if self.camshaft_file:
                 self.pub_js.publish(self._camshaft_joint_state(last, js))
                 return
             js.name = ["camshaft", "valve"]
