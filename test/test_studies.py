@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -474,6 +475,11 @@ def _dask_cli() -> list[str]:
     return [str(exe)] if exe.exists() else [shutil.which("dask") or "dask"]
 
 
+def _dask_logs(folder) -> str:
+    """The tails of the scheduler's and the workers' logs (for a failure's message)."""
+    return "".join(f"\n--- {f.name} (tail)\n{f.read_text(errors='replace')[-3000:]}" for f in sorted(folder.glob("*.log")))
+
+
 def test_study_through_an_external_dask_scheduler_and_two_workers(tmp_path, capsys):
     from distributed import Client
 
@@ -494,16 +500,20 @@ def test_study_through_an_external_dask_scheduler_and_two_workers(tmp_path, caps
             procs.append(subprocess.Popen(_dask_cli() + ["worker", addr, "--host", "127.0.0.1", "--nthreads", "1",
                                                          "--no-nanny", "--no-dashboard", "--name", f"w{k}"],
                                           stdout=log, stderr=log, env=env, cwd=tmp_path, start_new_session=True))
-        with Client(addr, timeout="60s") as cl:
-            cl.wait_for_workers(2, timeout=60)
-            assert len(cl.scheduler_info()["workers"]) == 2
+        try:
+            with Client(addr, timeout="60s") as cl:
+                cl.wait_for_workers(2, timeout=60)
+                assert len(cl.scheduler_info()["workers"]) == 2
+        except Exception as exc:  # noqa: BLE001 - say what the cluster said
+            raise AssertionError(f"the cluster did not come up: {exc!r}\n{_dask_logs(tmp_path)}") from exc
         s = study({"type": "latin-hypercube", "samples": 9, "seed": 8},
                   {"rate": {"path": RATE, "range": [25.0, 33.0]}, "lash": {"path": LASH, "range": [0.6, 0.75]}},
                   batch_size=1)
         p = tmp_path / "s.yaml"
         p.write_text(yaml.safe_dump(s))
         out = tmp_path / "r.zarr"
-        assert main(["explore", str(p), "--out", str(out), "--scheduler", addr]) == 0, capsys.readouterr().err
+        assert main(["explore", str(p), "--out", str(out), "--scheduler", addr]) == 0, \
+            capsys.readouterr().err + _dask_logs(tmp_path)
         txt = capsys.readouterr().out
         assert f"scheduler {addr}" in txt and "10 designs run" in txt
         res = open_store(out).load()
@@ -528,15 +538,23 @@ def test_study_through_an_external_dask_scheduler_and_two_workers(tmp_path, caps
             w1 = next(a for a, w in cl.scheduler_info()["workers"].items() if w["name"] == "w1")
 
             def kill_w1(k, total):
-                if k == 1 and procs[2].poll() is None:
+                # from the first finished batch on, at the first moment w1 holds tasks (under load the
+                # scheduler may be between two of its tasks when a batch comes in: try again, for up to 5 s)
+                if k < 1 or procs[2].poll() is not None:
+                    return
+                end = time.monotonic() + 5.0
+                keys = cl.processing().get(w1, [])
+                while not keys and time.monotonic() < end and k < total - 4:
+                    time.sleep(0.02)
                     keys = cl.processing().get(w1, [])
+                if keys:
                     lost.extend(int(str(key).split("-")[2]) for key in keys)
                     os.killpg(procs[2].pid, signal.SIGKILL)
                     procs[2].wait(timeout=10)
 
             out2 = tmp_path / "killed.zarr"
             run_study(st2, out2, client=cl, on_batch=kill_w1)
-        assert procs[2].poll() is not None and lost, "w1 was not killed while it held tasks"
+        assert procs[2].poll() is not None and lost, f"w1 was not killed while it held tasks\n{_dask_logs(tmp_path)}"
         got = open_store(out2).load()
         ref2 = tmp_path / "ref2.zarr"
         run_study(st2, ref2, serial=True)
