@@ -211,8 +211,9 @@ from valvetrain_twin.ros.sim_node import SimNode
 
 rclpy.init()
 mon = MonitorNode(samples_in_process=True)
-sim = SimNode(publish_every_default=1, parameter_overrides=[Parameter("spacing_deg", value=0.5),
-                                                            Parameter("model", value="1dof")])
+every, spacing = int(sys.argv[1]), float(sys.argv[2])
+sim = SimNode(publish_every_default=every, parameter_overrides=[Parameter("spacing_deg", value=spacing),
+                                                                Parameter("model", value="1dof")])
 log = []
 pub = sim.pub_samples.publish
 sim.pub_samples.publish = lambda data: (log.append("publish"), pub(data))
@@ -241,17 +242,16 @@ rclpy.shutdown()
 """
 
 
-def test_a_crank_messages_block_is_published_before_the_recorder_and_the_monitor_get_it(ros_env, tmp_path):
-    """twin_node's order of work a crank message (issue 17): the block is published first, then the recorder
-    gets the crank message's bytes and then the block's (the bag keeps their order), then the in-process
-    monitor gets the rows; a malformed crank message is still recorded. In process, the real nodes."""
+def _order_run(tmp_path, env, every: int, spacing: float):
+    """Run _ORDER_CHILD: (the events of each crank message, the child's result)."""
     import json
     import subprocess
     import sys
 
     script = tmp_path / "order.py"
     script.write_text(_ORDER_CHILD)
-    p = subprocess.run([sys.executable, str(script)], env=ros_env, capture_output=True, text=True, timeout=240)
+    p = subprocess.run([sys.executable, str(script), str(every), str(spacing)], env=env, capture_output=True,
+                       text=True, timeout=240)
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads(p.stdout.strip().splitlines()[-1])
     per_msg, cur = [], None
@@ -261,6 +261,27 @@ def test_a_crank_messages_block_is_published_before_the_recorder_and_the_monitor
             per_msg.append(cur)
         else:
             cur.append(e if isinstance(e, str) else e[0])
+    return per_msg, res
+
+
+def test_every_second_message_sends_the_block_even_when_one_message_holds_more_than_block_min(ros_env, tmp_path):
+    """publish_every_messages 2 (twin_node) at 0.1 deg: a message of 20 readings holds 1260 samples, more
+    than block_min_samples (1024), and still the block goes out every 2nd message (it went out every one,
+    twice the blocks for the recorder and every subscriber); the monitor gets every message's rows."""
+    per_msg, res = _order_run(tmp_path, ros_env, 2, 0.1)
+    valid = [m for k, m in enumerate(per_msg) if k != 3]          # the malformed one left out
+    sent = [k for k, m in enumerate(valid) if "publish" in m]
+    assert sent == [1, 3, 5], [m for m in valid]
+    assert all(m.count("monitor") == 1 for m in valid)
+    rows = [e[1] for e in res["log"] if isinstance(e, list) and e[0] == "monitor"]
+    assert min(rows) > 1024                                     # a message's rows: over block_min_samples
+
+
+def test_a_crank_messages_block_is_published_before_the_recorder_and_the_monitor_get_it(ros_env, tmp_path):
+    """twin_node's order of work a crank message (issue 17): the block is published first, then the recorder
+    gets the crank message's bytes and then the block's (the bag keeps their order), then the in-process
+    monitor gets the rows; a malformed crank message is still recorded. In process, the real nodes."""
+    per_msg, res = _order_run(tmp_path, ros_env, 1, 0.5)
     assert len(per_msg) == 7
     assert per_msg[3] == ["crank"]                         # the malformed one: recorded, nothing else
     sent = [m for m in per_msg if "publish" in m]

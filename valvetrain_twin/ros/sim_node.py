@@ -12,7 +12,8 @@ with :class:`valvetrain_twin.crank_input.CrankInputGuard`, advances the dynamics
   (wall), never more than ``block_max_samples`` rows; a block never spans a model change or a
   resynchronisation (the dynamics restarted at a new angle). A crank batch's samples go out at the
   end of its message, or of every ``publish_every_messages``-th message (twin_node: 2, the in-process
-  monitor still gets each message's samples at once).
+  monitor still gets each message's samples at once; ``block_min_samples`` then does not cut a block
+  before that message, ``block_max_samples`` and ``max(0.05 s, block_max_delay_s)`` do).
 * ``valvetrain/joint_states`` (``sensor_msgs/JointState``) — the last sample of the newest block, at
   most ``joint_states_rate_hz`` (50 Hz):
   ``camshaft`` (θ [rad], ω [rad/s], drive torque [N·m]), ``valve`` (lift [m], velocity [m/s],
@@ -137,7 +138,8 @@ class SimNode(Node):
         start = [os.path.dirname(os.path.realpath(cfg["config_file"]))] if cfg["config_file"] else []
         self.config_roots = config_roots([*extra, *start])
         self.block_min = declare(self, "block_min_samples", 1024, "send a block once it holds this many samples "
-                                 "(or at block_max_delay_s)", lo=1, hi=MAX_BLOCK_SAMPLES, read_only=True)
+                                 "(or at block_max_delay_s; with publish_every_messages > 1 at the N-th message)",
+                                 lo=1, hi=MAX_BLOCK_SAMPLES, read_only=True)
         self.block_max = declare(self, "block_max_samples", 16384, "largest block [samples] (16384 x 14 "
                                  "doubles = 1.8 MB; readers take at most contract.MAX_BLOCK_SAMPLES)", lo=1,
                                  hi=MAX_BLOCK_SAMPLES, read_only=True)
@@ -238,10 +240,13 @@ class SimNode(Node):
         self._param_service = OffExecutorParameterService(self, self._prepare_change, self._needs_check,
                                                           timeout_s=timeout) if off_executor else None
 
-        # every N-th message: the batcher's own wall-clock limit must not cut a block between them
+        # every N-th message: neither the batcher's wall-clock limit nor its minimum may cut a block between
+        # them (at 0.1 deg a message of 20 readings holds 1260 samples, over the 1024 of block_min_samples:
+        # twin_node sent a block a message, twice the blocks the recorder and every subscriber take)
         # camshaft mode: a row holds every lobe, so the block limits count lobe-samples (rows = limit / lobes)
         per_row = self.stepper.n_lobes if self.camshaft_file else 1
-        self.batch = BlockBatcher(max(1, self.block_min // per_row), max(1, self.block_max // per_row),
+        block_min = self.block_min if self.publish_every == 1 else self.block_max
+        self.batch = BlockBatcher(max(1, block_min // per_row), max(1, self.block_max // per_row),
                                   self.block_delay if self.publish_every == 1 else max(0.05, self.block_delay))
         self._msgs_pending = 0
         # the layout labels of the published blocks (contract.py): sample axis, channels (camshaft: lobes first)
