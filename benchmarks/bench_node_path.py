@@ -22,7 +22,7 @@ import time
 
 
 def run(n_per_msg: int, spacing: float, model: str, profile: bool, engine_s: float = 10.0,
-        ripple: bool = False) -> dict:
+        ripple: bool = False, gap_s: float = 0.0) -> dict:
     import numpy as np
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -68,6 +68,20 @@ def run(n_per_msg: int, spacing: float, model: str, profile: bool, engine_s: flo
 
         pr = cProfile.Profile()
         pr.enable()
+    if gap_s > 0.0:     # as live: the executor thread sleeps between messages; the callback's own CPU
+        timed = msgs[warm:warm + min(n_msgs, int(4.0 / gap_s))]
+        cpu = 0
+        for m in timed:
+            time.sleep(gap_s)
+            t = time.thread_time_ns()
+            sim._on_crank_batch(m)
+            cpu += time.thread_time_ns() - t
+        us = cpu / len(timed) / 1e3
+        out = {"us_per_message": us, "pct_core": us * 1e-6 * n_msgs / engine_s * 100.0, "blocks": sim.blocks_published}
+        for node in (sim, mon):
+            node.on_shutdown()
+            node.destroy_node()
+        return out
     c0 = time.process_time()
     for m in msgs[warm:]:
         sim._on_crank_batch(m)
@@ -93,6 +107,9 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="also print a cProfile of the timed part")
     ap.add_argument("--ripple", action="store_true", help="readings with the mock crank's default firing-order "
                     "fluctuation (orders 3 and 6, 0.15 / 0.05 deg) instead of a constant speed")
+    ap.add_argument("--gap-ms", type=float, default=0.0,
+                    help="also time each message after this long asleep, as live (the crank's message period: "
+                         "20 ms at 20 readings a message), beside back to back")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -109,6 +126,10 @@ def main(argv=None) -> int:
             r = run(n, args.spacing, args.model, args.profile, ripple=args.ripple)
             print(f"  {n:3d} readings a message: {r['us_per_message']:6.0f} µs CPU a message = "
                   f"{r['pct_core']:4.1f} % of one core per engine second ({r['blocks']} blocks)")
+            if args.gap_ms > 0.0:
+                g = run(n, args.spacing, args.model, False, ripple=args.ripple, gap_s=args.gap_ms * 1e-3)
+                print(f"      after {args.gap_ms:g} ms asleep each: {g['us_per_message']:6.0f} µs a message "
+                      f"({g['us_per_message'] / r['us_per_message']:.2f}x back to back; the callback's thread CPU)")
     finally:
         rclpy.shutdown()
     return 0
