@@ -182,3 +182,24 @@ def test_camshaft_file_with_an_unknown_lobe_reference_stops_sim_node_with_one_li
     assert "Traceback" not in out
     err = [ln for ln in out.splitlines() if "exaust" in ln]
     assert len(err) == 1 and "c1_exhaust" in err[0], out
+
+
+@pytest.mark.parametrize("params", [{"camshaft_mode": True},                       # the monitor's, sim_node's missing
+                                    {"camshaft_config": "config/camshaft/dmu_qsk19.yaml"}])  # the other way round
+def test_twin_node_with_half_a_camshaft_setup_exits_2_with_one_line_not_an_abort(ros_env, params):
+    """twin_node refuses a camshaft set up for one of its two nodes after both were made: the clear error and
+    exit code 2. (sim_node's parameter-service thread, left running, aborted the interpreter's exit:
+    ``terminate called without an active exception``, code 134, every time.)"""
+    import subprocess
+    import sys
+
+    from valvetrain_twin.demo import ros_value
+
+    cmd = [sys.executable, "-m", "valvetrain_twin.ros.twin_node", "--ros-args"]
+    for k, v in params.items():
+        cmd += ["-p", f"{k}:={ros_value(v)}"]
+    r = subprocess.run(cmd, env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=180)
+    err = r.stdout + r.stderr
+    assert r.returncode == 2, err[-2000:]
+    assert "[twin_node] error: twin_node:" in err and "camshaft" in err
+    assert "terminate called" not in err and "Traceback" not in err, err[-2000:]

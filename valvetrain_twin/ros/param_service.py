@@ -30,9 +30,11 @@ machine the reply came seconds after the change had been applied.)
 
 from __future__ import annotations
 
+import atexit
 import sys
 import threading
 import time
+import weakref
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -49,7 +51,26 @@ from rclpy.qos import qos_profile_parameters
 from ..errors import TwinError
 from .ticks import create_tick, soft_ticks_on
 
-__all__ = ["OffExecutorParameterService", "ReadOnlyParameterService"]
+__all__ = ["OffExecutorParameterService", "ReadOnlyParameterService", "destroy_all"]
+
+#: the services whose helper thread may still run (:func:`destroy_all` stops them)
+_LIVE: weakref.WeakSet = weakref.WeakSet()
+
+
+def destroy_all() -> None:
+    """Stop every parameter service still running. A node that was never shut down (a later node of the
+    same process refused its configuration: ``twin_node`` with ``camshaft_mode`` and no camshaft) left its
+    helper thread waiting in rclpy's C++ at the interpreter's exit, which then aborted (``terminate called
+    without an active exception``, exit code 134) after the clear error. run_nodes calls this on every way
+    out, and so does the interpreter's exit (atexit: before the C++ objects go)."""
+    for svc in list(_LIVE):
+        try:
+            svc.destroy()
+        except Exception:  # noqa: BLE001 - best effort at exit
+            pass
+
+
+atexit.register(destroy_all)
 
 #: the interpreter's GIL switch interval while a check runs in the worker [s] (default 0.005)
 SWITCH_INTERVAL_S = 0.0005
@@ -118,6 +139,7 @@ class OffExecutorParameterService:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=f"{node.get_name()}-param-service", daemon=True)
         self._thread.start()
+        _LIVE.add(self)
 
     # ---------------------------------------------------------------- helper thread
     def _spin(self) -> None:
@@ -221,6 +243,9 @@ class OffExecutorParameterService:
 
     def destroy(self) -> None:
         """Stop the helper thread and the worker (a check in progress finishes; its result is dropped)."""
+        _LIVE.discard(self)
+        if self._stop.is_set():
+            return
         self._stop.set()
         self._thread.join(2.0)
         try:
