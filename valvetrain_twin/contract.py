@@ -363,12 +363,29 @@ def crank_batch_from_cdr(buf) -> np.ndarray:
     return parse_crank_batch(_Raw(dims, off, data))
 
 
+class _RawDim:
+    __slots__ = ("label", "size", "stride")
+
+    def __init__(self, label, size, stride):
+        self.label, self.size, self.stride = label, size, stride
+
+
+class _RawLayout:
+    __slots__ = ("dim", "data_offset")
+
+    def __init__(self, dim, data_offset):
+        self.dim, self.data_offset = dim, data_offset
+
+
 class _Raw:
-    """A Float64MultiArray-like view (``layout.dim[i].label/size``, ``layout.data_offset``, ``data``)."""
+    """A Float64MultiArray-like view (``layout.dim[i].label/size``, ``layout.data_offset``, ``data``).
+    (Plain slotted objects: it made three classes a crank message with ``type()``, ~20 µs and three
+    reference cycles for the garbage collector every 20 ms.)"""
+
+    __slots__ = ("layout", "data")
 
     def __init__(self, dims, off, data):
-        self.layout = type("Layout", (), {"dim": [type("Dim", (), {"label": lb, "size": s, "stride": st})()
-                                                  for lb, s, st in dims], "data_offset": off})()
+        self.layout = _RawLayout([_RawDim(lb, s, st) for lb, s, st in dims], off)
         self.data = data
 
 
