@@ -105,7 +105,9 @@ class CrankInputGuard:
         self.reset()
 
     def check(self, t: float, phi: float, w: float, wall: float | None = None) -> Decision:
-        """Classify one reading: stamp ``t`` [s], crank angle ``phi`` [rad], crank speed ``w`` [rad/s]."""
+        """Classify one reading: stamp ``t`` [s], crank angle ``phi`` [rad], crank speed ``w`` [rad/s].
+        (:meth:`valvetrain_twin.live_sim.LiveSim.feed_run` repeats the tests of the ``advance`` path for a
+        crank message's readings: change both; test_live_sim compares them over every fault kind.)"""
         self.readings += 1
         if wall is not None:
             self.last_input_wall = wall

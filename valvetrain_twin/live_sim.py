@@ -197,9 +197,10 @@ class LiveSim:
         caller feeds the reading at the returned index through :meth:`feed` and calls this again.
 
         Why: :meth:`feed` builds a :class:`Decision` and a :class:`FeedResult` and goes through the guard's
-        every branch for each 1 kHz reading, ~30 µs of Python each on a core woken once a message, as
-        much as the dynamics of the message (issue 17, docs/benchmarks.md §7m). The guard's tests are the
-        same expressions as :meth:`CrankInputGuard.check`'s, kept beside them."""
+        every branch for each 1 kHz reading; this loop saved ~80 µs of a message of 20 in process (issue 17,
+        docs/benchmarks.md §7m). The guard's tests are the same expressions as
+        :meth:`CrankInputGuard.check`'s, kept beside them: a change there must be made here too (the test
+        of feed_run against feed over every fault kind says so)."""
         g = self.guard
         n = len(readings)
         if start >= n or not self.started or self._why or self._prev is None or g._t is None or g._stalled:

@@ -61,8 +61,8 @@ def destroy_all() -> None:
     """Stop every parameter service still running. A node that was never shut down (a later node of the
     same process refused its configuration: ``twin_node`` with ``camshaft_mode`` and no camshaft) left its
     helper thread waiting in rclpy's C++ at the interpreter's exit, which then aborted (``terminate called
-    without an active exception``, exit code 134) after the clear error. run_nodes calls this on every way
-    out, and so does the interpreter's exit (atexit: before the C++ objects go)."""
+    without an active exception``, exit code 134) after the clear error. The interpreter's exit calls this
+    (atexit: before the C++ objects go); a node's own shutdown stops its service as before."""
     for svc in list(_LIVE):
         try:
             svc.destroy()
