@@ -124,6 +124,9 @@ def test_monitor_node_reports_float_then_stale(ros_env, repo, tmp_path):
         h.pub_derived.publish(json_msg(DERIVED))
         h.wait_for_monitor()
         assert h.diag[-1][1] == "STALE"                # nothing received yet
+        # the latched derived message reaches the monitor on its own time (it once came after the float's
+        # diagnostics under CI): the stream starts once the monitor says it has Ω from it
+        assert h.spin(10.0, lambda: h.diag[-1][3].get("Omega [rad/s]", "").endswith("(derived)")), h.diag[-1]
         h.publish_recording(_float_recording())
         t_stop = time.monotonic()
         assert h.spin(5.0, lambda: any(e["kind"] == "float" for e in h.events)), \
